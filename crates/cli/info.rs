@@ -1,0 +1,100 @@
+//! `sample info FILE...`: per file, the format, counts, bounding box and topology statistics,
+//! as text or as a JSON array. Exit code 0 when every file loaded, 1 otherwise, with a
+//! `path: reason` line on stderr for each failure.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use serde_json::{Value, json};
+
+fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
+    let loaded = sample_mesh_io::load(path).map_err(|e| e.to_string())?;
+    let mesh = &loaded.mesh;
+    let stats = mesh.stats();
+    let bbox = mesh
+        .bounding_box()
+        .map(|b| json!([b.min.to_array(), b.max.to_array()]))
+        .unwrap_or(Value::Null);
+    let value = json!({
+        "path": path.display().to_string(),
+        "format": loaded.format.to_string(),
+        "vertices": mesh.vertex_count(),
+        "faces": mesh.triangle_count(),
+        "components": stats.components,
+        "boundary_edges": stats.boundary_edges,
+        "nonmanifold_edges": stats.nonmanifold_edges,
+        "degenerate_faces": stats.degenerate_faces,
+        "isolated_vertices": stats.isolated_vertices,
+        "duplicate_positions": stats.duplicate_positions,
+        "bbox": bbox,
+        "diagonal": mesh.diagonal(),
+        "normals": mesh.normals().is_some(),
+        "uvs": mesh.uvs().is_some(),
+        "colors": mesh.colors().is_some(),
+        "fields": mesh.fields().keys().collect::<Vec<_>>(),
+        "texture": loaded.texture.as_ref().map(|t| t.display().to_string()),
+        "warnings": loaded.warnings,
+    });
+    Ok((value, loaded.warnings.clone()))
+}
+
+pub(crate) fn run(files: &[PathBuf], as_json: bool) -> ExitCode {
+    let mut all_ok = true;
+    let mut out = Vec::new();
+    let stdout = std::io::stdout();
+    let mut stdout = stdout.lock();
+    for path in files {
+        match describe(path) {
+            Ok((value, warnings)) => {
+                for w in &warnings {
+                    eprintln!("{}: warning: {w}", path.display());
+                }
+                if as_json {
+                    out.push(value);
+                } else {
+                    let _ = writeln!(stdout, "{}", text(&value));
+                }
+            }
+            Err(message) => {
+                all_ok = false;
+                eprintln!("{message}");
+                if as_json {
+                    out.push(json!({"path": path.display().to_string(), "error": message}));
+                }
+            }
+        }
+    }
+    if as_json {
+        let _ = writeln!(stdout, "{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    }
+    if all_ok { ExitCode::SUCCESS } else { ExitCode::FAILURE }
+}
+
+fn text(v: &Value) -> String {
+    let bbox = &v["bbox"];
+    let mut attrs: Vec<&str> = ["normals", "uvs", "colors"]
+        .into_iter()
+        .filter(|k| v[*k].as_bool() == Some(true))
+        .collect();
+    let fields: Vec<String> = v["fields"].as_array().into_iter().flatten().filter_map(|f| f.as_str().map(str::to_owned)).collect();
+    let field_text = fields.join(", ");
+    if !fields.is_empty() {
+        attrs.push(&field_text);
+    }
+    format!(
+        "{path}\n  format            {format}\n  vertices          {vertices}\n  faces             {faces}\n  bounding box      {min} .. {max}\n  diagonal          {diag}\n  components        {components}\n  boundary edges    {boundary}\n  non-manifold edges {nonmanifold}\n  degenerate faces  {degenerate}\n  attributes        {attrs}",
+        path = v["path"].as_str().unwrap_or(""),
+        format = v["format"].as_str().unwrap_or(""),
+        vertices = v["vertices"],
+        faces = v["faces"],
+        min = bbox[0],
+        max = bbox[1],
+        diag = v["diagonal"],
+        components = v["components"],
+        boundary = v["boundary_edges"],
+        nonmanifold = v["nonmanifold_edges"],
+        degenerate = v["degenerate_faces"],
+        attrs = if attrs.is_empty() { "none".to_owned() } else { attrs.join(", ") },
+    )
+}

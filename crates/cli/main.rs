@@ -1,0 +1,38 @@
+//! The `sample` command line: `sample info` today; `run`, `check`, `watch`, `edit` and the
+//! rest arrive with the engine. Each subcommand lives in its own module; this file only
+//! parses arguments and maps results to exit codes.
+
+mod info;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// SAMPLE: find every region of a mesh that looks like an exemplar, and replicate edits onto them.
+#[derive(Parser)]
+#[command(name = "sample", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Loads mesh files and prints format, size, bounding box and topology statistics.
+    Info {
+        /// Mesh files (OBJ, PLY, glTF/GLB, OFF, STL; `.gz` read transparently).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Print a JSON array with one object per file instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info { files, json } => info::run(&files, json),
+    }
+}
