@@ -1,1 +1,6 @@
+//! End-to-end tests of the `sample` binary: one test binary, one module per behaviour.
 
+mod info;
+mod malformed;
+mod shared_data;
+mod support;

@@ -77,7 +77,12 @@ fn text(v: &Value) -> String {
         .into_iter()
         .filter(|k| v[*k].as_bool() == Some(true))
         .collect();
-    let fields: Vec<String> = v["fields"].as_array().into_iter().flatten().filter_map(|f| f.as_str().map(str::to_owned)).collect();
+    let fields: Vec<String> = v["fields"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|f| f.as_str().map(str::to_owned))
+        .collect();
     let field_text = fields.join(", ");
     if !fields.is_empty() {
         attrs.push(&field_text);
@@ -95,6 +100,10 @@ fn text(v: &Value) -> String {
         boundary = v["boundary_edges"],
         nonmanifold = v["nonmanifold_edges"],
         degenerate = v["degenerate_faces"],
-        attrs = if attrs.is_empty() { "none".to_owned() } else { attrs.join(", ") },
+        attrs = if attrs.is_empty() {
+            "none".to_owned()
+        } else {
+            attrs.join(", ")
+        },
     )
 }

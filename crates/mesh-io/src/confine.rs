@@ -27,10 +27,10 @@ pub(crate) fn confine(model_dir: &Path, reference: &str, what: &str) -> Parse<Pa
     }
     let joined = model_dir.join(relative);
     // A symbolic link may still point outside: compare canonical forms when the file exists.
-    if let (Ok(dir), Ok(target)) = (model_dir.canonicalize(), joined.canonicalize()) {
-        if !target.starts_with(&dir) {
-            return Err(refuse("it resolves outside the model's folder"));
-        }
+    if let (Ok(dir), Ok(target)) = (model_dir.canonicalize(), joined.canonicalize())
+        && !target.starts_with(&dir)
+    {
+        return Err(refuse("it resolves outside the model's folder"));
     }
     Ok(joined)
 }
@@ -64,7 +64,14 @@ mod tests {
         let dir = Path::new("/tmp/models");
         assert!(confine(dir, "a.mtl", "mtllib").is_ok());
         assert!(confine(dir, "sub/a.bin", "buffer 0").is_ok());
-        for bad in ["../a.mtl", "../../../../etc/passwd", "/etc/passwd", "C:\\x", "a/../../b", ""] {
+        for bad in [
+            "../a.mtl",
+            "../../../../etc/passwd",
+            "/etc/passwd",
+            "C:\\x",
+            "a/../../b",
+            "",
+        ] {
             assert!(confine(dir, bad, "mtllib").is_err(), "{bad}");
         }
         assert_eq!(percent_decode("fuze%20uv.jpg"), "fuze uv.jpg");

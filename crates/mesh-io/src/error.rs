@@ -40,9 +40,9 @@ impl LoadError {
     /// The file the error is about.
     pub fn path(&self) -> &Path {
         match self {
-            LoadError::Io { path, .. }
-            | LoadError::Malformed { path, .. }
-            | LoadError::Unsupported { path, .. } => path,
+            LoadError::Io { path, .. } | LoadError::Malformed { path, .. } | LoadError::Unsupported { path, .. } => {
+                path
+            }
         }
     }
 }
@@ -58,11 +58,7 @@ impl Problem {
     pub(crate) fn at(self, path: &Path) -> LoadError {
         let path = path.to_owned();
         match self {
-            Problem::Malformed { place, message } => LoadError::Malformed {
-                path,
-                place,
-                message,
-            },
+            Problem::Malformed { place, message } => LoadError::Malformed { path, place, message },
             Problem::Unsupported(message) => LoadError::Unsupported { path, message },
         }
     }

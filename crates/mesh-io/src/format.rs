@@ -125,10 +125,7 @@ fn first_token(bytes: &[u8]) -> Option<&[u8]> {
             rest = &rest[end..];
             continue;
         }
-        let end = rest
-            .iter()
-            .position(|c| c.is_ascii_whitespace())
-            .unwrap_or(rest.len());
+        let end = rest.iter().position(|c| c.is_ascii_whitespace()).unwrap_or(rest.len());
         return Some(&rest[..end]);
     }
 }
@@ -154,7 +151,10 @@ mod tests {
     #[test]
     fn extensions() {
         assert_eq!(from_extension(Path::new("a/B.OBJ"), false), Some(Format::Obj));
-        assert_eq!(from_extension(Path::new("a.ply.gz"), true), Some(Format::Ply(PlyEncoding::Ascii)));
+        assert_eq!(
+            from_extension(Path::new("a.ply.gz"), true),
+            Some(Format::Ply(PlyEncoding::Ascii))
+        );
         assert_eq!(from_extension(Path::new("a.txt"), false), None);
     }
 }

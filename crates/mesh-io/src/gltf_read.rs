@@ -30,7 +30,11 @@ const GLB_MAGIC: &[u8; 4] = b"glTF";
 const CHUNK_JSON: u32 = 0x4E4F_534A;
 const CHUNK_BIN: u32 = 0x004E_4942;
 /// Extensions that change how geometry is stored: a file requiring one cannot be read right.
-const GEOMETRY_EXTENSIONS: &[&str] = &["KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_mesh_quantization"];
+const GEOMETRY_EXTENSIONS: &[&str] = &[
+    "KHR_draco_mesh_compression",
+    "EXT_meshopt_compression",
+    "KHR_mesh_quantization",
+];
 /// Bound on node visits, against scenes that instance a subtree exponentially often.
 const MAX_NODE_VISITS: usize = 1 << 20;
 /// Bound on the merged mesh, against the same.
@@ -46,12 +50,19 @@ fn glb_chunks(bytes: &[u8]) -> Parse<(&[u8], Option<&[u8]>)> {
     if version != 2 {
         return Err(unsupported(format!("GLB version {version} (only glTF 2.0 is read)")));
     }
-    let length = u32_at(bytes, 8).ok_or_else(|| malformed("GLB header", "the file ends inside the 12-byte header"))? as usize;
+    let length =
+        u32_at(bytes, 8).ok_or_else(|| malformed("GLB header", "the file ends inside the 12-byte header"))? as usize;
     if length > bytes.len() {
-        return Err(malformed("GLB header", format!("declares {length} bytes but the file has {}", bytes.len())));
+        return Err(malformed(
+            "GLB header",
+            format!("declares {length} bytes but the file has {}", bytes.len()),
+        ));
     }
     if length < 20 {
-        return Err(malformed("GLB header", format!("declares {length} bytes, too few for a JSON chunk")));
+        return Err(malformed(
+            "GLB header",
+            format!("declares {length} bytes, too few for a JSON chunk"),
+        ));
     }
     let body = &bytes[..length];
     let mut at = 12;
@@ -94,18 +105,25 @@ pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
     } else {
         (crate::text::strip_utf8_bom(bytes), None, Format::Gltf)
     };
-    let root = Root::from_slice(json).map_err(|e| malformed(format!("JSON line {}, column {}", e.line(), e.column()), e))?;
+    let root =
+        Root::from_slice(json).map_err(|e| malformed(format!("JSON line {}, column {}", e.line(), e.column()), e))?;
     check_extensions(&root)?;
     check_before_validation(&root)?;
     let mut reports = Vec::new();
     let validated = catch_unwind(AssertUnwindSafe(|| {
-        root.validate(&root, js::Path::new, &mut |path, err| reports.push((path().to_string(), err)));
+        root.validate(&root, js::Path::new, &mut |path, err| {
+            reports.push((path().to_string(), err))
+        });
     }));
     if validated.is_err() {
         return Err(malformed("glTF", "the glTF validator failed on this file"));
     }
     if let Some((path, err)) = reports.first() {
-        let more = if reports.len() > 1 { format!(" (and {} more problems)", reports.len() - 1) } else { String::new() };
+        let more = if reports.len() > 1 {
+            format!(" (and {} more problems)", reports.len() - 1)
+        } else {
+            String::new()
+        };
         return Err(malformed(path, format!("{}{more}", describe(*err))));
     }
     let buffers = load_buffers(&root, bin, model_dir)?;
@@ -131,12 +149,18 @@ fn describe(err: js::validation::Error) -> &'static str {
 fn check_extensions(root: &Root) -> Parse<()> {
     for ext in &root.extensions_required {
         if GEOMETRY_EXTENSIONS.contains(&ext.as_str()) {
-            return Err(unsupported(format!("the file requires {ext}, which sample does not decode")));
+            return Err(unsupported(format!(
+                "the file requires {ext}, which sample does not decode"
+            )));
         }
     }
     for (m, mesh) in root.meshes.iter().enumerate() {
         for (p, prim) in mesh.primitives.iter().enumerate() {
-            if prim.extensions.as_ref().is_some_and(|e| e.others.contains_key("KHR_draco_mesh_compression")) {
+            if prim
+                .extensions
+                .as_ref()
+                .is_some_and(|e| e.others.contains_key("KHR_draco_mesh_compression"))
+            {
                 return Err(unsupported(format!(
                     "meshes[{m}].primitives[{p}] is Draco-compressed (KHR_draco_mesh_compression), which sample does not decode"
                 )));
@@ -155,7 +179,11 @@ fn check_before_validation(root: &Root) -> Parse<()> {
                 if a.value() >= root.accessors.len() {
                     return Err(malformed(
                         format!("meshes[{m}].primitives[{p}]"),
-                        format!("accessor {} does not exist ({} accessors)", a.value(), root.accessors.len()),
+                        format!(
+                            "accessor {} does not exist ({} accessors)",
+                            a.value(),
+                            root.accessors.len()
+                        ),
                     ));
                 }
             }
@@ -181,7 +209,10 @@ fn load_buffers(root: &Root, bin: Option<&[u8]>, model_dir: &Path) -> Parse<Vec<
         };
         let declared = b.byte_length.0;
         if (data.len() as u64) < declared {
-            return Err(malformed(place, format!("byteLength is {declared} but the data has {} bytes", data.len())));
+            return Err(malformed(
+                place,
+                format!("byteLength is {declared} but the data has {} bytes", data.len()),
+            ));
         }
         out.push(data);
     }
@@ -196,11 +227,16 @@ fn decode_data_uri(uri: &str) -> Result<Vec<u8>, String> {
 }
 
 fn texture_of(root: &Root, model_dir: &Path) -> Option<PathBuf> {
-    let info = root.materials.iter().find_map(|m| m.pbr_metallic_roughness.base_color_texture.as_ref())?;
+    let info = root
+        .materials
+        .iter()
+        .find_map(|m| m.pbr_metallic_roughness.base_color_texture.as_ref())?;
     let tex = root.textures.get(info.index.value())?;
     let image = root.images.get(tex.source.value())?;
     let uri = image.uri.as_deref().filter(|u| !u.starts_with("data:"))?;
-    confine(model_dir, &percent_decode(uri), "image").ok().filter(|p| p.exists())
+    confine(model_dir, &percent_decode(uri), "image")
+        .ok()
+        .filter(|p| p.exists())
 }
 
 fn component_size(c: ComponentType) -> usize {
@@ -279,7 +315,10 @@ fn view<'a>(
     what: &str,
 ) -> Parse<View<'a>> {
     let place = format!("accessors[{index}] ({what})");
-    let acc = root.accessors.get(index).ok_or_else(|| malformed(&place, "does not exist"))?;
+    let acc = root
+        .accessors
+        .get(index)
+        .ok_or_else(|| malformed(&place, "does not exist"))?;
     let (Checked::Valid(ty), Checked::Valid(GenericComponentType(ct))) = (&acc.type_, &acc.component_type) else {
         return Err(malformed(&place, "invalid type or componentType"));
     };
@@ -287,10 +326,16 @@ fn view<'a>(
         return Err(malformed(&place, format!("type {ty:?} is not allowed for {what}")));
     }
     let normalized = acc.normalized;
-    if !components.iter().any(|&(c, n)| c == *ct && (n == normalized || c == ComponentType::F32)) {
+    if !components
+        .iter()
+        .any(|&(c, n)| c == *ct && (n == normalized || c == ComponentType::F32))
+    {
         return Err(malformed(
             &place,
-            format!("componentType {ct:?}{} is not allowed for {what}", if normalized { " normalized" } else { "" }),
+            format!(
+                "componentType {ct:?}{} is not allowed for {what}",
+                if normalized { " normalized" } else { "" }
+            ),
         ));
     }
     if acc.sparse.is_some() {
@@ -305,19 +350,41 @@ fn view<'a>(
         if count > MAX_OUTPUT_VERTICES {
             return Err(malformed(&place, format!("count {count} without a buffer view")));
         }
-        return Ok(View { data: &[], offset: 0, stride: 0, count, component: *ct, normalized, zeros: true });
+        return Ok(View {
+            data: &[],
+            offset: 0,
+            stride: 0,
+            count,
+            component: *ct,
+            normalized,
+            zeros: true,
+        });
     };
     let bv_place = format!("bufferViews[{}]", view_index.value());
-    let bv = root.buffer_views.get(view_index.value()).ok_or_else(|| malformed(&place, "its buffer view does not exist"))?;
-    let data = buffers.get(bv.buffer.value()).ok_or_else(|| malformed(&bv_place, "its buffer does not exist"))?;
+    let bv = root
+        .buffer_views
+        .get(view_index.value())
+        .ok_or_else(|| malformed(&place, "its buffer view does not exist"))?;
+    let data = buffers
+        .get(bv.buffer.value())
+        .ok_or_else(|| malformed(&bv_place, "its buffer does not exist"))?;
     let bv_offset = bv.byte_offset.map_or(0, |o| o.0) as usize;
     let bv_len = bv.byte_length.0 as usize;
     if bv_offset.checked_add(bv_len).is_none_or(|end| end > data.len()) {
-        return Err(malformed(bv_place, format!("bytes {bv_offset}..+{bv_len} run past its buffer of {} bytes", data.len())));
+        return Err(malformed(
+            bv_place,
+            format!(
+                "bytes {bv_offset}..+{bv_len} run past its buffer of {} bytes",
+                data.len()
+            ),
+        ));
     }
     let stride = bv.byte_stride.map_or(elem, |s| s.0);
     if stride < elem {
-        return Err(malformed(bv_place, format!("byteStride {stride} is smaller than an element ({elem} bytes)")));
+        return Err(malformed(
+            bv_place,
+            format!("byteStride {stride} is smaller than an element ({elem} bytes)"),
+        ));
     }
     let acc_offset = acc.byte_offset.map_or(0, |o| o.0) as usize;
     if count > 0 {
@@ -326,10 +393,21 @@ fn view<'a>(
             .and_then(|x| x.checked_add(acc_offset + elem))
             .ok_or_else(|| malformed(&place, "size overflows"))?;
         if needed > bv_len {
-            return Err(malformed(&place, format!("needs {needed} bytes but its buffer view has {bv_len}")));
+            return Err(malformed(
+                &place,
+                format!("needs {needed} bytes but its buffer view has {bv_len}"),
+            ));
         }
     }
-    Ok(View { data, offset: bv_offset + acc_offset, stride, count, component: *ct, normalized, zeros: false })
+    Ok(View {
+        data,
+        offset: bv_offset + acc_offset,
+        stride,
+        count,
+        component: *ct,
+        normalized,
+        zeros: false,
+    })
 }
 
 /// One primitive decoded in its own space, shared by every node that instances it.
@@ -347,10 +425,18 @@ const U8N: (ComponentType, bool) = (ComponentType::U8, true);
 const U16N: (ComponentType, bool) = (ComponentType::U16, true);
 
 fn vec3s(v: &View) -> Vec<Vec3> {
-    (0..v.count).map(|i| Vec3::new(v.component(i, 0), v.component(i, 1), v.component(i, 2))).collect()
+    (0..v.count)
+        .map(|i| Vec3::new(v.component(i, 0), v.component(i, 1), v.component(i, 2)))
+        .collect()
 }
 
-fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnings: &mut Vec<String>) -> Parse<Option<Prim>> {
+fn decode_primitive(
+    root: &Root,
+    buffers: &[Vec<u8>],
+    m: usize,
+    p: usize,
+    warnings: &mut Vec<String>,
+) -> Parse<Option<Prim>> {
     let prim = &root.meshes[m].primitives[p];
     let place = format!("meshes[{m}].primitives[{p}]");
     let mode = match prim.mode {
@@ -366,14 +452,20 @@ fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnin
     let pos = view(root, buffers, pos_index, &[Type::Vec3], &[F32], "POSITION")?;
     let positions = vec3s(&pos);
     if let Some(v) = positions.iter().position(|p| !p.is_finite()) {
-        return Err(malformed(format!("{place}, vertex {v}"), format!("non-finite position {}", positions[v])));
+        return Err(malformed(
+            format!("{place}, vertex {v}"),
+            format!("non-finite position {}", positions[v]),
+        ));
     }
     let n = positions.len();
     let same_count = |v: &View, what: &str| {
         if v.count == n {
             Ok(())
         } else {
-            Err(malformed(&place, format!("{what} has {} elements, POSITION has {n}", v.count)))
+            Err(malformed(
+                &place,
+                format!("{what} has {} elements, POSITION has {n}", v.count),
+            ))
         }
     };
     let normals = match attr(Semantic::Normals) {
@@ -388,13 +480,24 @@ fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnin
         Some(i) => {
             let v = view(root, buffers, i, &[Type::Vec2], &[F32, U8N, U16N], "TEXCOORD_0")?;
             same_count(&v, "TEXCOORD_0")?;
-            Some((0..v.count).map(|k| Vec2::new(v.component(k, 0), v.component(k, 1))).collect())
+            Some(
+                (0..v.count)
+                    .map(|k| Vec2::new(v.component(k, 0), v.component(k, 1)))
+                    .collect(),
+            )
         }
         None => None,
     };
     let colors = match attr(Semantic::Colors(0)) {
         Some(i) => {
-            let v = view(root, buffers, i, &[Type::Vec3, Type::Vec4], &[F32, U8N, U16N], "COLOR_0")?;
+            let v = view(
+                root,
+                buffers,
+                i,
+                &[Type::Vec3, Type::Vec4],
+                &[F32, U8N, U16N],
+                "COLOR_0",
+            )?;
             same_count(&v, "COLOR_0")?;
             Some(vec3s(&v))
         }
@@ -415,7 +518,11 @@ fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnin
                 buffers,
                 i.value(),
                 &[Type::Scalar],
-                &[(ComponentType::U8, false), (ComponentType::U16, false), (ComponentType::U32, false)],
+                &[
+                    (ComponentType::U8, false),
+                    (ComponentType::U16, false),
+                    (ComponentType::U32, false),
+                ],
                 "indices",
             )?;
             (0..idx.count).map(|k| idx.index(k)).collect()
@@ -425,8 +532,11 @@ fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnin
     let mut triangles = Vec::with_capacity(indices.len() / 3);
     match mode {
         Mode::Triangles => {
-            if indices.len() % 3 != 0 {
-                warnings.push(format!("{place}: {} indices is not a multiple of 3; the rest ignored", indices.len()));
+            if !indices.len().is_multiple_of(3) {
+                warnings.push(format!(
+                    "{place}: {} indices is not a multiple of 3; the rest ignored",
+                    indices.len()
+                ));
             }
             triangles.extend(indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
         }
@@ -435,10 +545,20 @@ fn decode_primitive(root: &Root, buffers: &[Vec<u8>], m: usize, p: usize, warnin
     }
     for (f, t) in triangles.iter().enumerate() {
         if let Some(&bad) = t.iter().find(|&&i| i as usize >= n) {
-            return Err(malformed(format!("{place}, face {f}"), format!("vertex index {bad} out of range ({n} vertices)")));
+            return Err(malformed(
+                format!("{place}, face {f}"),
+                format!("vertex index {bad} out of range ({n} vertices)"),
+            ));
         }
     }
-    Ok(Some(Prim { positions, normals, uvs, colors, fields, triangles }))
+    Ok(Some(Prim {
+        positions,
+        normals,
+        uvs,
+        colors,
+        fields,
+        triangles,
+    }))
 }
 
 fn local_matrix(node: &js::Node) -> Mat4 {
@@ -446,7 +566,9 @@ fn local_matrix(node: &js::Node) -> Mat4 {
         return Mat4::from_cols_array(&m);
     }
     let t = node.translation.map_or(Vec3::ZERO, Vec3::from_array);
-    let r = node.rotation.map_or(Quat::IDENTITY, |q| Quat::from_array(q.0).normalize());
+    let r = node
+        .rotation
+        .map_or(Quat::IDENTITY, |q| Quat::from_array(q.0).normalize());
     let s = node.scale.map_or(Vec3::ONE, Vec3::from_array);
     Mat4::from_scale_rotation_translation(s, r, t)
 }
@@ -454,8 +576,19 @@ fn local_matrix(node: &js::Node) -> Mat4 {
 fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
     let mut raw = RawMesh::default();
     // Roots: the default scene, else the first scene, else every node no other node names.
-    let roots: Vec<usize> = match root.scene.map(|s| s.value()).or(if root.scenes.is_empty() { None } else { Some(0) }) {
-        Some(s) => root.scenes.get(s).ok_or_else(|| malformed("scene", format!("scene {s} does not exist")))?.nodes.iter().map(|n| n.value()).collect(),
+    let roots: Vec<usize> = match root
+        .scene
+        .map(|s| s.value())
+        .or(if root.scenes.is_empty() { None } else { Some(0) })
+    {
+        Some(s) => root
+            .scenes
+            .get(s)
+            .ok_or_else(|| malformed("scene", format!("scene {s} does not exist")))?
+            .nodes
+            .iter()
+            .map(|n| n.value())
+            .collect(),
         None => {
             let mut child = vec![false; root.nodes.len()];
             for n in &root.nodes {
@@ -481,7 +614,10 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
         out: &mut Vec<(Mat4, usize, usize)>,
     ) -> Parse<()> {
         let place = format!("nodes[{node}]");
-        let n = root.nodes.get(node).ok_or_else(|| malformed(&place, "does not exist"))?;
+        let n = root
+            .nodes
+            .get(node)
+            .ok_or_else(|| malformed(&place, "does not exist"))?;
         if path.contains(&node) {
             return Err(malformed(place, "the node hierarchy has a loop"));
         }
@@ -491,7 +627,10 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
         }
         let world = parent * local_matrix(n);
         if let Some(m) = n.mesh {
-            let mesh = root.meshes.get(m.value()).ok_or_else(|| malformed(&place, "its mesh does not exist"))?;
+            let mesh = root
+                .meshes
+                .get(m.value())
+                .ok_or_else(|| malformed(&place, "its mesh does not exist"))?;
             for p in 0..mesh.primitives.len() {
                 out.push((world, m.value(), p));
             }
@@ -532,9 +671,13 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
         let Some(prim) = &cache[&(m, p)] else { continue };
         let base = raw.positions.len();
         if base + prim.positions.len() > MAX_OUTPUT_VERTICES {
-            return Err(malformed("scene", format!("instancing expands to more than {MAX_OUTPUT_VERTICES} vertices")));
+            return Err(malformed(
+                "scene",
+                format!("instancing expands to more than {MAX_OUTPUT_VERTICES} vertices"),
+            ));
         }
-        raw.positions.extend(prim.positions.iter().map(|&q| world.transform_point3(q)));
+        raw.positions
+            .extend(prim.positions.iter().map(|&q| world.transform_point3(q)));
         let normal_matrix = Mat3::from_mat4(world).inverse().transpose();
         let flip = world.determinant() < 0.0;
         raw.triangles.extend(prim.triangles.iter().map(|t| {
@@ -542,7 +685,17 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
             if flip { [t[0], t[2], t[1]] } else { t }
         }));
         if all_normals {
-            normals.extend(prim.normals.iter().flatten().map(|&nn| (normal_matrix * nn).normalize_or_zero()));
+            // Untransformed instances keep their normals bit for bit (a file's own values).
+            if world == Mat4::IDENTITY {
+                normals.extend(prim.normals.iter().flatten());
+            } else {
+                normals.extend(
+                    prim.normals
+                        .iter()
+                        .flatten()
+                        .map(|&nn| (normal_matrix * nn).normalize_or_zero()),
+                );
+            }
         }
         if all_uvs {
             uvs.extend(prim.uvs.iter().flatten());
@@ -551,7 +704,11 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
             colors.extend(prim.colors.iter().flatten());
         }
         for (k, name) in field_names.iter().enumerate() {
-            let f = prim.fields.iter().find(|f| &f.0 == name).expect("name in every primitive");
+            let f = prim
+                .fields
+                .iter()
+                .find(|f| &f.0 == name)
+                .expect("name in every primitive");
             fields[k].extend(&f.1);
         }
     }
@@ -566,7 +723,10 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
         dropped.push("COLOR_0");
     }
     if !dropped.is_empty() {
-        raw.warnings.push(format!("{} present on some primitives only; dropped", dropped.join(", ")));
+        raw.warnings.push(format!(
+            "{} present on some primitives only; dropped",
+            dropped.join(", ")
+        ));
     }
     let has_any = !raw.positions.is_empty();
     raw.normals = (all_normals && has_any).then_some(normals);

@@ -101,3 +101,6 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, LoadError> {
         texture,
     })
 }
+
+#[cfg(test)]
+mod roundtrip_tests;

@@ -67,7 +67,8 @@ pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
                 if n == nums.len() {
                     break;
                 }
-                nums[n] = crate::text::parse_f32(t).ok_or_else(|| malformed(place(), format!("`{t}` is not a number")))?;
+                nums[n] =
+                    crate::text::parse_f32(t).ok_or_else(|| malformed(place(), format!("`{t}` is not a number")))?;
                 n += 1;
             }
             Ok(n)
@@ -153,12 +154,19 @@ pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
     for (k, c) in corners.iter().enumerate() {
         let line = corner_lines[k];
         if c[0] as usize >= nv {
-            return Err(malformed(format!("line {line}"), format!("vertex index {} out of range ({nv} vertices)", c[0] + 1)));
+            return Err(malformed(
+                format!("line {line}"),
+                format!("vertex index {} out of range ({nv} vertices)", c[0] + 1),
+            ));
         }
         if c[1] != NONE && c[1] as usize >= texcoords.len() {
             return Err(malformed(
                 format!("line {line}"),
-                format!("texture coordinate index {} out of range ({} given)", c[1] + 1, texcoords.len()),
+                format!(
+                    "texture coordinate index {} out of range ({} given)",
+                    c[1] + 1,
+                    texcoords.len()
+                ),
             ));
         }
         if c[2] != NONE && c[2] as usize >= normals.len() {
@@ -178,16 +186,25 @@ pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
     raw.uvs = per_vertex(&corners, 1, nv, &texcoords, "texture coordinates", &mut raw.warnings);
     raw.normals = per_vertex(&corners, 2, nv, &normals, "normals", &mut raw.warnings);
     if colored_lines == nv && nv > 0 {
-        let scale = if colors.iter().any(|c| c.max_element() > 1.0) { 1.0 / 255.0 } else { 1.0 };
+        let scale = if colors.iter().any(|c| c.max_element() > 1.0) {
+            1.0 / 255.0
+        } else {
+            1.0
+        };
         raw.colors = Some(colors.into_iter().map(|c| c * scale).collect());
     } else if colored_lines > 0 {
-        raw.warnings.push(format!("vertex colours on {colored_lines} of {nv} vertices only; dropped"));
+        raw.warnings.push(format!(
+            "vertex colours on {colored_lines} of {nv} vertices only; dropped"
+        ));
     }
     if lines_skipped + points_skipped > 0 {
-        raw.warnings.push(format!("{lines_skipped} line and {points_skipped} point elements skipped"));
+        raw.warnings.push(format!(
+            "{lines_skipped} line and {points_skipped} point elements skipped"
+        ));
     }
     if !unknown.is_empty() {
-        raw.warnings.push(format!("statements not read: {}", unknown.join(", ")));
+        raw.warnings
+            .push(format!("statements not read: {}", unknown.join(", ")));
     }
     for (line, lib) in mtllibs {
         match texture_from_mtl(model_dir, &lib, line) {
@@ -232,10 +249,18 @@ fn per_vertex<T: Copy + Default>(
         ));
         return None;
     }
+    // A vertex no face uses has no corner to say; when the file lists exactly one value per
+    // vertex (as sample and most exporters write), it is that vertex's value.
+    let one_per_vertex = values.len() == nv;
     Some(
         chosen
             .iter()
-            .map(|&a| if a == NONE { T::default() } else { values[a as usize] })
+            .enumerate()
+            .map(|(v, &a)| match a {
+                NONE if one_per_vertex => values[v],
+                NONE => T::default(),
+                a => values[a as usize],
+            })
             .collect(),
     )
 }

@@ -53,11 +53,18 @@ fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
 
 pub(crate) fn read(bytes: &[u8]) -> Parse<RawMesh> {
     // The keyword line decides between binary and ascii; find it without decoding the body.
-    let head_end = bytes.iter().take(4096).position(|&c| c == b'\n').unwrap_or(bytes.len().min(4096));
+    let head_end = bytes
+        .iter()
+        .take(4096)
+        .position(|&c| c == b'\n')
+        .unwrap_or(bytes.len().min(4096));
     let first = String::from_utf8_lossy(crate::text::strip_utf8_bom(&bytes[..head_end]));
     let first_tokens: Vec<&str> = first.split_whitespace().collect();
     if first_tokens.get(1) == Some(&"BINARY") {
-        let kw = first_tokens.first().and_then(|w| keyword(w)).ok_or_else(|| malformed("line 1", "not an OFF keyword"))?;
+        let kw = first_tokens
+            .first()
+            .and_then(|w| keyword(w))
+            .ok_or_else(|| malformed("line 1", "not an OFF keyword"))?;
         let body = bytes.get(head_end + 1..).unwrap_or(&[]);
         let kw = Keyword { binary: true, ..kw };
         let mut raw = match read_binary(body, &kw, false) {
@@ -80,13 +87,18 @@ fn read_ascii(text: &str) -> Parse<RawMesh> {
         if word.ends_with("OFF") {
             unsupported(format!("`{word}`: only 3D OFF variants are read"))
         } else {
-            malformed(format!("line {line_no}"), format!("expected an OFF keyword, found `{word}`"))
+            malformed(
+                format!("line {line_no}"),
+                format!("expected an OFF keyword, found `{word}`"),
+            )
         }
     })?;
     let mut counts: Vec<&str> = tokens.collect();
     let mut count_line = line_no;
     while counts.len() < 2 {
-        let (n, l) = lines.next().ok_or_else(|| malformed(format!("line {count_line}"), "missing vertex and face counts"))?;
+        let (n, l) = lines
+            .next()
+            .ok_or_else(|| malformed(format!("line {count_line}"), "missing vertex and face counts"))?;
         count_line = n;
         counts.extend(l.split_whitespace());
     }
@@ -101,7 +113,10 @@ fn read_ascii(text: &str) -> Parse<RawMesh> {
     if nv.saturating_mul(6).saturating_add(nf.saturating_mul(8)) > text.len() as u64 {
         return Err(malformed(
             format!("line {count_line}"),
-            format!("the header claims {nv} vertices and {nf} faces, more than a file of {} bytes can hold", text.len()),
+            format!(
+                "the header claims {nv} vertices and {nf} faces, more than a file of {} bytes can hold",
+                text.len()
+            ),
         ));
     }
     let (nv, nf) = (nv as usize, nf as usize);
@@ -113,16 +128,25 @@ fn read_ascii(text: &str) -> Parse<RawMesh> {
     let mut color_max = 0f32;
     let mut nums = Vec::<f32>::with_capacity(16);
     for v in 0..nv {
-        let (n, l) = lines
-            .next()
-            .ok_or_else(|| malformed(format!("vertex {v}"), format!("the file ends after {v} of {nv} vertices")))?;
+        let (n, l) = lines.next().ok_or_else(|| {
+            malformed(
+                format!("vertex {v}"),
+                format!("the file ends after {v} of {nv} vertices"),
+            )
+        })?;
         nums.clear();
         for t in l.split_whitespace() {
-            nums.push(crate::text::parse_f32(t).ok_or_else(|| malformed(format!("line {n}"), format!("`{t}` is not a number")))?);
+            nums.push(
+                crate::text::parse_f32(t)
+                    .ok_or_else(|| malformed(format!("line {n}"), format!("`{t}` is not a number")))?,
+            );
         }
         let need = 3 + 3 * kw.normals as usize;
         if nums.len() < need {
-            return Err(malformed(format!("line {n}"), format!("vertex {v} has {} numbers, needs {need}", nums.len())));
+            return Err(malformed(
+                format!("line {n}"),
+                format!("vertex {v} has {} numbers, needs {need}", nums.len()),
+            ));
         }
         raw.positions.push(Vec3::new(nums[0], nums[1], nums[2]));
         let mut k = 3;
@@ -154,30 +178,44 @@ fn read_ascii(text: &str) -> Parse<RawMesh> {
             .next()
             .ok_or_else(|| malformed(format!("face {f}"), format!("the file ends after {f} of {nf} faces")))?;
         let mut it = l.split_whitespace();
-        let count = it
-            .next()
-            .and_then(|t| t.parse::<usize>().ok())
-            .ok_or_else(|| malformed(format!("line {n}"), format!("face {f} does not start with a vertex count")))?;
+        let count = it.next().and_then(|t| t.parse::<usize>().ok()).ok_or_else(|| {
+            malformed(
+                format!("line {n}"),
+                format!("face {f} does not start with a vertex count"),
+            )
+        })?;
         if count < 3 {
-            return Err(malformed(format!("line {n}, face {f}"), format!("a face needs at least 3 vertices, this one has {count}")));
+            return Err(malformed(
+                format!("line {n}, face {f}"),
+                format!("a face needs at least 3 vertices, this one has {count}"),
+            ));
         }
         polygon.clear();
         for _ in 0..count {
-            let t = it
-                .next()
-                .ok_or_else(|| malformed(format!("line {n}, face {f}"), format!("fewer than the {count} indices announced")))?;
+            let t = it.next().ok_or_else(|| {
+                malformed(
+                    format!("line {n}, face {f}"),
+                    format!("fewer than the {count} indices announced"),
+                )
+            })?;
             let i = t
                 .parse::<i64>()
                 .map_err(|_| malformed(format!("line {n}, face {f}"), format!("`{t}` is not a vertex index")))?;
             if i < 0 || i as usize >= nv {
-                return Err(malformed(format!("line {n}, face {f}"), format!("vertex index {i} out of range ({nv} vertices)")));
+                return Err(malformed(
+                    format!("line {n}, face {f}"),
+                    format!("vertex index {i} out of range ({nv} vertices)"),
+                ));
             }
             polygon.push(i as u32);
         }
         fan(&polygon, &mut raw.triangles);
     }
     if nv > 0 && nf == 0 {
-        return Err(malformed("header", format!("{nv} vertices and no faces: this is a point cloud, not a mesh")));
+        return Err(malformed(
+            "header",
+            format!("{nv} vertices and no faces: this is a point cloud, not a mesh"),
+        ));
     }
     if kw.colors {
         if color_max > 1.0 {
@@ -218,18 +256,31 @@ impl BeReader<'_> {
 
 fn read_binary(body: &[u8], kw: &Keyword, little: bool) -> Parse<RawMesh> {
     debug_assert!(kw.binary);
-    let mut r = BeReader { bytes: body, pos: 0, little };
-    let header = |r: &mut BeReader| r.i32().ok_or_else(|| malformed("binary header", "the file ends inside the counts"));
+    let mut r = BeReader {
+        bytes: body,
+        pos: 0,
+        little,
+    };
+    let header = |r: &mut BeReader| {
+        r.i32()
+            .ok_or_else(|| malformed("binary header", "the file ends inside the counts"))
+    };
     let (nv, nf, _ne) = (header(&mut r)?, header(&mut r)?, header(&mut r)?);
     if nv < 0 || nf < 0 {
-        return Err(malformed("binary header", format!("negative counts {nv} vertices, {nf} faces")));
+        return Err(malformed(
+            "binary header",
+            format!("negative counts {nv} vertices, {nf} faces"),
+        ));
     }
     let (nv, nf) = (nv as usize, nf as usize);
     let per_vertex = 3 + 3 * kw.normals as usize + 4 * kw.colors as usize + 2 * kw.texcoords as usize;
     if (nv * per_vertex + nf * 4) * 4 > body.len() {
         return Err(malformed(
             "binary header",
-            format!("the header claims {nv} vertices and {nf} faces, more than a file of {} bytes can hold", body.len()),
+            format!(
+                "the header claims {nv} vertices and {nf} faces, more than a file of {} bytes can hold",
+                body.len()
+            ),
         ));
     }
     let mut raw = RawMesh::default();
@@ -240,7 +291,9 @@ fn read_binary(body: &[u8], kw: &Keyword, little: bool) -> Parse<RawMesh> {
     for v in 0..nv {
         let mut vals = [0f32; 12];
         for x in vals.iter_mut().take(per_vertex) {
-            *x = r.f32().ok_or_else(|| malformed(format!("vertex {v}"), "the file ends inside the vertices"))?;
+            *x = r
+                .f32()
+                .ok_or_else(|| malformed(format!("vertex {v}"), "the file ends inside the vertices"))?;
         }
         raw.positions.push(Vec3::new(vals[0], vals[1], vals[2]));
         let mut k = 3;
@@ -269,7 +322,10 @@ fn read_binary(body: &[u8], kw: &Keyword, little: bool) -> Parse<RawMesh> {
     };
     raw.triangles = triangles;
     if nv > 0 && nf == 0 {
-        return Err(malformed("header", format!("{nv} vertices and no faces: this is a point cloud, not a mesh")));
+        return Err(malformed(
+            "header",
+            format!("{nv} vertices and no faces: this is a point cloud, not a mesh"),
+        ));
     }
     raw.normals = kw.normals.then_some(normals);
     raw.colors = kw.colors.then_some(colors);
@@ -277,8 +333,19 @@ fn read_binary(body: &[u8], kw: &Keyword, little: bool) -> Parse<RawMesh> {
     Ok(raw)
 }
 
-fn read_binary_faces(body: &[u8], at: usize, nf: usize, nv: usize, color_count: bool, little: bool) -> Parse<(Vec<[u32; 3]>, usize)> {
-    let mut r = BeReader { bytes: body, pos: at, little };
+fn read_binary_faces(
+    body: &[u8],
+    at: usize,
+    nf: usize,
+    nv: usize,
+    color_count: bool,
+    little: bool,
+) -> Parse<(Vec<[u32; 3]>, usize)> {
+    let mut r = BeReader {
+        bytes: body,
+        pos: at,
+        little,
+    };
     let mut tris = Vec::with_capacity(nf);
     let mut polygon = Vec::new();
     let end = |f: usize| malformed(format!("face {f}"), "the file ends inside the faces");
@@ -291,7 +358,10 @@ fn read_binary_faces(body: &[u8], at: usize, nf: usize, nv: usize, color_count: 
         for _ in 0..n {
             let i = r.i32().ok_or_else(|| end(f))?;
             if i < 0 || i as usize >= nv {
-                return Err(malformed(format!("face {f}"), format!("vertex index {i} out of range ({nv} vertices)")));
+                return Err(malformed(
+                    format!("face {f}"),
+                    format!("vertex index {i} out of range ({nv} vertices)"),
+                ));
             }
             polygon.push(i as u32);
         }

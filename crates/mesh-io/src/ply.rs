@@ -228,7 +228,13 @@ pub(crate) fn read(bytes: &[u8]) -> Parse<RawMesh> {
     let rest = &bytes[payload_at..];
     let (encoding, mut raw) = match header.encoding {
         Encoding::Ascii => {
-            let mut v = Ascii { bytes: rest, pos: 0, line_end: 0, line: header_lines + 1, lines_with_extra_values: 0 };
+            let mut v = Ascii {
+                bytes: rest,
+                pos: 0,
+                line_end: 0,
+                line: header_lines + 1,
+                lines_with_extra_values: 0,
+            };
             let mut raw = read_payload(&header.elements, &mut v, true)?;
             if v.lines_with_extra_values > 0 {
                 raw.warnings.push(format!(
@@ -367,7 +373,9 @@ fn read_payload<V: Values>(
             let mut uvs = Vec::with_capacity(if want_uv { n } else { 0 });
             let mut fields: Vec<Vec<f32>> = field_names.iter().map(|_| Vec::with_capacity(n)).collect();
             for i in 0..n {
-                values.begin_element().map_err(|m| malformed(values.place(name, i), m))?;
+                values
+                    .begin_element()
+                    .map_err(|m| malformed(values.place(name, i), m))?;
                 let (mut p, mut nn, mut c, mut uv) = ([0f32; 3], [0f32; 3], [1f32; 3], [0f32; 2]);
                 for prop in &props {
                     match (&prop.ty, prop.role) {
@@ -414,7 +422,9 @@ fn read_payload<V: Values>(
         }
         let nv = vertex_count.unwrap_or(0);
         for i in 0..def.count {
-            values.begin_element().map_err(|m| malformed(values.place(name, i), m))?;
+            values
+                .begin_element()
+                .map_err(|m| malformed(values.place(name, i), m))?;
             for prop in &props {
                 match &prop.ty {
                     PropertyType::Scalar(t) => {

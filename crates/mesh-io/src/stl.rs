@@ -44,7 +44,10 @@ pub(crate) fn read(bytes: &[u8]) -> Parse<RawMesh> {
         return read_ascii(&crate::text::decode(bytes));
     }
     if bytes.len() < 84 {
-        return Err(malformed("header", format!("{} bytes is too short for a binary STL (84-byte header)", bytes.len())));
+        return Err(malformed(
+            "header",
+            format!("{} bytes is too short for a binary STL (84-byte header)", bytes.len()),
+        ));
     }
     let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as u64;
     Err(malformed(
@@ -71,7 +74,10 @@ fn read_binary(bytes: &[u8], n: usize) -> Parse<RawMesh> {
             let c = |i: usize| f32::from_le_bytes(rec[o + 4 * i..o + 4 * i + 4].try_into().expect("4 bytes"));
             let p = Vec3::new(c(0), c(1), c(2));
             if !p.is_finite() {
-                return Err(malformed(format!("facet {f}"), format!("corner {k} has a non-finite position {p}")));
+                return Err(malformed(
+                    format!("facet {f}"),
+                    format!("corner {k} has a non-finite position {p}"),
+                ));
             }
             *corner = w.vertex(p);
         }
@@ -129,7 +135,10 @@ fn read_ascii(text: &str) -> Parse<RawMesh> {
             Some("endfacet") => facet += 1,
             Some("solid" | "endsolid" | "facet") | None => {}
             Some(other) => {
-                return Err(malformed(format!("line {line_no}"), format!("unexpected `{other}` in an ascii STL")));
+                return Err(malformed(
+                    format!("line {line_no}"),
+                    format!("unexpected `{other}` in an ascii STL"),
+                ));
             }
         }
     }

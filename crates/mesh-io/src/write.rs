@@ -64,13 +64,19 @@ pub fn save(mesh: &Mesh, path: &Path, options: &SaveOptions) -> Result<Vec<Strin
         Some("ply") => atomic_write(path, |w| write_ply(mesh, w))?,
         Some("glb") => atomic_write(path, |w| write_glb(mesh, w))?,
         Some("obj") => {
-            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
             let mtl = options.texture.as_ref().map(|t| (format!("{stem}.mtl"), t));
             if let Some((mtl_name, texture)) = &mtl {
                 let dir = path.parent().unwrap_or(Path::new("."));
                 let texture_ref = relative_to(texture, dir);
                 atomic_write(&dir.join(mtl_name), |w| {
-                    write!(w, "# written by sample\nnewmtl material0\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {texture_ref}\n")
+                    write!(
+                        w,
+                        "# written by sample\nnewmtl material0\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {texture_ref}\n"
+                    )
                 })?;
             }
             if !mesh.fields().is_empty() {
@@ -97,12 +103,18 @@ fn relative_to(file: &Path, dir: &Path) -> String {
 
 /// Writes through a temporary file in the target's folder, then renames it into place.
 pub(crate) fn atomic_write(path: &Path, body: impl FnOnce(&mut dyn Write) -> io::Result<()>) -> Result<(), SaveError> {
-    let io = |source| SaveError::Io { path: path.to_owned(), source };
+    let io = |source| SaveError::Io {
+        path: path.to_owned(),
+        source,
+    };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let tmp = tempfile::Builder::new().prefix(".sample-tmp-").tempfile_in(dir).map_err(io)?;
+    let tmp = tempfile::Builder::new()
+        .prefix(".sample-tmp-")
+        .tempfile_in(dir)
+        .map_err(io)?;
     {
         let mut w = BufWriter::with_capacity(1 << 20, tmp.as_file());
         body(&mut w).map_err(io)?;
@@ -169,7 +181,12 @@ fn write_ply(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
 }
 
 fn write_obj(mesh: &Mesh, mtl: Option<&str>, w: &mut dyn Write) -> io::Result<()> {
-    writeln!(w, "# written by sample: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count())?;
+    writeln!(
+        w,
+        "# written by sample: {} vertices, {} triangles",
+        mesh.vertex_count(),
+        mesh.triangle_count()
+    )?;
     if let Some(m) = mtl {
         writeln!(w, "mtllib {m}\nusemtl material0")?;
     }
@@ -208,10 +225,13 @@ fn write_glb(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
     let mut push = |bytes: Vec<u8>, count: usize, ty: &str, component: u32, extra: String, target: u32| {
         let offset = bin.len();
         bin.extend(&bytes);
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
-        views.push(format!(r#"{{"buffer":0,"byteOffset":{offset},"byteLength":{},"target":{target}}}"#, bytes.len()));
+        views.push(format!(
+            r#"{{"buffer":0,"byteOffset":{offset},"byteLength":{},"target":{target}}}"#,
+            bytes.len()
+        ));
         accessors.push(format!(
             r#"{{"bufferView":{},"componentType":{component},"count":{count},"type":"{ty}"{extra}}}"#,
             views.len() - 1
@@ -222,28 +242,78 @@ fn write_glb(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
     let mut attributes = Vec::new();
     let bbox = mesh.bounding_box();
     let minmax = bbox.map_or(String::new(), |b| {
-        format!(r#","min":[{},{},{}],"max":[{},{},{}]"#, b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z)
+        format!(
+            r#","min":[{},{},{}],"max":[{},{},{}]"#,
+            b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z
+        )
     });
-    let pos = push(floats(&mut mesh.positions().iter().flat_map(|p| p.to_array())), n, "VEC3", 5126, minmax, 34962);
+    let pos = push(
+        floats(&mut mesh.positions().iter().flat_map(|p| p.to_array())),
+        n,
+        "VEC3",
+        5126,
+        minmax,
+        34962,
+    );
     attributes.push(format!(r#""POSITION":{pos}"#));
     if let Some(nn) = mesh.normals() {
-        let a = push(floats(&mut nn.iter().flat_map(|p| p.to_array())), n, "VEC3", 5126, String::new(), 34962);
+        let a = push(
+            floats(&mut nn.iter().flat_map(|p| p.to_array())),
+            n,
+            "VEC3",
+            5126,
+            String::new(),
+            34962,
+        );
         attributes.push(format!(r#""NORMAL":{a}"#));
     }
     if let Some(c) = mesh.colors() {
-        let a = push(floats(&mut c.iter().flat_map(|p| p.to_array())), n, "VEC3", 5126, String::new(), 34962);
+        let a = push(
+            floats(&mut c.iter().flat_map(|p| p.to_array())),
+            n,
+            "VEC3",
+            5126,
+            String::new(),
+            34962,
+        );
         attributes.push(format!(r#""COLOR_0":{a}"#));
     }
     if let Some(uv) = mesh.uvs() {
-        let a = push(floats(&mut uv.iter().flat_map(|p| p.to_array())), n, "VEC2", 5126, String::new(), 34962);
+        let a = push(
+            floats(&mut uv.iter().flat_map(|p| p.to_array())),
+            n,
+            "VEC2",
+            5126,
+            String::new(),
+            34962,
+        );
         attributes.push(format!(r#""TEXCOORD_0":{a}"#));
     }
     for (name, values) in mesh.fields() {
-        let a = push(floats(&mut values.iter().copied()), n, "SCALAR", 5126, String::new(), 34962);
+        let a = push(
+            floats(&mut values.iter().copied()),
+            n,
+            "SCALAR",
+            5126,
+            String::new(),
+            34962,
+        );
         attributes.push(format!(r#""_{}":{a}"#, json_escape(name)));
     }
-    let idx_bytes: Vec<u8> = mesh.triangles().iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
-    let idx = push(idx_bytes, mesh.triangle_count() * 3, "SCALAR", 5125, String::new(), 34963);
+    let idx_bytes: Vec<u8> = mesh
+        .triangles()
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
+    let idx = push(
+        idx_bytes,
+        mesh.triangle_count() * 3,
+        "SCALAR",
+        5125,
+        String::new(),
+        34963,
+    );
     let json = format!(
         r#"{{"asset":{{"version":"2.0","generator":"sample"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{{}}},"indices":{idx},"mode":4}}]}}],"buffers":[{{"byteLength":{}}}],"bufferViews":[{}],"accessors":[{}]}}"#,
         attributes.join(","),
@@ -252,7 +322,7 @@ fn write_glb(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
         accessors.join(",")
     );
     let mut json = json.into_bytes();
-    while json.len() % 4 != 0 {
+    while !json.len().is_multiple_of(4) {
         json.push(b' ');
     }
     let total = 12 + 8 + json.len() + 8 + bin.len();

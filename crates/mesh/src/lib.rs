@@ -221,10 +221,7 @@ impl Mesh {
         let (min, max) = self
             .positions
             .par_iter()
-            .fold(
-                || (first, first),
-                |(lo, hi), &p| (lo.min(p), hi.max(p)),
-            )
+            .fold(|| (first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)))
             .reduce(|| (first, first), |(a, b), (c, d)| (a.min(c), b.max(d)));
         Some(Aabb { min, max })
     }
@@ -262,11 +259,7 @@ impl Mesh {
         (0..self.positions.len())
             .into_par_iter()
             .map(|v| {
-                let sum: Vec3 = adjacency
-                    .faces(v)
-                    .iter()
-                    .map(|&f| face_normals[f as usize])
-                    .sum();
+                let sum: Vec3 = adjacency.faces(v).iter().map(|&f| face_normals[f as usize]).sum();
                 sum.normalize_or_zero()
             })
             .collect()
@@ -298,16 +291,9 @@ impl Mesh {
         let pick3 = |v: &[Vec3]| kept.iter().map(|&i| v[i]).collect::<Vec<_>>();
         let mut welded = Mesh {
             positions: pick3(&self.positions),
-            triangles: self
-                .triangles
-                .iter()
-                .map(|t| t.map(|i| remap[i as usize]))
-                .collect(),
+            triangles: self.triangles.iter().map(|t| t.map(|i| remap[i as usize])).collect(),
             normals: self.normals.as_deref().map(pick3),
-            uvs: self
-                .uvs
-                .as_deref()
-                .map(|uv| kept.iter().map(|&i| uv[i]).collect()),
+            uvs: self.uvs.as_deref().map(|uv| kept.iter().map(|&i| uv[i]).collect()),
             colors: self.colors.as_deref().map(pick3),
             fields: BTreeMap::new(),
         };
@@ -337,12 +323,7 @@ mod tests {
 
     fn quad() -> Mesh {
         Mesh::new(
-            vec![
-                Vec3::ZERO,
-                Vec3::X,
-                Vec3::new(1.0, 1.0, 0.0),
-                Vec3::Y,
-            ],
+            vec![Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y],
             vec![[0, 1, 2], [0, 2, 3]],
         )
         .unwrap()

@@ -69,8 +69,8 @@ pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
     }
     let mut components = 0;
     let mut isolated_vertices = 0;
-    for v in 0..n {
-        if !used[v] {
+    for (v, &is_used) in used.iter().enumerate() {
+        if !is_used {
             isolated_vertices += 1;
         } else if find(&mut parent, v as u32) == v as u32 {
             components += 1;

@@ -1,0 +1,95 @@
+//! `sample info` on the bundled meshes: text and JSON output, keys, exit codes.
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::support::{info_json, root, run_sample};
+
+#[test]
+fn json_has_the_documented_keys() {
+    let dip = root().join("graphs/meshes/dip40.obj");
+    let pinion = root().join("graphs/meshes/pinion.off");
+    let (json, out) = info_json(&[&dip, &pinion]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let items = json.as_array().expect("an array");
+    assert_eq!(items.len(), 2);
+    for key in [
+        "path",
+        "format",
+        "vertices",
+        "faces",
+        "components",
+        "boundary_edges",
+        "nonmanifold_edges",
+        "degenerate_faces",
+        "bbox",
+        "diagonal",
+    ] {
+        assert!(items[0].get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!(items[0]["format"], "OBJ");
+    assert_eq!(items[0]["vertices"], 5480);
+    assert_eq!(items[0]["faces"], 4096);
+    assert_eq!(items[1]["format"], "OFF");
+    assert_eq!(items[1]["vertices"], 650);
+    assert_eq!(items[1]["faces"], 1300);
+    assert_eq!(items[1]["boundary_edges"], 0);
+    assert_eq!(items[1]["components"], 1);
+    let bbox = &items[1]["bbox"];
+    assert!((bbox[1][0].as_f64().unwrap() - 0.831738).abs() < 1e-5);
+    let diag = items[1]["diagonal"].as_f64().unwrap();
+    assert!((diag - 2.963_247).abs() < 1e-4, "{diag}");
+}
+
+#[test]
+fn a_failing_file_gives_an_error_object_and_exit_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.off");
+    std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n").unwrap();
+    let good = root().join("graphs/meshes/pinion.off");
+    let (json, out) = info_json(&[&good, &bad]);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(json[0]["vertices"], 650);
+    let err = json[1]["error"].as_str().expect("an error string");
+    assert!(
+        err.contains("bad.off") && err.contains("face 0") && err.contains("out of range"),
+        "{err}"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.lines().any(|l| l.starts_with(&bad.display().to_string())),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn text_output_names_every_statistic() {
+    let pinion = root().join("graphs/meshes/pinion.off");
+    let out = run_sample(&["info".as_ref(), pinion.as_os_str()], Duration::from_secs(60));
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for word in [
+        "OFF",
+        "650",
+        "1300",
+        "components",
+        "boundary edges",
+        "non-manifold",
+        "degenerate",
+        "diagonal",
+    ] {
+        assert!(text.contains(word), "missing {word} in\n{text}");
+    }
+}
+
+#[test]
+fn missing_file_and_usage_errors() {
+    let out = run_sample(
+        &["info".as_ref(), Path::new("no/such/file.ply").as_os_str()],
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/file.ply"));
+    let out = run_sample(&["info".as_ref()], Duration::from_secs(30));
+    assert_eq!(out.status.code(), Some(2), "clap's usage error");
+}

@@ -1,0 +1,169 @@
+//! The project's own malformed files, one per class of bad input, written to a temporary folder
+//! so that they run on a fresh clone: each is refused with the file, the place and the problem,
+//! quickly and without a panic.
+
+use std::path::Path;
+use std::time::Duration;
+
+use base64::Engine as _;
+
+use crate::support::run_sample;
+
+/// (file name, content, what the message must contain besides the path)
+fn cases() -> Vec<(&'static str, Vec<u8>, Vec<&'static str>)> {
+    let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
+    let floats = |v: &[f32]| v.iter().flat_map(|f| f.to_le_bytes()).collect::<Vec<u8>>();
+    let tri = floats(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    let gltf = |extra_json: &str, data: &[u8], accessor: &str| {
+        format!(
+            r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],
+            "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}}}}]}}],
+            "buffers":[{{"byteLength":{len},"uri":"data:application/octet-stream;base64,{data}"}}],
+            "bufferViews":[{{"buffer":0,"byteLength":{len}}}],
+            "accessors":[{accessor}]{extra_json}}}"#,
+            len = data.len(),
+            data = b64(data),
+        )
+        .into_bytes()
+    };
+    let pos_accessor = r#"{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}"#;
+    let mut binary_ply = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+    binary_ply.extend(floats(&[0.0, 0.0, 0.0, 1.0, f32::NAN, 0.0, 0.0, 1.0, 0.0]));
+    binary_ply.extend([3u8, 0, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0]);
+    let mut truncated_stl = vec![0u8; 80];
+    truncated_stl.extend(1000u32.to_le_bytes());
+    truncated_stl.extend([0u8; 50]);
+    let mut glb_long = b"glTF".to_vec();
+    glb_long.extend(2u32.to_le_bytes());
+    glb_long.extend(4_000_000_000u32.to_le_bytes());
+    glb_long.extend(16u32.to_le_bytes());
+    glb_long.extend(b"JSON{}              ");
+
+    vec![
+        ("two_vertex_face.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n".to_vec(), vec!["line 4", "at least 3 vertices"]),
+        ("one_vertex_face.obj", b"v 0 0 0\nf 1\n".to_vec(), vec!["line 2", "at least 3 vertices"]),
+        ("index_out_of_range.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n".to_vec(), vec!["line 4", "out of range"]),
+        ("index_zero.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n".to_vec(), vec!["line 4", "index 0"]),
+        ("nan.obj", b"v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n".to_vec(), vec!["vertex 1", "non-finite"]),
+        ("inf.obj", b"v 0 0 0\nv 1e39 0 0\nv 0 1 0\nf 1 2 3\n".to_vec(), vec!["vertex 1", "non-finite"]),
+        ("points.obj", b"v 0 0 0\nv 1 0 0\np 1 2\n".to_vec(), vec!["point cloud"]),
+        ("huge.ply", b"ply\nformat ascii 1.0\nelement vertex 1000000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n".to_vec(), vec!["element vertex", "claims"]),
+        ("nan.ply", binary_ply, vec!["vertex 1", "non-finite"]),
+        ("ply_face_range.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n".to_vec(), vec!["face 0", "out of range"]),
+        ("ply_points.ply", b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n".to_vec(), vec!["point cloud"]),
+        ("ply_truncated.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0".to_vec(), vec!["element vertex", "claims"]),
+        ("ply_no_end.ply", b"ply\nformat ascii 1.0\nelement vertex 3\n".to_vec(), vec!["header", "end_header"]),
+        ("huge.off", b"OFF\n353535235358 6 0\n0 0 0\n".to_vec(), vec!["line 2", "claims 353535235358 vertices"]),
+        ("off_range.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 5\n".to_vec(), vec!["face 0", "out of range"]),
+        ("off_claims.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n".to_vec(), vec!["line 2", "claims 3 vertices"]),
+        ("off_short.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n# a comment long enough to pass the size bound\n".to_vec(), vec!["vertex 2", "the file ends"]),
+        ("truncated.stl", truncated_stl, vec!["header", "claims 1000 triangles"]),
+        ("two_corner.stl", b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nendloop\nendfacet\nendsolid\n".to_vec(), vec!["line 6", "3 vertices"]),
+        ("overrun.gltf", gltf("", &tri[..24], pos_accessor), vec!["accessors[0]", "needs 36 bytes"]),
+        ("indices_range.gltf", {
+            let mut data = tri.clone();
+            data.extend([0u16, 1, 9].iter().flat_map(|i| i.to_le_bytes()));
+            format!(
+                r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],
+                "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
+                "buffers":[{{"byteLength":42,"uri":"data:application/octet-stream;base64,{}"}}],
+                "bufferViews":[{{"buffer":0,"byteLength":36}},{{"buffer":0,"byteOffset":36,"byteLength":6}}],
+                "accessors":[{pos_accessor},{{"bufferView":1,"componentType":5123,"count":3,"type":"SCALAR"}}]}}"#,
+                b64(&data)
+            )
+            .into_bytes()
+        }, vec!["face 0", "vertex index 9 out of range"]),
+        ("wrong_type.gltf", gltf("", &tri, r#"{"bufferView":0,"componentType":5123,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}"#), vec!["accessors[0]", "componentType"]),
+        ("nan.gltf", gltf("", &floats(&[0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0]), pos_accessor), vec!["vertex 1", "non-finite"]),
+        ("outside.gltf", br#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":4,"uri":"../../../../etc/passwd"}]}"#.to_vec(), vec!["buffers[0]", "leaves the model's folder"]),
+        ("absolute.gltf", br#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":4,"uri":"/etc/passwd"}]}"#.to_vec(), vec!["buffers[0]", "absolute"]),
+        ("loop.gltf", br#"{"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],"nodes":[{"children":[1]},{"children":[0]}]}"#.to_vec(), vec!["nodes[0]", "loop"]),
+        ("draco.gltf", br#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"]}"#.to_vec(), vec!["not supported", "KHR_draco_mesh_compression"]),
+        ("long.glb", glb_long, vec!["GLB header", "declares 4000000000 bytes"]),
+        ("syntax.gltf", b"{\"asset\": {\"version\": \"2.0\"},\n  \"nodes\": [ }".to_vec(), vec!["JSON line 2"]),
+        ("empty.obj", Vec::new(), vec![]),
+        ("empty.ply", Vec::new(), vec!["header"]),
+        ("empty.stl", Vec::new(), vec!["header"]),
+        ("empty.off", Vec::new(), vec!["empty file"]),
+        ("empty.glb", Vec::new(), vec!["JSON"]),
+    ]
+}
+
+#[test]
+fn every_malformed_file_is_refused_with_file_place_and_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut failures = Vec::new();
+    for (name, content, want) in cases() {
+        let path = dir.path().join(name);
+        std::fs::write(&path, &content).unwrap();
+        match sample_mesh_io::load(&path) {
+            Ok(loaded) if name == "empty.obj" => {
+                // An empty OBJ is a valid file with nothing in it.
+                assert_eq!(loaded.mesh.vertex_count(), 0);
+            }
+            Ok(_) => failures.push(format!("{name}: loaded")),
+            Err(e) => {
+                let msg = e.to_string();
+                if !msg.starts_with(&path.display().to_string()) {
+                    failures.push(format!("{name}: message does not start with the path: {msg}"));
+                }
+                for w in &want {
+                    if !msg.contains(w) {
+                        failures.push(format!("{name}: `{w}` missing from: {msg}"));
+                    }
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn mtllib_outside_the_folder_is_not_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("escape.obj");
+    std::fs::write(
+        &path,
+        "mtllib ../../../../etc/passwd\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    let loaded = sample_mesh_io::load(&path).unwrap();
+    assert!(
+        loaded
+            .warnings
+            .iter()
+            .any(|w| w.contains("refusing") && w.contains("passwd")),
+        "{:?}",
+        loaded.warnings
+    );
+    assert!(loaded.texture.is_none());
+}
+
+#[test]
+fn the_binary_exits_1_with_a_line_per_refusal() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = vec![std::ffi::OsString::from("info")];
+    let mut refused = Vec::new();
+    for (name, content, _) in cases() {
+        if name == "empty.obj" {
+            continue;
+        }
+        let path = dir.path().join(name);
+        std::fs::write(&path, &content).unwrap();
+        args.push(path.clone().into_os_string());
+        refused.push(path);
+    }
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let out = run_sample(&args, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for path in refused {
+        let p = path.display().to_string();
+        assert!(
+            stderr.lines().any(|l| l.starts_with(&p)),
+            "no line for {}",
+            Path::new(&p).display()
+        );
+    }
+}

@@ -1,0 +1,160 @@
+//! `sample info` over `../shared/data` (skipped with a notice where that folder is absent):
+//! every valid mesh loads with the file's vertex count, every bad one is refused with a
+//! message, nothing panics or hangs, and glTF files the Khronos validator calls invalid never
+//! load silently.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::support::{info_json, run_sample, shared_data};
+
+const MESH_EXTENSIONS: &[&str] = &["obj", "ply", "off", "stl", "gltf", "glb", "gz"];
+
+fn mesh_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_owned()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p
+                .extension()
+                .is_some_and(|x| MESH_EXTENSIONS.contains(&x.to_string_lossy().to_ascii_lowercase().as_str()))
+            {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// MANIFEST.tsv rows by path: (format, V).
+fn manifest(data: &Path) -> HashMap<String, (String, String)> {
+    let text = std::fs::read_to_string(data.join("MANIFEST.tsv")).unwrap();
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split('\t').collect();
+            (c.len() > 3).then(|| (c[0].to_owned(), (c[2].to_owned(), c[3].to_owned())))
+        })
+        .collect()
+}
+
+#[test]
+fn every_valid_mesh_loads_with_the_files_vertex_count() {
+    let Some(data) = shared_data("every_valid_mesh_loads_with_the_files_vertex_count") else {
+        return;
+    };
+    let rows = manifest(&data);
+    let files: Vec<PathBuf> = ["classic", "repeated", "formats"]
+        .iter()
+        .flat_map(|d| mesh_files(&data.join(d)))
+        .collect();
+    assert!(files.len() > 100, "found only {} files", files.len());
+    let refs: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
+    let (json, _) = info_json(&refs);
+    let mut failures = Vec::new();
+    let mut checked_counts = 0;
+    for (file, item) in files.iter().zip(json.as_array().unwrap()) {
+        let rel = file.strip_prefix(&data).unwrap().to_string_lossy().replace('\\', "/");
+        if rel.contains("draco") {
+            let err = item["error"].as_str().unwrap_or("");
+            if !err.contains("Draco") && !err.contains("draco") {
+                failures.push(format!("{rel}: Draco file not refused clearly: {item}"));
+            }
+            continue;
+        }
+        if let Some(err) = item.get("error") {
+            failures.push(format!("{rel}: {err}"));
+            continue;
+        }
+        let Some((format, v)) = rows.get(&rel) else { continue };
+        if ["OBJ", "OFF", "PLY"].iter().any(|f| format.starts_with(f)) {
+            checked_counts += 1;
+            if item["vertices"].as_u64().map(|n| n.to_string()).as_deref() != Some(v.as_str()) {
+                failures.push(format!("{rel}: {} vertices, MANIFEST says {v}", item["vertices"]));
+            }
+        }
+    }
+    assert!(checked_counts > 80, "only {checked_counts} vertex counts checked");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn bad_inputs_never_panic_or_hang_and_every_refusal_says_why() {
+    let Some(data) = shared_data("bad_inputs_never_panic_or_hang_and_every_refusal_says_why") else {
+        return;
+    };
+    let files: Vec<PathBuf> = ["tricky", "badinputs"]
+        .iter()
+        .flat_map(|d| mesh_files(&data.join(d)))
+        .filter(|p| !p.to_string_lossy().ends_with(".report.json"))
+        .collect();
+    assert!(files.len() > 300, "found only {} files", files.len());
+    let mut failures = Vec::new();
+    let mut refused = 0;
+    for f in &files {
+        let out = run_sample(&["info".as_ref(), f.as_os_str()], Duration::from_secs(30));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        match out.status.code() {
+            Some(0) => {}
+            Some(1) => {
+                refused += 1;
+                if !stderr.starts_with(&f.display().to_string())
+                    || stderr.trim().len() <= f.display().to_string().len() + 2
+                {
+                    failures.push(format!("{}: refusal without a message: {stderr}", f.display()));
+                }
+            }
+            other => failures.push(format!("{}: exit {other:?}: {stderr}", f.display())),
+        }
+        if stderr.contains("panicked") {
+            failures.push(format!("{}: panicked: {stderr}", f.display()));
+        }
+    }
+    println!("{} bad inputs, {refused} refused", files.len());
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn gltf_files_the_validator_rejects_never_load_silently() {
+    let Some(data) = shared_data("gltf_files_the_validator_rejects_never_load_silently") else {
+        return;
+    };
+    let base = data.join("badinputs/gltf-validator");
+    let mut reports = Vec::new();
+    let mut stack = vec![base];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.to_string_lossy().ends_with(".report.json") {
+                reports.push(p);
+            }
+        }
+    }
+    reports.sort();
+    let mut invalid = Vec::new();
+    for r in &reports {
+        let report: serde_json::Value = serde_json::from_slice(&std::fs::read(r).unwrap()).unwrap();
+        let model = PathBuf::from(r.to_string_lossy().trim_end_matches(".report.json"));
+        if report["issues"]["numErrors"].as_u64().unwrap_or(0) > 0 && model.is_file() {
+            invalid.push(model);
+        }
+    }
+    assert!(invalid.len() > 100, "found only {} invalid glTF files", invalid.len());
+    let mut silent = Vec::new();
+    for model in &invalid {
+        match sample_mesh_io::load(model) {
+            Err(_) => {}
+            Ok(loaded) if !loaded.warnings.is_empty() => {}
+            Ok(loaded) => silent.push(format!("{} ({} vertices)", model.display(), loaded.mesh.vertex_count())),
+        }
+    }
+    assert!(silent.is_empty(), "loaded without a word:\n{}", silent.join("\n"));
+}
