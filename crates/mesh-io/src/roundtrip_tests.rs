@@ -113,3 +113,25 @@ fn gzip_is_read_transparently() {
     assert_eq!(loaded.mesh.vertex_count(), 3);
     assert_eq!(loaded.format, crate::Format::Off);
 }
+
+/// Every input a fuzz target ever found (kept in `fuzz/regressions/<target>/`) still loads or
+/// is refused without a panic.
+#[test]
+fn fuzz_regressions_replay() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/regressions");
+    let mut replayed = 0;
+    for target in std::fs::read_dir(&root).into_iter().flatten().flatten() {
+        let ext = target
+            .file_name()
+            .to_string_lossy()
+            .trim_start_matches("load_")
+            .to_owned();
+        for input in std::fs::read_dir(target.path()).into_iter().flatten().flatten() {
+            let bytes = std::fs::read(input.path()).unwrap();
+            let name = std::path::PathBuf::from(format!("/nonexistent-fuzz-dir/input.{ext}"));
+            let _ = crate::load_bytes(&name, &bytes);
+            replayed += 1;
+        }
+    }
+    println!("replayed {replayed} fuzz regressions");
+}
