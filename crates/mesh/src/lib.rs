@@ -17,7 +17,7 @@ use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 pub use adjacency::VertexFaces;
-pub use stats::MeshStats;
+pub use stats::{MeshStats, is_degenerate};
 
 /// An axis-aligned bounding box.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,0 +1,169 @@
+//! Region blur (paper section 4.1, equation 5): each vertex's descriptor becomes the
+//! Gaussian-weighted average of the moments of the vertices within 2 sigma = eps of it,
+//! sigma = eps / 2, weights `exp(-d^2 / (2 sigma^2))`, Euclidean distance. Neighbours come from a
+//! uniform grid with cells of side eps (never all pairs). Vertices without a frame are left
+//! out of the sums.
+//!
+//! The magnitudes are averaged, not the complex coefficients: the paper's own code averages
+//! complex coefficients, whose phases depend on each vertex's arbitrary tangent axis, and that
+//! average is not rotation-invariant.
+//!
+//! Determinism: each vertex sums its neighbours in a fixed order (cells in a fixed order,
+//! vertices by index within a cell), whatever the thread count.
+
+use std::collections::HashMap;
+
+use glam::{IVec3, Vec3};
+use rayon::prelude::*;
+
+use crate::zernike::{MOMENTS, Moments};
+
+/// Vertices bucketed into cubic cells, for fixed-radius neighbour queries.
+pub struct SpatialGrid {
+    cell: f32,
+    /// Vertex indices sorted by cell, then by index.
+    order: Vec<u32>,
+    /// For each occupied cell, its range in `order`.
+    ranges: HashMap<IVec3, (u32, u32)>,
+}
+
+impl SpatialGrid {
+    /// Buckets `positions` into cells of side `cell`.
+    pub fn new(positions: &[Vec3], cell: f32) -> Self {
+        assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
+        let key = |p: Vec3| (p / cell).floor().as_ivec3();
+        let mut keyed: Vec<(IVec3, u32)> = positions.par_iter().enumerate().map(|(i, &p)| (key(p), i as u32)).collect();
+        keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
+        let mut ranges = HashMap::new();
+        let mut start = 0;
+        for run in keyed.chunk_by(|a, b| a.0 == b.0) {
+            ranges.insert(run[0].0, (start as u32, (start + run.len()) as u32));
+            start += run.len();
+        }
+        Self { cell, order: keyed.into_iter().map(|(_, i)| i).collect(), ranges }
+    }
+
+    /// Calls `visit(j, d²)` for every vertex `j` within `radius` (<= the cell size) of `p`, in a
+    /// fixed order.
+    pub fn for_each_within(&self, positions: &[Vec3], p: Vec3, radius: f32, mut visit: impl FnMut(u32, f32)) {
+        debug_assert!(radius <= self.cell * 1.0001);
+        let c = (p / self.cell).floor().as_ivec3();
+        let r2 = radius * radius;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(&(s, e)) = self.ranges.get(&(c + IVec3::new(dx, dy, dz))) else { continue };
+                    for &j in &self.order[s as usize..e as usize] {
+                        let d2 = positions[j as usize].distance_squared(p);
+                        if d2 <= r2 {
+                            visit(j, d2);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Equation (5) over every vertex. `valid[j]` false leaves vertex j's moments out; a vertex
+/// with no valid neighbour at all gets NaN (it can then never match).
+pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps: f32) -> Vec<Moments> {
+    assert_eq!(positions.len(), moments.len());
+    let grid = SpatialGrid::new(positions, eps);
+    let sigma = eps / 2.0;
+    let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut acc = [0f32; MOMENTS];
+            let mut total = 0f32;
+            grid.for_each_within(positions, positions[i], eps, |j, d2| {
+                if !valid[j as usize] {
+                    return;
+                }
+                let w = (-d2 * inv_two_sigma2).exp();
+                total += w;
+                let z = &moments[j as usize];
+                for q in 0..MOMENTS {
+                    acc[q] += w * z[q];
+                }
+            });
+            if total > 0.0 {
+                acc.iter_mut().for_each(|a| *a /= total);
+                acc
+            } else {
+                [f32::NAN; MOMENTS]
+            }
+        })
+        .collect()
+}
+
+/// Scales each dimension by its standard deviation over the valid (finite) descriptors, so
+/// that the large low-order moments do not drown the high-order ones. A dimension with no
+/// spread is left as it is.
+pub fn standardize(descriptors: &mut [Moments]) {
+    let mut sum = [0f64; MOMENTS];
+    let mut sum2 = [0f64; MOMENTS];
+    let mut n = 0f64;
+    for d in descriptors.iter().filter(|d| d[0].is_finite()) {
+        for q in 0..MOMENTS {
+            sum[q] += f64::from(d[q]);
+            sum2[q] += f64::from(d[q]) * f64::from(d[q]);
+        }
+        n += 1.0;
+    }
+    if n < 2.0 {
+        return;
+    }
+    let scale: Vec<f32> = (0..MOMENTS)
+        .map(|q| {
+            let var = (sum2[q] / n - (sum[q] / n).powi(2)).max(0.0);
+            let sd = var.sqrt();
+            if sd > 0.0 { (1.0 / sd) as f32 } else { 1.0 }
+        })
+        .collect();
+    descriptors.par_iter_mut().for_each(|d| {
+        for q in 0..MOMENTS {
+            d[q] *= scale[q];
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_finds_exactly_the_brute_force_neighbours() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let positions: Vec<Vec3> = (0..2000).map(|_| Vec3::new(next(), next(), next()) * 3.0 - 1.0).collect();
+        let grid = SpatialGrid::new(&positions, 0.3);
+        for i in (0..positions.len()).step_by(37) {
+            let mut found = Vec::new();
+            grid.for_each_within(&positions, positions[i], 0.3, |j, _| found.push(j));
+            found.sort_unstable();
+            let expected: Vec<u32> = (0..positions.len() as u32)
+                .filter(|&j| positions[j as usize].distance_squared(positions[i]) <= 0.09)
+                .collect();
+            assert_eq!(found, expected);
+        }
+    }
+
+    #[test]
+    fn blur_is_a_weighted_average_that_skips_invalid_vertices() {
+        let positions = vec![Vec3::ZERO, Vec3::new(0.5, 0.0, 0.0), Vec3::new(0.9, 0.0, 0.0), Vec3::new(5.0, 0.0, 0.0)];
+        let mut moments = vec![[0f32; MOMENTS]; 4];
+        moments[0][0] = 1.0;
+        moments[1][0] = 3.0;
+        moments[2][0] = 100.0;
+        let valid = [true, true, false, true];
+        let out = region_blur(&positions, &moments, &valid, 1.0);
+        let w = (-0.25f32 / 0.5).exp();
+        assert!((out[0][0] - (1.0 + 3.0 * w) / (1.0 + w)).abs() < 1e-6);
+        assert_eq!(out[3][0], 0.0, "alone: its own moments");
+    }
+}

@@ -1,0 +1,180 @@
+//! One BVH over all of a mesh's triangles (obvhs `Bvh2`, built in parallel), queried by box.
+//!
+//! obvhs 0.4 panics in release builds on triangles with infinite, huge or NaN coordinates and
+//! degrades badly on thousands of identical triangles, so those are dropped before building,
+//! together with degenerate (zero-area) ones, which no ray can hit. The counts are kept for
+//! reports. Rays are never traced through obvhs's own traversal (its CWBVH clamps `tmin` to an
+//! absolute 1e-4 and culls what lies behind the origin); callers get candidate triangles from
+//! a box query and run their own exact tests, so results do not depend on the mesh's scale.
+
+use std::collections::HashSet;
+use std::time::Duration;
+
+use glam::{Vec3, Vec3A};
+use obvhs::BvhBuildParams;
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::Bvh2;
+use obvhs::triangle::Triangle;
+use rayon::prelude::*;
+use sample_mesh::Mesh;
+
+/// Coordinates beyond this magnitude are treated as broken (obvhs cannot bound them).
+const MAX_COORDINATE: f32 = 1e18;
+
+/// How many triangles were left out of the BVH, and why.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Dropped {
+    /// Zero area (repeated index, collinear corners).
+    pub degenerate: usize,
+    /// A coordinate beyond 1e18 in magnitude.
+    pub huge: usize,
+    /// The same three corner positions as a triangle kept earlier.
+    pub duplicate: usize,
+}
+
+/// The triangles that can be hit, and a BVH over them.
+pub struct TriangleBvh {
+    bvh: Bvh2,
+    /// Corner positions of kept triangle `i`.
+    corners: Vec<[Vec3; 3]>,
+    /// Index in the mesh of kept triangle `i`.
+    face: Vec<u32>,
+    /// What was left out.
+    pub dropped: Dropped,
+}
+
+impl TriangleBvh {
+    /// Builds the BVH over a mesh's triangles, dropping what cannot or need not be hit.
+    pub fn build(mesh: &Mesh) -> Self {
+        let tris = mesh.triangles();
+        let keep: Vec<u8> = (0..tris.len())
+            .into_par_iter()
+            .map(|f| {
+                let c = mesh.triangle_positions(f);
+                if c.iter().any(|p| p.abs().max_element() > MAX_COORDINATE) {
+                    1
+                } else if sample_mesh::is_degenerate(tris[f], c) {
+                    2
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let mut dropped = Dropped::default();
+        let mut seen: HashSet<[u32; 9]> = HashSet::with_capacity(tris.len());
+        let mut corners = Vec::with_capacity(tris.len());
+        let mut face = Vec::with_capacity(tris.len());
+        for (f, &k) in keep.iter().enumerate() {
+            match k {
+                1 => dropped.huge += 1,
+                2 => dropped.degenerate += 1,
+                _ => {
+                    let c = mesh.triangle_positions(f);
+                    let mut key = c.map(|p| (p + Vec3::ZERO).to_array().map(f32::to_bits));
+                    key.sort_unstable();
+                    let flat: [u32; 9] = [
+                        key[0][0], key[0][1], key[0][2], key[1][0], key[1][1], key[1][2], key[2][0], key[2][1],
+                        key[2][2],
+                    ];
+                    if seen.insert(flat) {
+                        corners.push(c);
+                        face.push(f as u32);
+                    } else {
+                        dropped.duplicate += 1;
+                    }
+                }
+            }
+        }
+        let triangles: Vec<Triangle> = corners
+            .iter()
+            .map(|c| Triangle { v0: Vec3A::from(c[0]), v1: Vec3A::from(c[1]), v2: Vec3A::from(c[2]) })
+            .collect();
+        let bvh = if triangles.is_empty() {
+            Bvh2::default()
+        } else {
+            let mut build_time = Duration::ZERO;
+            obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
+        };
+        Self { bvh, corners, face, dropped }
+    }
+
+    /// Number of triangles in the BVH.
+    pub fn len(&self) -> usize {
+        self.corners.len()
+    }
+
+    /// True when no triangle can be hit.
+    pub fn is_empty(&self) -> bool {
+        self.corners.is_empty()
+    }
+
+    /// Corner positions of kept triangle `i`.
+    pub fn corners(&self, i: usize) -> &[Vec3; 3] {
+        &self.corners[i]
+    }
+
+    /// The mesh's index of kept triangle `i`.
+    pub fn mesh_face(&self, i: usize) -> u32 {
+        self.face[i]
+    }
+
+    /// Calls `visit` with every kept triangle whose bounding box overlaps `[min, max]`.
+    pub fn for_each_overlapping(&self, min: Vec3, max: Vec3, mut visit: impl FnMut(usize)) {
+        if self.corners.is_empty() {
+            return;
+        }
+        let query = Aabb::new(Vec3A::from(min), Vec3A::from(max));
+        self.bvh.aabb_traverse(query, |bvh, node_index| {
+            let node = &bvh.nodes[node_index as usize];
+            for k in node.first_index..node.first_index + node.prim_count {
+                visit(bvh.primitive_indices[k as usize] as usize);
+            }
+            true
+        });
+    }
+
+    /// The closest hit of a ray (any direction, `t` in `[t_min, t_max]`) and its triangle.
+    pub fn closest_hit(&self, origin: Vec3, direction: Vec3, t_min: f32, t_max: f32) -> Option<(f32, usize)> {
+        if self.corners.is_empty() {
+            return None;
+        }
+        let ray = obvhs::ray::Ray::new(Vec3A::from(origin), Vec3A::from(direction), t_min, t_max);
+        let mut best: Option<(f32, usize)> = None;
+        let mut hit = obvhs::ray::RayHit::none();
+        self.bvh.ray_traverse(ray, &mut hit, |ray, slot| {
+            let prim = self.bvh.primitive_indices[slot] as usize;
+            let c = &self.corners[prim];
+            match intersect_ray(Vec3::from(ray.origin), Vec3::from(ray.direction), c) {
+                Some(t) if t >= t_min && t <= t_max && best.is_none_or(|(b, i)| t < b || (t == b && prim < i)) => {
+                    best = Some((t, prim));
+                    t
+                }
+                _ => f32::INFINITY,
+            }
+        });
+        best
+    }
+}
+
+/// Möller–Trumbore: the ray parameter where the line `origin + t direction` crosses the
+/// triangle, if it does (both signs of `t`).
+pub fn intersect_ray(origin: Vec3, direction: Vec3, [a, b, c]: &[Vec3; 3]) -> Option<f32> {
+    let (e1, e2) = (*b - *a, *c - *a);
+    let p = direction.cross(e2);
+    let det = e1.dot(p);
+    if det == 0.0 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = origin - *a;
+    let u = s.dot(p) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let q = s.cross(e1);
+    let v = direction.dot(q) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    Some(e2.dot(q) * inv)
+}

@@ -1,0 +1,237 @@
+//! Local frames per vertex (paper section 3.1): the area-weighted normal and the principal
+//! curvature directions, which orient the heightmap grid and, later, the propagation.
+//!
+//! Principal directions come from a least-squares quadric fit over the one-ring: in a
+//! tangent basis (e1, e2) at the vertex, neighbours' heights `z = a x² + b x y + c y²` give
+//! the second fundamental form `[[2a, b], [b, 2c]]`, whose eigenvectors are the principal
+//! directions. Where they are undefined (fewer than three neighbours, a flat or umbilic
+//! region) the frame falls back to the deterministic tangent basis (e1, e2) and is counted.
+//! A vertex with no incident face of non-zero area has no normal and is flagged invalid:
+//! later stages leave it out.
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+use sample_mesh::{Mesh, VertexFaces};
+
+/// How a vertex's tangent axes were chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameKind {
+    /// Along the principal curvature directions.
+    Principal,
+    /// The deterministic fallback basis (flat, umbilic, or too few neighbours).
+    Fallback,
+    /// No normal: the vertex is isolated or all its faces are degenerate.
+    Invalid,
+}
+
+/// An orthonormal, right-handed local frame per vertex: `tangent × bitangent = normal`.
+#[derive(Clone, Debug, Default)]
+pub struct Frames {
+    /// Unit normals (zero where invalid).
+    pub normal: Vec<Vec3>,
+    /// First tangent axis: the direction of maximum curvature, or the fallback axis.
+    pub tangent: Vec<Vec3>,
+    /// Second tangent axis, `normal × tangent`.
+    pub bitangent: Vec<Vec3>,
+    /// How each frame was chosen.
+    pub kind: Vec<FrameKind>,
+}
+
+impl Frames {
+    /// True where the vertex has a normal and takes part in the descriptor.
+    pub fn is_valid(&self, v: usize) -> bool {
+        self.kind[v] != FrameKind::Invalid
+    }
+
+    /// Number of vertices with each kind: (principal, fallback, invalid).
+    pub fn counts(&self) -> (usize, usize, usize) {
+        let count = |k| self.kind.iter().filter(|&&x| x == k).count();
+        (count(FrameKind::Principal), count(FrameKind::Fallback), count(FrameKind::Invalid))
+    }
+}
+
+/// The deterministic tangent basis for a normal: `e1` is perpendicular to the normal and to
+/// the world axis least aligned with it (ties broken X, Y, Z), `e2 = n × e1`.
+pub fn fallback_basis(n: Vec3) -> (Vec3, Vec3) {
+    let a = n.abs();
+    let axis = if a.x <= a.y && a.x <= a.z {
+        Vec3::X
+    } else if a.y <= a.z {
+        Vec3::Y
+    } else {
+        Vec3::Z
+    };
+    let e1 = n.cross(axis).normalize();
+    (e1, n.cross(e1))
+}
+
+/// Relative anisotropy `|k1 - k2| * L` (L: mean neighbour distance) below which a vertex is
+/// treated as umbilic or flat and gets the fallback frame.
+const UMBILIC_TOLERANCE: f64 = 1e-4;
+
+/// Computes every vertex's frame, in parallel.
+pub fn compute_frames(mesh: &Mesh, adjacency: &VertexFaces) -> Frames {
+    let normals = mesh.area_weighted_normals(adjacency);
+    let positions = mesh.positions();
+    let triangles = mesh.triangles();
+    let per_vertex: Vec<(Vec3, Vec3, Vec3, FrameKind)> = (0..positions.len())
+        .into_par_iter()
+        .map_init(Vec::new, |ring, v| {
+            let n = normals[v];
+            if n == Vec3::ZERO {
+                return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
+            }
+            ring.clear();
+            for &f in adjacency.faces(v) {
+                for &u in &triangles[f as usize] {
+                    if u as usize != v {
+                        ring.push(u);
+                    }
+                }
+            }
+            ring.sort_unstable();
+            ring.dedup();
+            let (e1, e2) = fallback_basis(n);
+            match principal_direction(positions[v], n, e1, e2, ring, positions) {
+                Some(t1) => (n, t1, n.cross(t1), FrameKind::Principal),
+                None => (n, e1, e2, FrameKind::Fallback),
+            }
+        })
+        .collect();
+    let mut frames = Frames::default();
+    for (n, t, b, k) in per_vertex {
+        frames.normal.push(n);
+        frames.tangent.push(t);
+        frames.bitangent.push(b);
+        frames.kind.push(k);
+    }
+    frames
+}
+
+/// The maximum-curvature direction from a quadric fit, or `None` where it is undefined.
+fn principal_direction(p: Vec3, n: Vec3, e1: Vec3, e2: Vec3, ring: &[u32], positions: &[Vec3]) -> Option<Vec3> {
+    if ring.len() < 3 {
+        return None;
+    }
+    let (p, n, e1, e2) = (p.as_dvec3(), n.as_dvec3(), e1.as_dvec3(), e2.as_dvec3());
+    // Normal equations of the 3-parameter fit, in f64.
+    let mut ata = [[0f64; 3]; 3];
+    let mut atz = [0f64; 3];
+    let mut mean_dist = 0.0;
+    for &u in ring {
+        let d = positions[u as usize].as_dvec3() - p;
+        let (x, y, z) = (d.dot(e1), d.dot(e2), d.dot(n));
+        mean_dist += (x * x + y * y).sqrt();
+        let row = [x * x, x * y, y * y];
+        for i in 0..3 {
+            for j in 0..3 {
+                ata[i][j] += row[i] * row[j];
+            }
+            atz[i] += row[i] * z;
+        }
+    }
+    mean_dist /= ring.len() as f64;
+    if mean_dist <= 0.0 {
+        return None;
+    }
+    let [a, b, c] = solve3(ata, atz)?;
+    // Second fundamental form [[2a, b], [b, 2c]]: eigen-decomposition of a symmetric 2x2.
+    let (l11, l12, l22) = (2.0 * a, b, 2.0 * c);
+    let half_diff = 0.5 * (l11 - l22);
+    let root = (half_diff * half_diff + l12 * l12).sqrt();
+    if 2.0 * root * mean_dist < UMBILIC_TOLERANCE {
+        return None;
+    }
+    // Eigenvector of the larger eigenvalue: angle theta with tan(2 theta) = 2 l12 / (l11 - l22).
+    let theta = 0.5 * (2.0 * l12).atan2(l11 - l22);
+    let mut t1 = e1 * theta.cos() + e2 * theta.sin();
+    // An eigenvector's sign is arbitrary: fix it so the frame is deterministic.
+    if t1.dot(e1) < 0.0 || (t1.dot(e1) == 0.0 && t1.dot(e2) < 0.0) {
+        t1 = -t1;
+    }
+    let t1: DVec3 = t1.normalize();
+    Some(t1.as_vec3())
+}
+
+/// Solves a 3x3 system by Gaussian elimination with partial pivoting; `None` when singular.
+fn solve3(mut m: [[f64; 3]; 3], mut r: [f64; 3]) -> Option<[f64; 3]> {
+    let scale = m.iter().flatten().fold(0f64, |s, x| s.max(x.abs()));
+    if scale == 0.0 {
+        return None;
+    }
+    for col in 0..3 {
+        let pivot = (col..3).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
+        if m[pivot][col].abs() <= 1e-12 * scale {
+            return None;
+        }
+        m.swap(col, pivot);
+        r.swap(col, pivot);
+        for row in col + 1..3 {
+            let f = m[row][col] / m[col][col];
+            for k in col..3 {
+                m[row][k] -= f * m[col][k];
+            }
+            r[row] -= f * r[col];
+        }
+    }
+    let mut x = [0f64; 3];
+    for row in (0..3).rev() {
+        let s: f64 = (row + 1..3).map(|k| m[row][k] * x[k]).sum();
+        x[row] = (r[row] - s) / m[row][row];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A grid over [-1,1]^2 lifted onto z = f(x, y).
+    pub(crate) fn grid_mesh(n: usize, f: impl Fn(f32, f32) -> f32) -> Mesh {
+        let mut p = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (-1.0 + 2.0 * i as f32 / (n - 1) as f32, -1.0 + 2.0 * j as f32 / (n - 1) as f32);
+                p.push(Vec3::new(x, y, f(x, y)));
+            }
+        }
+        let mut t = Vec::new();
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let a = (j * n + i) as u32;
+                let n = n as u32;
+                t.push([a, a + 1, a + n + 1]);
+                t.push([a, a + n + 1, a + n]);
+            }
+        }
+        Mesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn cylinder_principal_direction_is_around_it() {
+        // z = 0.5 x^2 curves along x only: the maximum-curvature direction is x.
+        let m = grid_mesh(21, |x, _| 0.5 * x * x);
+        let frames = compute_frames(&m, &m.vertex_faces());
+        let centre = 10 * 21 + 10;
+        assert_eq!(frames.kind[centre], FrameKind::Principal);
+        assert!(frames.tangent[centre].x.abs() > 0.999, "{:?}", frames.tangent[centre]);
+        assert!((frames.normal[centre] - Vec3::Z).length() < 1e-4);
+        let (t, b, n) = (frames.tangent[centre], frames.bitangent[centre], frames.normal[centre]);
+        assert!((t.cross(b) - n).length() < 1e-5, "right-handed");
+    }
+
+    #[test]
+    fn flat_and_isolated_vertices_fall_back_or_are_invalid() {
+        let mut m = grid_mesh(5, |_, _| 0.0);
+        let mut p = m.positions().to_vec();
+        p.push(Vec3::splat(9.0));
+        m = Mesh::new(p, m.triangles().to_vec()).unwrap();
+        let frames = compute_frames(&m, &m.vertex_faces());
+        assert_eq!(frames.kind[12], FrameKind::Fallback);
+        assert_eq!(frames.kind[25], FrameKind::Invalid);
+        let (e1, e2) = fallback_basis(Vec3::Z);
+        assert_eq!(frames.tangent[12], e1);
+        assert_eq!(frames.bitangent[12], e2);
+        assert_eq!(frames.counts().2, 1);
+    }
+}

@@ -1,0 +1,223 @@
+//! The SAMPLE descriptor as plain library code: local frames, BVH heightmaps, Zernike
+//! moments, region blur and similarity queries (paper sections 3, 4.1, 4.2 and the rotation
+//! angle of 4.3). The engine's nodes wrap these functions; benchmarks call them directly.
+//!
+//! Architecture invariant: no IO and no engine types here. Every per-vertex loop runs on
+//! rayon, and every result is the same whatever the thread count: work is split in fixed-size
+//! pieces and each value is reduced in a fixed order.
+//!
+//! The pipeline, for a mesh and [`DescriptorParams`]:
+//! [`frames::compute_frames`] -> [`bvh::TriangleBvh::build`] -> [`moments`] (heightmaps in
+//! chunks, each projected on the [`zernike::Basis`] and dropped, so that a 1M-vertex mesh never
+//! holds all its heightmaps) -> [`blur::region_blur`] -> optional [`blur::standardize`] ->
+//! [`query`].
+
+pub mod blur;
+pub mod bvh;
+pub mod fixture;
+pub mod frames;
+pub mod heightmap;
+pub mod query;
+pub mod zernike;
+
+use glam::Vec3;
+use rayon::prelude::*;
+use sample_mesh::Mesh;
+
+use crate::bvh::TriangleBvh;
+use crate::frames::Frames;
+use crate::heightmap::{Grid, LocalFrame};
+use crate::zernike::{Basis, Moments};
+
+/// The descriptor's radius eps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Radius {
+    /// A fraction of the bounding-box diagonal (the paper: 0.025).
+    Relative(f32),
+    /// A length in the mesh's units.
+    Absolute(f32),
+}
+
+impl Default for Radius {
+    fn default() -> Self {
+        Radius::Relative(0.025)
+    }
+}
+
+/// Why the descriptor cannot be computed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DescriptorError {
+    /// eps came out zero, negative or not finite (an empty or single-point mesh, a bad value).
+    #[error("the descriptor radius eps = {0} is not a positive length")]
+    BadRadius(f32),
+    /// The grid resolution is outside what makes sense.
+    #[error("heightmap resolution {0} is outside 4..=128")]
+    BadResolution(usize),
+    /// A query vertex does not exist.
+    #[error("vertex {vertex} does not exist (the mesh has {count} vertices)")]
+    NoSuchVertex {
+        /// The vertex asked for.
+        vertex: usize,
+        /// How many there are.
+        count: usize,
+    },
+    /// A query vertex has no descriptor (isolated, or all its faces degenerate).
+    #[error("vertex {0} has no descriptor: it has no normal (isolated, or only degenerate faces around it)")]
+    NoDescriptor(usize),
+}
+
+impl Radius {
+    /// eps in the mesh's units.
+    pub fn resolve(self, diagonal: f32) -> Result<f32, DescriptorError> {
+        let eps = match self {
+            Radius::Relative(f) => f * diagonal,
+            Radius::Absolute(r) => r,
+        };
+        if eps.is_finite() && eps > 0.0 { Ok(eps) } else { Err(DescriptorError::BadRadius(eps)) }
+    }
+}
+
+/// Parameters of the heightmap and moment stages.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DescriptorParams {
+    /// The disc radius eps.
+    pub radius: Radius,
+    /// Cells per side of the heightmap grid (the paper: 16).
+    pub resolution: usize,
+    /// Keep the sign of the real m = 0 moments (a bump and the same dent then differ).
+    pub signed_m0: bool,
+}
+
+impl Default for DescriptorParams {
+    fn default() -> Self {
+        Self { radius: Radius::default(), resolution: 16, signed_m0: false }
+    }
+}
+
+/// Vertices per heightmap chunk in [`moments`]: bounds memory (chunk x cells x 4 bytes).
+pub const CHUNK_VERTICES: usize = 16 * 1024;
+
+/// Per-vertex Zernike moments, with the eps they were computed at.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VertexMoments {
+    /// The radius in mesh units.
+    pub eps: f32,
+    /// One descriptor per vertex (magnitudes, or signed m = 0 values).
+    pub values: Vec<Moments>,
+    /// Whether each vertex had a frame (the others are left out of the blur).
+    pub valid: Vec<bool>,
+}
+
+/// Heightmaps and their moments for every vertex, chunk by chunk: only [`CHUNK_VERTICES`]
+/// heightmaps are alive at a time.
+pub fn moments(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    params: &DescriptorParams,
+) -> Result<VertexMoments, DescriptorError> {
+    if !(4..=128).contains(&params.resolution) {
+        return Err(DescriptorError::BadResolution(params.resolution));
+    }
+    let eps = params.radius.resolve(mesh.diagonal())?;
+    let grid = Grid::new(params.resolution);
+    let basis = Basis::new(&grid);
+    let n = mesh.vertex_count();
+    let mut values = Vec::with_capacity(n);
+    for start in (0..n).step_by(CHUNK_VERTICES) {
+        let range = start..(start + CHUNK_VERTICES).min(n);
+        let hm = heightmap::heightmaps(bvh, &grid, frames, mesh.positions(), eps, range, true);
+        values.extend(basis.project(&hm, params.signed_m0));
+    }
+    let valid = (0..n).map(|v| frames.is_valid(v)).collect();
+    Ok(VertexMoments { eps, values, valid })
+}
+
+/// The full-grid heightmap of one vertex (cells outside the disc included, for re-sampling).
+pub fn vertex_heightmap(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    grid: &Grid,
+    eps: f32,
+    v: usize,
+) -> Option<Vec<f32>> {
+    let frame = LocalFrame::of_vertex(frames, mesh.positions(), v, eps)?;
+    let mut hm = vec![heightmap::MISS; grid.cells()];
+    heightmap::heightmap(bvh, grid, &frame, false, &mut hm);
+    Some(hm)
+}
+
+/// A similarity query: which vertex, which matches, and how alignment is searched.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QueryParams {
+    /// The exemplar's centre vertex.
+    pub vertex: usize,
+    /// Threshold, count and separation.
+    pub selection: query::Selection,
+    /// Rotation step for alpha, radians (default 1 degree).
+    pub angle_step: f32,
+}
+
+/// One match of a query.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Match {
+    /// The match's centre vertex.
+    pub vertex: u32,
+    /// Its distance in feature space.
+    pub distance: f32,
+    /// Its position.
+    pub position: Vec3,
+    /// Rotation about the normal aligning it with the query (see [`query`]'s convention).
+    pub angle: f32,
+    /// Whether it is the query's mirror image.
+    pub mirrored: bool,
+}
+
+/// The result of a query: the distance field and the matches, best first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueryResult {
+    /// Distance in feature space from the query to every vertex.
+    pub distances: Vec<f32>,
+    /// The matches, sorted by distance.
+    pub matches: Vec<Match>,
+}
+
+/// Distances, selection, and alpha for every match (heightmaps cast afresh for just the
+/// query and its matches).
+#[allow(clippy::too_many_arguments)]
+pub fn run_query(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    descriptors: &[Moments],
+    eps: f32,
+    resolution: usize,
+    q: &QueryParams,
+) -> Result<QueryResult, DescriptorError> {
+    let n = mesh.vertex_count();
+    if q.vertex >= n {
+        return Err(DescriptorError::NoSuchVertex { vertex: q.vertex, count: n });
+    }
+    if !frames.is_valid(q.vertex) || !descriptors[q.vertex][0].is_finite() {
+        return Err(DescriptorError::NoDescriptor(q.vertex));
+    }
+    let distances = query::distances(descriptors, q.vertex);
+    let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection);
+    let grid = Grid::new(resolution);
+    let query_hm = vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
+    let matches = selected
+        .par_iter()
+        .map(|&(v, distance)| {
+            let hm = vertex_heightmap(mesh, frames, bvh, &grid, eps, v as usize);
+            let a = hm.map_or(query::Alignment { angle: 0.0, mirrored: false, residual: f32::NAN }, |hm| {
+                query::align(&grid, &query_hm, &hm, q.angle_step)
+            });
+            Match { vertex: v, distance, position: mesh.positions()[v as usize], angle: a.angle, mirrored: a.mirrored }
+        })
+        .collect();
+    Ok(QueryResult { distances, matches })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,171 @@
+//! Similarity queries (paper sections 4.2 and 4.3): the Euclidean distance in feature space
+//! from a query vertex to every vertex, matches in order of distance (below a threshold tau
+//! and/or among the k best), never overlapping the query's region or one another, and for
+//! each match the rotation angle alpha about the normal that best aligns its heightmap with
+//! the query's, found by brute force over discrete rotations, with or without a mirror.
+//!
+//! The convention for alpha: the match's surface at local coordinates `R(alpha) M x` looks like
+//! the query's at `x`, where `M` is the mirror `(u, v) -> (u, -v)` when `mirrored` and the
+//! identity otherwise. Propagation maps an exemplar point `x` to `R(alpha) M x` in the match's
+//! frame.
+
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+use crate::heightmap::{Grid, sample_bilinear};
+use crate::zernike::{MOMENTS, Moments};
+
+/// Euclidean distance in feature space from descriptor `q` to every descriptor. Vertices
+/// without a descriptor (NaN) are at +infinity.
+pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
+    let zq = descriptors[q];
+    descriptors
+        .par_iter()
+        .map(|z| {
+            let mut s = 0f32;
+            for k in 0..MOMENTS {
+                let d = z[k] - zq[k];
+                s += d * d;
+            }
+            if s.is_nan() { f32::INFINITY } else { s.sqrt() }
+        })
+        .collect()
+}
+
+/// Which vertices count as matches.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Selection {
+    /// Keep matches with distance strictly below tau.
+    pub threshold: Option<f32>,
+    /// Keep at most this many matches.
+    pub k: Option<usize>,
+    /// Minimum Euclidean distance between the query and any match, and between matches.
+    pub separation: f32,
+}
+
+/// Matches in order of distance (ties by vertex index), each farther than `separation` from
+/// the query and from every match kept before it. With neither a threshold nor k, every
+/// non-overlapping vertex is a match.
+pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selection) -> Vec<(u32, f32)> {
+    let tau = sel.threshold.unwrap_or(f32::INFINITY);
+    let mut candidates: Vec<(f32, u32)> = distances
+        .par_iter()
+        .enumerate()
+        .filter(|&(i, &d)| i != query && d < tau && d.is_finite())
+        .map(|(i, &d)| (d, i as u32))
+        .collect();
+    candidates.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let limit = sel.k.unwrap_or(usize::MAX);
+    let sep2 = sel.separation * sel.separation;
+    let mut kept: Vec<(u32, f32)> = Vec::new();
+    let q = positions[query];
+    for (d, i) in candidates {
+        if kept.len() >= limit {
+            break;
+        }
+        let p = positions[i as usize];
+        if p.distance_squared(q) < sep2 {
+            continue;
+        }
+        if kept.iter().any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2) {
+            continue;
+        }
+        kept.push((i, d));
+    }
+    kept
+}
+
+/// How a match's heightmap best aligns with the query's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Alignment {
+    /// Rotation about the normal, radians in `[0, 2 pi)`.
+    pub angle: f32,
+    /// Whether the mirror image aligns better.
+    pub mirrored: bool,
+    /// Mean squared height difference over the disc at the best rotation (eps units).
+    pub residual: f32,
+}
+
+/// A mirrored alignment must beat the direct one by this factor to be reported: a shape with
+/// a mirror symmetry aligns equally well both ways, and then the direct reading is kept.
+const MIRROR_MARGIN: f32 = 0.95;
+
+/// Brute-force alignment over rotations in steps of `step` radians: for each rotation (and
+/// its mirror) the match's heightmap is re-sampled bilinearly on the rotated grid and compared
+/// with the query's over the disc cells. Ties keep the smaller angle.
+pub fn align(grid: &Grid, query: &[f32], matched: &[f32], step: f32) -> Alignment {
+    assert!(step > 0.0, "rotation step must be positive");
+    let steps = ((std::f32::consts::TAU / step).round() as usize).max(1);
+    let cells: Vec<(usize, Vec2)> = (0..grid.cells()).filter(|&k| grid.in_disc(k)).map(|k| (k, grid.centre(k))).collect();
+    let error = |angle: f32, mirror: bool| {
+        let (s, c) = angle.sin_cos();
+        let mut e = 0f32;
+        for &(k, x) in &cells {
+            let x = if mirror { Vec2::new(x.x, -x.y) } else { x };
+            let r = Vec2::new(c * x.x - s * x.y, s * x.x + c * x.y);
+            let d = query[k] - sample_bilinear(grid, matched, r);
+            e += d * d;
+        }
+        e / cells.len() as f32
+    };
+    let best = |mirror: bool| {
+        (0..steps)
+            .map(|i| {
+                let a = i as f32 * std::f32::consts::TAU / steps as f32;
+                (error(a, mirror), a)
+            })
+            .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
+    };
+    let (direct, a_direct) = best(false);
+    let (mirror, a_mirror) = best(true);
+    if mirror < MIRROR_MARGIN * direct {
+        Alignment { angle: a_mirror, mirrored: true, residual: mirror }
+    } else {
+        Alignment { angle: a_direct, mirrored: false, residual: direct }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn selection_respects_threshold_k_and_separation() {
+        let positions: Vec<Vec3> = (0..6).map(|i| Vec3::new(i as f32, 0.0, 0.0)).collect();
+        let d = vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+        let all = Selection { threshold: None, k: None, separation: 0.5 };
+        assert_eq!(select(&positions, &d, 0, &all).len(), 5);
+        let tau = Selection { threshold: Some(0.35), ..all };
+        assert_eq!(select(&positions, &d, 0, &tau).iter().map(|m| m.0).collect::<Vec<_>>(), [1, 2, 3]);
+        let k2 = Selection { k: Some(2), ..all };
+        assert_eq!(select(&positions, &d, 0, &k2).iter().map(|m| m.0).collect::<Vec<_>>(), [1, 2]);
+        // Separation 1.5: vertex 1 overlaps the query, 3 overlaps 2, 4 is kept after 2.
+        let sep = Selection { separation: 1.5, ..all };
+        assert_eq!(select(&positions, &d, 0, &sep).iter().map(|m| m.0).collect::<Vec<_>>(), [2, 4]);
+    }
+
+    #[test]
+    fn align_recovers_a_rotation_and_a_mirror() {
+        let grid = Grid::new(32);
+        // An asymmetric pattern: a bump off-centre plus a ridge.
+        let f = |p: Vec2| (-((p - Vec2::new(0.4, 0.1)).length_squared()) * 8.0).exp() + 0.3 * (p.x + 0.5 * p.y).max(0.0);
+        let q: Vec<f32> = (0..grid.cells()).map(|k| f(grid.centre(k))).collect();
+        let alpha = 1.1f32;
+        // The match's surface at R(alpha) x equals the query's at x: m(y) = f(R(-alpha) y).
+        let rot = |p: Vec2, a: f32| Vec2::new(a.cos() * p.x - a.sin() * p.y, a.sin() * p.x + a.cos() * p.y);
+        let m: Vec<f32> = (0..grid.cells()).map(|k| f(rot(grid.centre(k), -alpha))).collect();
+        let a = align(&grid, &q, &m, 1f32.to_radians());
+        assert!(!a.mirrored);
+        assert!((a.angle - alpha).abs() < 2f32.to_radians(), "{a:?}");
+        // Mirrored: m(y) = f(M R(-alpha) y) means m(R(alpha) M x) = f(x).
+        let mm: Vec<f32> = (0..grid.cells())
+            .map(|k| {
+                let y = rot(grid.centre(k), -alpha);
+                f(Vec2::new(y.x, -y.y))
+            })
+            .collect();
+        let a = align(&grid, &q, &mm, 1f32.to_radians());
+        assert!(a.mirrored, "{a:?}");
+        assert!((a.angle - alpha).abs() < 2f32.to_radians(), "{a:?}");
+    }
+}

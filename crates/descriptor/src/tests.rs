@@ -1,0 +1,325 @@
+//! Tests of the descriptor against its definitions: BVH heightmaps equal brute force, planes
+//! and spheres give their analytic heights, Zernike magnitudes survive rotation, results do
+//! not depend on the thread count, and the planted fixture's copies are found.
+
+use glam::{Vec2, Vec3};
+use sample_mesh::Mesh;
+
+use crate::bvh::TriangleBvh;
+use crate::fixture::{Fixture, Rng, Shape};
+use crate::frames::{Frames, compute_frames, fallback_basis};
+use crate::heightmap::{self, Grid, LocalFrame, MISS};
+use crate::query::Selection;
+use crate::zernike::{Basis, MOMENTS};
+use crate::{DescriptorParams, QueryParams, Radius, blur, moments, run_query};
+
+/// A random triangle soup around the origin with some shared vertices.
+fn random_mesh(rng: &mut Rng, scale: f32) -> Mesh {
+    let n = 30 + (rng.next_u64() % 60) as usize;
+    let positions: Vec<Vec3> =
+        (0..n).map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-0.5, 0.5)) * scale).collect();
+    let tris = (0..2 * n)
+        .map(|_| [0, 1, 2].map(|_| (rng.next_u64() % n as u64) as u32))
+        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+        .collect();
+    Mesh::new(positions, tris).unwrap()
+}
+
+fn random_frame(rng: &mut Rng, scale: f32) -> LocalFrame {
+    let n = Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)).normalize_or(Vec3::Z);
+    let (t, b) = fallback_basis(n);
+    let a = rng.range(0.0, std::f32::consts::TAU);
+    let (s, c) = a.sin_cos();
+    LocalFrame {
+        origin: Vec3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(-0.2, 0.2)) * scale,
+        tangent: t * c + b * s,
+        bitangent: b * c - t * s,
+        normal: n,
+        eps: rng.range(0.1, 0.6) * scale,
+    }
+}
+
+/// Property: through the BVH or over every triangle, the heightmap is the same to the bit,
+/// at any scale (diagonals around 1e-3, 1 and 1e3).
+#[test]
+fn bvh_heightmaps_equal_brute_force() {
+    for scale in [1e-3f32, 1.0, 1e3] {
+        let mut rng = Rng::new(scale.to_bits() as u64);
+        let grid = Grid::new(16);
+        for case in 0..40 {
+            let mesh = random_mesh(&mut rng, scale);
+            let bvh = TriangleBvh::build(&mesh);
+            for _ in 0..5 {
+                let frame = random_frame(&mut rng, scale);
+                let (mut a, mut b) = (vec![0.0; grid.cells()], vec![0.0; grid.cells()]);
+                heightmap::heightmap(&bvh, &grid, &frame, false, &mut a);
+                heightmap::heightmap_all_triangles(&bvh, &grid, &frame, false, &mut b);
+                assert_eq!(a, b, "scale {scale}, case {case}");
+            }
+        }
+    }
+}
+
+/// Property: the z-buffer equals casting both rays per cell (Möller–Trumbore in world space)
+/// within 1e-4 eps; cells where the two differ in hit or miss lie within 1e-4 of a triangle
+/// edge, and there are almost none.
+#[test]
+fn zbuffer_equals_ray_casting() {
+    let mut rng = Rng::new(11);
+    let grid = Grid::new(16);
+    let (mut cells, mut differing) = (0usize, 0usize);
+    for _ in 0..60 {
+        let mesh = random_mesh(&mut rng, 1.0);
+        let bvh = TriangleBvh::build(&mesh);
+        let frame = random_frame(&mut rng, 1.0);
+        let (mut a, mut b) = (vec![0.0; grid.cells()], vec![0.0; grid.cells()]);
+        heightmap::heightmap(&bvh, &grid, &frame, false, &mut a);
+        heightmap::heightmap_ray_cast(&bvh, &grid, &frame, &mut b);
+        for (x, y) in a.iter().zip(&b) {
+            cells += 1;
+            if (x - y).abs() > 1e-4 {
+                differing += 1;
+            }
+        }
+    }
+    assert!(differing * 10_000 <= cells, "{differing} of {cells} cells differ");
+}
+
+#[test]
+fn a_plane_gives_zeros_and_misses_past_its_edge() {
+    let mesh = crate::frames::tests::grid_mesh(41, |_, _| 0.0);
+    let bvh = TriangleBvh::build(&mesh);
+    let grid = Grid::new(16);
+    let centre = 20 * 41 + 20;
+    let frames = compute_frames(&mesh, &mesh.vertex_faces());
+    let hm = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.3, centre).unwrap();
+    assert!(hm.iter().all(|&h| h == 0.0), "{hm:?}");
+    // At a corner of the plane, three quarters of the grid see nothing.
+    let corner = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.3, 0).unwrap();
+    let misses = corner.iter().filter(|&&h| h == MISS).count();
+    assert!((180..=200).contains(&misses), "{misses} misses");
+}
+
+/// An icosphere subdivided `levels` times, radius 1.
+fn icosphere(levels: usize) -> Mesh {
+    let t = (1.0 + 5f32.sqrt()) / 2.0;
+    let mut p: Vec<Vec3> = [
+        [-1.0, t, 0.0],
+        [1.0, t, 0.0],
+        [-1.0, -t, 0.0],
+        [1.0, -t, 0.0],
+        [0.0, -1.0, t],
+        [0.0, 1.0, t],
+        [0.0, -1.0, -t],
+        [0.0, 1.0, -t],
+        [t, 0.0, -1.0],
+        [t, 0.0, 1.0],
+        [-t, 0.0, -1.0],
+        [-t, 0.0, 1.0],
+    ]
+    .iter()
+    .map(|v| Vec3::from_array(*v).normalize())
+    .collect();
+    let mut f: Vec<[u32; 3]> = vec![
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ];
+    for _ in 0..levels {
+        let mut mid = std::collections::HashMap::new();
+        let mut next = Vec::new();
+        for t in &f {
+            let mut m = [0u32; 3];
+            for k in 0..3 {
+                let (a, b) = (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]));
+                m[k] = *mid.entry((a, b)).or_insert_with(|| {
+                    p.push(((p[a as usize] + p[b as usize]) / 2.0).normalize());
+                    (p.len() - 1) as u32
+                });
+            }
+            next.extend([[t[0], m[0], m[2]], [t[1], m[1], m[0]], [t[2], m[2], m[1]], [m[0], m[1], m[2]]]);
+        }
+        f = next;
+    }
+    Mesh::new(p, f).unwrap()
+}
+
+#[test]
+fn a_sphere_gives_the_analytic_heights() {
+    let mesh = icosphere(5);
+    let bvh = TriangleBvh::build(&mesh);
+    let frames = compute_frames(&mesh, &mesh.vertex_faces());
+    let grid = Grid::new(16);
+    let eps = 0.3f32;
+    let mut worst = 0f32;
+    for v in [0usize, 5, 100, 2000, 9000] {
+        let hm = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, eps, v).unwrap();
+        for k in 0..grid.cells() {
+            let c = grid.centre(k) * eps;
+            let expected = ((1.0 - c.length_squared()).sqrt() - 1.0) / eps;
+            worst = worst.max((hm[k] - expected).abs());
+        }
+    }
+    // The triangulation's chords sag by about edge^2 / 8 = 1.5e-4 below the sphere (edge
+    // 0.035): 5e-4 in eps units; the normal is the mesh's, not the sphere's, hence the margin.
+    assert!(worst < 3e-3, "worst deviation {worst} eps");
+}
+
+/// A smooth asymmetric surface z = f(x, y) on an irregular triangulation.
+fn asymmetric_surface() -> Mesh {
+    let fixture = Fixture::generate(5, 1, 0, 40_000);
+    fixture.mesh
+}
+
+/// Property: the moments' magnitudes of one surface seen with its tangent axes rotated by
+/// random angles agree to within 1% of the descriptor's norm (measured: 0.16% worst over 50
+/// angles; the grid is re-sampled at each angle, so the discrete magnitudes are only
+/// approximately invariant, and less so for features narrower than a few cells).
+#[test]
+fn zernike_magnitudes_are_rotation_invariant() {
+    let fixture = Fixture::generate(5, 1, 0, 40_000);
+    let mesh = asymmetric_surface();
+    let bvh = TriangleBvh::build(&mesh);
+    let grid = Grid::new(16);
+    let basis = Basis::new(&grid);
+    let v = fixture.centre_vertex(0);
+    let frames = compute_frames(&mesh, &mesh.vertex_faces());
+    let base = LocalFrame::of_vertex(&frames, mesh.positions(), v, 1.0).unwrap();
+    let moments_at = |angle: f32| {
+        let (s, c) = angle.sin_cos();
+        let frame = LocalFrame {
+            tangent: base.tangent * c + base.bitangent * s,
+            bitangent: base.bitangent * c - base.tangent * s,
+            ..base
+        };
+        let mut hm = vec![0.0; grid.cells()];
+        heightmap::heightmap(&bvh, &grid, &frame, true, &mut hm);
+        basis.project(&hm, false)[0]
+    };
+    let reference = moments_at(0.0);
+    let norm = reference.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let mut rng = Rng::new(3);
+    let mut worst = 0f32;
+    for _ in 0..50 {
+        let z = moments_at(rng.range(0.0, std::f32::consts::TAU));
+        let diff = z.iter().zip(&reference).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
+        worst = worst.max(diff / norm);
+    }
+    println!("rotation invariance: worst relative difference {worst}");
+    assert!(worst < 0.01, "worst relative difference {worst}");
+}
+
+fn feature_space(mesh: &Mesh, eps: f32) -> (Frames, TriangleBvh, Vec<crate::zernike::Moments>) {
+    let frames = compute_frames(mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(mesh);
+    let params = DescriptorParams { radius: Radius::Absolute(eps), ..DescriptorParams::default() };
+    let m = moments(mesh, &frames, &bvh, &params).unwrap();
+    let d = blur::region_blur(mesh.positions(), &m.values, &m.valid, eps);
+    (frames, bvh, d)
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let fixture = Fixture::generate(9, 3, 3, 20_000);
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
+            let (_, _, d) = feature_space(&fixture.mesh, 1.0);
+            d
+        })
+    };
+    let (one, two) = (run(1), run(3));
+    assert!(one.iter().zip(&two).all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())));
+}
+
+/// R-precision of a query at a copy's centre: of the R best matches (R = other copies), the
+/// fraction that lie on a copy.
+fn r_precision(fixture: &Fixture, eps: f32) -> (f32, Vec<(f32, f32)>) {
+    let (frames, bvh, d) = feature_space(&fixture.mesh, eps);
+    let copies = fixture.features.iter().filter(|f| f.shape == Shape::Key).count();
+    let query = fixture.centre_vertex(0);
+    let q = QueryParams {
+        vertex: query,
+        selection: Selection { threshold: None, k: Some(copies - 1), separation: 2.0 * eps },
+        angle_step: 1f32.to_radians(),
+    };
+    let result = run_query(&fixture.mesh, &frames, &bvh, &d, eps, 16, &q).unwrap();
+    let mut hits = 0;
+    let mut angles = Vec::new();
+    for m in &result.matches {
+        if let Some(f) = fixture.feature_at(m.position, 0.35)
+            && fixture.features[f].shape == Shape::Key
+        {
+            hits += 1;
+            // Expected alpha: theta_m - theta_q + phi_q - phi_m (frames' tangent angles).
+            let phi = |v: usize| frames.tangent[v].y.atan2(frames.tangent[v].x);
+            let expected = fixture.features[f].angle - fixture.features[0].angle + phi(query) - phi(m.vertex as usize);
+            angles.push((expected, m.angle));
+        }
+    }
+    (hits as f32 / (copies - 1) as f32, angles)
+}
+
+fn angle_difference(a: f32, b: f32) -> f32 {
+    let d = (a - b).rem_euclid(std::f32::consts::TAU);
+    d.min(std::f32::consts::TAU - d)
+}
+
+/// The planted fixture: 8 copies of the key among 12 distractors, irregularly triangulated.
+/// With eps at the feature's size the copies are ranked first (R-precision 1.0, measured)
+/// and alpha is within 10 degrees of the planted rotation (the frames' normals tilt by up to
+/// 5 degrees on this triangulation, which is most of the error). At 1.7 times the feature's
+/// size R-precision drops (see `report_r_precision_against_eps` and the README's table).
+#[test]
+fn planted_copies_are_found_and_aligned() {
+    let fixture = Fixture::generate(2024, 8, 12, 60_000);
+    let (precision, angles) = r_precision(&fixture, 1.0);
+    assert!(precision >= 1.0, "R-precision {precision} at eps = feature size");
+    for (expected, got) in angles {
+        let e = angle_difference(expected, got);
+        assert!(e < 10f32.to_radians(), "alpha off by {} degrees", e.to_degrees());
+    }
+}
+
+#[test]
+fn query_errors_name_the_vertex() {
+    let fixture = Fixture::generate(1, 2, 0, 5_000);
+    let (frames, bvh, d) = feature_space(&fixture.mesh, 1.0);
+    let q = QueryParams {
+        vertex: 10_000_000,
+        selection: Selection { threshold: Some(1.0), k: None, separation: 2.0 },
+        angle_step: 0.1,
+    };
+    let err = run_query(&fixture.mesh, &frames, &bvh, &d, 1.0, 16, &q).unwrap_err();
+    assert!(err.to_string().contains("10000000"));
+    let _ = (Vec2::ZERO, MOMENTS);
+}
+
+/// Prints R-precision against eps for the README (run with `--ignored --nocapture`).
+#[test]
+#[ignore]
+fn report_r_precision_against_eps() {
+    let fixture = Fixture::generate(2024, 8, 12, 60_000);
+    for eps in [0.6f32, 0.8, 1.0, 1.2, 1.4, 1.7, 2.0] {
+        let (p, angles) = r_precision(&fixture, eps);
+        let worst = angles.iter().map(|&(e, g)| angle_difference(e, g).to_degrees()).fold(0f32, f32::max);
+        println!("eps {eps:.1}: R-precision {p:.3}, worst alpha error {worst:.1} deg");
+    }
+}
+
