@@ -148,6 +148,11 @@ pub fn vertex_heightmap(
     Some(hm)
 }
 
+/// Matches are re-centred within this fraction of eps (see [`run_query`]).
+pub const CENTRE_SEARCH_RADIUS: f32 = 0.25;
+/// At most this many nearby vertices are tried as a match's centre.
+pub const MAX_CENTRE_CANDIDATES: usize = 48;
+
 /// A similarity query: which vertex, which matches, and how alignment is searched.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QueryParams {
@@ -184,7 +189,12 @@ pub struct QueryResult {
 }
 
 /// Distances, selection, and alpha for every match (heightmaps cast afresh for just the
-/// query and its matches).
+/// query and the vertices around its matches).
+///
+/// Each selected match is re-centred: among the vertices within [`CENTRE_SEARCH_RADIUS`] eps
+/// of it, the one whose heightmap aligns best with the query's becomes the match (the blurred
+/// descriptor finds the region, the heightmap finds its centre). Its distance is its own;
+/// matches are then sorted by distance again.
 #[allow(clippy::too_many_arguments)]
 pub fn run_query(
     mesh: &Mesh,
@@ -206,16 +216,43 @@ pub fn run_query(
     let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection);
     let grid = Grid::new(resolution);
     let query_hm = vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
+    let positions = mesh.positions();
+    let radius2 = (CENTRE_SEARCH_RADIUS * eps).powi(2);
     let matches = selected
         .par_iter()
         .map(|&(v, distance)| {
-            let hm = vertex_heightmap(mesh, frames, bvh, &grid, eps, v as usize);
-            let a = hm.map_or(query::Alignment { angle: 0.0, mirrored: false, residual: f32::NAN }, |hm| {
-                query::align(&grid, &query_hm, &hm, q.angle_step)
-            });
-            Match { vertex: v, distance, position: mesh.positions()[v as usize], angle: a.angle, mirrored: a.mirrored }
+            // The feature-space neighbour can sit a vertex or two off its region's centre;
+            // the vertex nearby whose heightmap aligns best with the query's is the centre.
+            let p = positions[v as usize];
+            let mut near: Vec<(f32, u32)> = positions
+                .iter()
+                .enumerate()
+                .filter(|&(i, x)| x.distance_squared(p) <= radius2 && frames.is_valid(i))
+                .map(|(i, x)| (x.distance_squared(p), i as u32))
+                .collect();
+            near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            near.truncate(MAX_CENTRE_CANDIDATES);
+            let heightmaps: Vec<Vec<f32>> = near
+                .iter()
+                .filter_map(|&(_, i)| vertex_heightmap(mesh, frames, bvh, &grid, eps, i as usize))
+                .collect();
+            match query::align_refined(&grid, &query_hm, &heightmaps, q.angle_step) {
+                Some((k, a)) => {
+                    let centre = near[k].1;
+                    Match {
+                        vertex: centre,
+                        distance: distances[centre as usize],
+                        position: positions[centre as usize],
+                        angle: a.angle,
+                        mirrored: a.mirrored,
+                    }
+                }
+                None => Match { vertex: v, distance, position: p, angle: 0.0, mirrored: false },
+            }
         })
-        .collect();
+        .collect::<Vec<_>>();
+    let mut matches = matches;
+    matches.sort_by(|a, b| a.distance.total_cmp(&b.distance).then(a.vertex.cmp(&b.vertex)));
     Ok(QueryResult { distances, matches })
 }
 

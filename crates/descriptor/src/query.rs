@@ -12,6 +12,7 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
+
 use crate::heightmap::{Grid, sample_bilinear};
 use crate::zernike::{MOMENTS, Moments};
 
@@ -90,39 +91,87 @@ pub struct Alignment {
 /// a mirror symmetry aligns equally well both ways, and then the direct reading is kept.
 const MIRROR_MARGIN: f32 = 0.95;
 
+/// Mean squared height difference over the disc cells between the query and the match's
+/// heightmap re-sampled (bilinearly) at `R(angle) M x`.
+fn alignment_error(grid: &Grid, cells: &[(usize, Vec2)], query: &[f32], matched: &[f32], angle: f32, mirror: bool) -> f32 {
+    let (s, c) = angle.sin_cos();
+    let mut e = 0f32;
+    for &(k, x) in cells {
+        let x = if mirror { Vec2::new(x.x, -x.y) } else { x };
+        let r = Vec2::new(c * x.x - s * x.y, s * x.x + c * x.y);
+        let d = query[k] - sample_bilinear(grid, matched, r);
+        e += d * d;
+    }
+    e / cells.len() as f32
+}
+
+fn disc_cells(grid: &Grid) -> Vec<(usize, Vec2)> {
+    (0..grid.cells()).filter(|&k| grid.in_disc(k)).map(|k| (k, grid.centre(k))).collect()
+}
+
+/// The best of `count` angles `start + i * step`, for one mirror choice; ties keep the first.
+fn best_angle(
+    grid: &Grid,
+    cells: &[(usize, Vec2)],
+    query: &[f32],
+    matched: &[f32],
+    (start, step, count): (f32, f32, usize),
+    mirror: bool,
+) -> (f32, f32) {
+    (0..count)
+        .map(|i| {
+            let a = (start + i as f32 * step).rem_euclid(std::f32::consts::TAU);
+            (alignment_error(grid, cells, query, matched, a, mirror), a)
+        })
+        .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
+}
+
 /// Brute-force alignment over rotations in steps of `step` radians: for each rotation (and
 /// its mirror) the match's heightmap is re-sampled bilinearly on the rotated grid and compared
 /// with the query's over the disc cells. Ties keep the smaller angle.
 pub fn align(grid: &Grid, query: &[f32], matched: &[f32], step: f32) -> Alignment {
     assert!(step > 0.0, "rotation step must be positive");
     let steps = ((std::f32::consts::TAU / step).round() as usize).max(1);
-    let cells: Vec<(usize, Vec2)> = (0..grid.cells()).filter(|&k| grid.in_disc(k)).map(|k| (k, grid.centre(k))).collect();
-    let error = |angle: f32, mirror: bool| {
-        let (s, c) = angle.sin_cos();
-        let mut e = 0f32;
-        for &(k, x) in &cells {
-            let x = if mirror { Vec2::new(x.x, -x.y) } else { x };
-            let r = Vec2::new(c * x.x - s * x.y, s * x.x + c * x.y);
-            let d = query[k] - sample_bilinear(grid, matched, r);
-            e += d * d;
-        }
-        e / cells.len() as f32
-    };
-    let best = |mirror: bool| {
-        (0..steps)
-            .map(|i| {
-                let a = i as f32 * std::f32::consts::TAU / steps as f32;
-                (error(a, mirror), a)
-            })
-            .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
-    };
-    let (direct, a_direct) = best(false);
-    let (mirror, a_mirror) = best(true);
+    let step = std::f32::consts::TAU / steps as f32;
+    let cells = disc_cells(grid);
+    let (direct, a_direct) = best_angle(grid, &cells, query, matched, (0.0, step, steps), false);
+    let (mirror, a_mirror) = best_angle(grid, &cells, query, matched, (0.0, step, steps), true);
     if mirror < MIRROR_MARGIN * direct {
         Alignment { angle: a_mirror, mirrored: true, residual: mirror }
     } else {
         Alignment { angle: a_direct, mirrored: false, residual: direct }
     }
+}
+
+/// Coarse angle step of the centre search in [`align_refined`].
+const COARSE_STEP: f32 = 5.0 * std::f32::consts::PI / 180.0;
+
+/// Aligns the best of several candidate centres: each candidate's heightmap is aligned at
+/// coarse steps, the one with the smallest residual wins (ties: the earlier candidate), and
+/// its angle is refined in `step`s within one coarse step either side. Returns the winner's
+/// index in `candidates` with its alignment.
+pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
+    assert!(step > 0.0, "rotation step must be positive");
+    let cells = disc_cells(grid);
+    let coarse_steps = (std::f32::consts::TAU / COARSE_STEP).round() as usize;
+    let mut best: Option<(usize, Alignment)> = None;
+    for (i, hm) in candidates.iter().enumerate() {
+        let (direct, a_direct) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), false);
+        let (mirror, a_mirror) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), true);
+        let a = if mirror < MIRROR_MARGIN * direct {
+            Alignment { angle: a_mirror, mirrored: true, residual: mirror }
+        } else {
+            Alignment { angle: a_direct, mirrored: false, residual: direct }
+        };
+        if best.is_none_or(|(_, b)| a.residual < b.residual) {
+            best = Some((i, a));
+        }
+    }
+    let (i, coarse) = best?;
+    let fine_steps = (2.0 * COARSE_STEP / step).round() as usize + 1;
+    let (residual, angle) =
+        best_angle(grid, &cells, query, &candidates[i], (coarse.angle - COARSE_STEP, step, fine_steps), coarse.mirrored);
+    Some((i, Alignment { angle, mirrored: coarse.mirrored, residual }))
 }
 
 #[cfg(test)]
