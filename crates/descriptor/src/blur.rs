@@ -32,7 +32,11 @@ impl SpatialGrid {
     pub fn new(positions: &[Vec3], cell: f32) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
         let key = |p: Vec3| (p / cell).floor().as_ivec3();
-        let mut keyed: Vec<(IVec3, u32)> = positions.par_iter().enumerate().map(|(i, &p)| (key(p), i as u32)).collect();
+        let mut keyed: Vec<(IVec3, u32)> = positions
+            .par_iter()
+            .enumerate()
+            .map(|(i, &p)| (key(p), i as u32))
+            .collect();
         keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
         let mut ranges = HashMap::new();
         let mut start = 0;
@@ -40,7 +44,11 @@ impl SpatialGrid {
             ranges.insert(run[0].0, (start as u32, (start + run.len()) as u32));
             start += run.len();
         }
-        Self { cell, order: keyed.into_iter().map(|(_, i)| i).collect(), ranges }
+        Self {
+            cell,
+            order: keyed.into_iter().map(|(_, i)| i).collect(),
+            ranges,
+        }
     }
 
     /// Calls `visit(j, d²)` for every vertex `j` within `radius` (<= the cell size) of `p`, in a
@@ -52,7 +60,9 @@ impl SpatialGrid {
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
-                    let Some(&(s, e)) = self.ranges.get(&(c + IVec3::new(dx, dy, dz))) else { continue };
+                    let Some(&(s, e)) = self.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
+                        continue;
+                    };
                     for &j in &self.order[s as usize..e as usize] {
                         let d2 = positions[j as usize].distance_squared(p);
                         if d2 <= r2 {
@@ -140,7 +150,9 @@ mod tests {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 40) as f32 / (1u64 << 24) as f32
         };
-        let positions: Vec<Vec3> = (0..2000).map(|_| Vec3::new(next(), next(), next()) * 3.0 - 1.0).collect();
+        let positions: Vec<Vec3> = (0..2000)
+            .map(|_| Vec3::new(next(), next(), next()) * 3.0 - 1.0)
+            .collect();
         let grid = SpatialGrid::new(&positions, 0.3);
         for i in (0..positions.len()).step_by(37) {
             let mut found = Vec::new();
@@ -155,7 +167,12 @@ mod tests {
 
     #[test]
     fn blur_is_a_weighted_average_that_skips_invalid_vertices() {
-        let positions = vec![Vec3::ZERO, Vec3::new(0.5, 0.0, 0.0), Vec3::new(0.9, 0.0, 0.0), Vec3::new(5.0, 0.0, 0.0)];
+        let positions = vec![
+            Vec3::ZERO,
+            Vec3::new(0.5, 0.0, 0.0),
+            Vec3::new(0.9, 0.0, 0.0),
+            Vec3::new(5.0, 0.0, 0.0),
+        ];
         let mut moments = vec![[0f32; MOMENTS]; 4];
         moments[0][0] = 1.0;
         moments[1][0] = 3.0;

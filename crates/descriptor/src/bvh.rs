@@ -35,10 +35,14 @@ pub struct Dropped {
 /// The triangles that can be hit, and a BVH over them.
 pub struct TriangleBvh {
     bvh: Bvh2,
-    /// Corner positions of kept triangle `i`.
+    /// Corner positions of kept triangle `i` (triangles are numbered in the BVH's leaf order).
     corners: Vec<[Vec3; 3]>,
     /// Index in the mesh of kept triangle `i`.
     face: Vec<u32>,
+    /// Bounds of kept triangle `i`.
+    bounds: Vec<Aabb>,
+    /// Kept triangle `i` in obvhs's aligned layout.
+    simd: Vec<Triangle>,
     /// What was left out.
     pub dropped: Dropped,
 }
@@ -87,15 +91,34 @@ impl TriangleBvh {
         }
         let triangles: Vec<Triangle> = corners
             .iter()
-            .map(|c| Triangle { v0: Vec3A::from(c[0]), v1: Vec3A::from(c[1]), v2: Vec3A::from(c[2]) })
+            .map(|c| Triangle {
+                v0: Vec3A::from(c[0]),
+                v1: Vec3A::from(c[1]),
+                v2: Vec3A::from(c[2]),
+            })
             .collect();
-        let bvh = if triangles.is_empty() {
+        let mut bvh = if triangles.is_empty() {
             Bvh2::default()
         } else {
             let mut build_time = Duration::ZERO;
             obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
         };
-        Self { bvh, corners, face, dropped }
+        // Lay the triangles out in the BVH's leaf order, so that a leaf's triangles are
+        // contiguous in memory, and make the BVH index them directly.
+        let order = std::mem::take(&mut bvh.primitive_indices);
+        let corners: Vec<[Vec3; 3]> = order.iter().map(|&i| corners[i as usize]).collect();
+        let face: Vec<u32> = order.iter().map(|&i| face[i as usize]).collect();
+        let simd: Vec<Triangle> = order.iter().map(|&i| triangles[i as usize]).collect();
+        bvh.primitive_indices = (0..order.len() as u32).collect();
+        let bounds = simd.iter().map(|t| t.aabb()).collect();
+        Self {
+            bvh,
+            corners,
+            face,
+            bounds,
+            simd,
+            dropped,
+        }
     }
 
     /// Number of triangles in the BVH.
@@ -113,6 +136,20 @@ impl TriangleBvh {
         &self.corners[i]
     }
 
+    /// Bounds of kept triangle `i`, SIMD-aligned.
+    #[inline]
+    pub fn bounds_simd(&self, i: usize) -> (Vec3A, Vec3A) {
+        let b = &self.bounds[i];
+        (b.min, b.max)
+    }
+
+    /// Corner positions of kept triangle `i`, SIMD-aligned.
+    #[inline]
+    pub fn corners_simd(&self, i: usize) -> [Vec3A; 3] {
+        let t = &self.simd[i];
+        [t.v0, t.v1, t.v2]
+    }
+
     /// The mesh's index of kept triangle `i`.
     pub fn mesh_face(&self, i: usize) -> u32 {
         self.face[i]
@@ -124,10 +161,15 @@ impl TriangleBvh {
             return;
         }
         let query = Aabb::new(Vec3A::from(min), Vec3A::from(max));
+        let (min, max) = (Vec3A::from(min), Vec3A::from(max));
         self.bvh.aabb_traverse(query, |bvh, node_index| {
             let node = &bvh.nodes[node_index as usize];
-            for k in node.first_index..node.first_index + node.prim_count {
-                visit(bvh.primitive_indices[k as usize] as usize);
+            for t in node.first_index as usize..(node.first_index + node.prim_count) as usize {
+                // A leaf holds several triangles: test each one's own box.
+                let b = &self.bounds[t];
+                if b.min.cmple(max).all() && b.max.cmpge(min).all() {
+                    visit(t);
+                }
             }
             true
         });
@@ -141,8 +183,7 @@ impl TriangleBvh {
         let ray = obvhs::ray::Ray::new(Vec3A::from(origin), Vec3A::from(direction), t_min, t_max);
         let mut best: Option<(f32, usize)> = None;
         let mut hit = obvhs::ray::RayHit::none();
-        self.bvh.ray_traverse(ray, &mut hit, |ray, slot| {
-            let prim = self.bvh.primitive_indices[slot] as usize;
+        self.bvh.ray_traverse(ray, &mut hit, |ray, prim| {
             let c = &self.corners[prim];
             match intersect_ray(Vec3::from(ray.origin), Vec3::from(ray.direction), c) {
                 Some(t) if t >= t_min && t <= t_max && best.is_none_or(|(b, i)| t < b || (t == b && prim < i)) => {

@@ -118,7 +118,11 @@ impl Fixture {
         for j in 0..n {
             for i in 0..n {
                 let border = i == 0 || j == 0 || i == n - 1 || j == n - 1;
-                let jitter = if border { Vec2::ZERO } else { Vec2::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3)) * h };
+                let jitter = if border {
+                    Vec2::ZERO
+                } else {
+                    Vec2::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3)) * h
+                };
                 plane.push(Vec2::new(i as f32 * h, j as f32 * h) + jitter);
             }
         }
@@ -138,8 +142,16 @@ impl Fixture {
             if features.iter().any(|f| f.centre.distance(c) < 3.0 * FEATURE_RADIUS) {
                 continue;
             }
-            let shape = if features.len() < keys { Shape::Key } else { others[(features.len() - keys) % 3] };
-            features.push(Feature { shape, centre: c, angle: rng.range(0.0, std::f32::consts::TAU) });
+            let shape = if features.len() < keys {
+                Shape::Key
+            } else {
+                others[(features.len() - keys) % 3]
+            };
+            features.push(Feature {
+                shape,
+                centre: c,
+                angle: rng.range(0.0, std::f32::consts::TAU),
+            });
             centres.push(v);
         }
         let height = |p: Vec2| {
@@ -168,7 +180,11 @@ impl Fixture {
             }
         }
         let mesh = Mesh::new(positions, triangles).expect("a valid grid");
-        Self { mesh, features, centres }
+        Self {
+            mesh,
+            features,
+            centres,
+        }
     }
 
     /// The vertex at a feature's centre.
@@ -178,6 +194,8 @@ impl Fixture {
 
     /// The planted feature a point belongs to, if it lies within `radius` of one's centre.
     pub fn feature_at(&self, p: Vec3, radius: f32) -> Option<usize> {
-        self.features.iter().position(|f| f.centre.distance(p.truncate()) <= radius)
+        self.features
+            .iter()
+            .position(|f| f.centre.distance(p.truncate()) <= radius)
     }
 }

@@ -46,7 +46,11 @@ impl Frames {
     /// Number of vertices with each kind: (principal, fallback, invalid).
     pub fn counts(&self) -> (usize, usize, usize) {
         let count = |k| self.kind.iter().filter(|&&x| x == k).count();
-        (count(FrameKind::Principal), count(FrameKind::Fallback), count(FrameKind::Invalid))
+        (
+            count(FrameKind::Principal),
+            count(FrameKind::Fallback),
+            count(FrameKind::Invalid),
+        )
     }
 }
 
@@ -191,7 +195,10 @@ pub(crate) mod tests {
         let mut p = Vec::new();
         for j in 0..n {
             for i in 0..n {
-                let (x, y) = (-1.0 + 2.0 * i as f32 / (n - 1) as f32, -1.0 + 2.0 * j as f32 / (n - 1) as f32);
+                let (x, y) = (
+                    -1.0 + 2.0 * i as f32 / (n - 1) as f32,
+                    -1.0 + 2.0 * j as f32 / (n - 1) as f32,
+                );
                 p.push(Vec3::new(x, y, f(x, y)));
             }
         }

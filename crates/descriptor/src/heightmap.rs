@@ -15,7 +15,7 @@
 
 use std::ops::Range;
 
-use glam::{Vec2, Vec3};
+use glam::{Mat3A, Vec2, Vec3, Vec3A};
 use rayon::prelude::*;
 
 use crate::bvh::TriangleBvh;
@@ -28,6 +28,7 @@ pub const MISS: f32 = 1.5;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid {
     resolution: usize,
+    inv_cell_width: f32,
     centres: Vec<Vec2>,
     in_disc: Vec<bool>,
 }
@@ -44,7 +45,12 @@ impl Grid {
             }
         }
         let in_disc = centres.iter().map(|c| c.length_squared() <= 1.0).collect();
-        Self { resolution, centres, in_disc }
+        Self {
+            resolution,
+            inv_cell_width: resolution as f32 / 2.0,
+            centres,
+            in_disc,
+        }
     }
 
     /// Cells per side.
@@ -103,15 +109,64 @@ impl LocalFrame {
     /// A point in local `(u, v, h)` coordinates, in eps units.
     #[inline]
     pub fn to_local(&self, p: Vec3) -> Vec3 {
-        let d = p - self.origin;
-        Vec3::new(d.dot(self.tangent), d.dot(self.bitangent), d.dot(self.normal)) / self.eps
+        Vec3::from(self.projector().apply(Vec3A::from(p)))
     }
 
-    /// The world-space bounds of the box `[-eps, eps]^2 x [-1.5 eps, 1.5 eps]`.
-    fn query_box(&self) -> (Vec3, Vec3) {
-        let ext = (self.tangent.abs() + self.bitangent.abs()) * self.eps + self.normal.abs() * (MISS * self.eps);
+    /// The world-to-local map as one SIMD matrix, for the hot loop.
+    fn projector(&self) -> Projector {
+        let inv = 1.0 / self.eps;
+        Projector {
+            rows: Mat3A::from_cols(
+                Vec3A::from(self.tangent * inv),
+                Vec3A::from(self.bitangent * inv),
+                Vec3A::from(self.normal * inv),
+            )
+            .transpose(),
+            origin: Vec3A::from(self.origin),
+        }
+    }
+
+    /// The world-space bounds of what can give a height that counts: with `disc_only` the
+    /// cylinder of radius eps and half-height 1.5 eps, else the box `[-eps, eps]^2 x
+    /// [-1.5 eps, 1.5 eps]`. A disc of radius r with normal n spans `r sqrt(1 - n_i^2)` along
+    /// axis i.
+    pub(crate) fn query_box(&self, disc_only: bool) -> (Vec3, Vec3) {
+        let across = if disc_only {
+            (Vec3::ONE - self.normal * self.normal).max(Vec3::ZERO).map(f32::sqrt) * self.eps
+        } else {
+            (self.tangent.abs() + self.bitangent.abs()) * self.eps
+        };
+        // A hair of slack so that rounding never loses a triangle touching the boundary.
+        let ext = (across + self.normal.abs() * (MISS * self.eps)) * (1.0 + 1e-5);
         (self.origin - ext, self.origin + ext)
     }
+}
+
+/// World to local eps units: `rows * (p - origin)`.
+struct Projector {
+    rows: Mat3A,
+    origin: Vec3A,
+}
+
+impl Projector {
+    #[inline(always)]
+    fn apply(&self, p: Vec3A) -> Vec3A {
+        self.rows * (p - self.origin)
+    }
+}
+
+/// `floor` for values well inside the i32 range. `f32::floor` is a libm call on baseline
+/// x86-64 (no SSE4.1), which in this loop costs more than the geometry.
+#[inline(always)]
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    t - i32::from((t as f32) > x)
+}
+
+#[inline(always)]
+fn ceil_i32(x: f32) -> i32 {
+    let t = x as i32;
+    t + i32::from((t as f32) < x)
 }
 
 /// Keeps the closest of two heights; equal magnitudes prefer the positive one, so the result
@@ -123,7 +178,7 @@ fn closer(h: f32, current: f32) -> bool {
 
 /// Writes the heights a triangle (corners in local eps units) gives the cells it covers.
 #[inline]
-fn rasterize(grid: &Grid, local: [Vec3; 3], disc_only: bool, out: &mut [f32]) {
+fn rasterize(grid: &Grid, local: [Vec3A; 3], disc_only: bool, out: &mut [f32]) {
     let [a, b, c] = local;
     let (a2, b2, c2) = (a.truncate(), b.truncate(), c.truncate());
     let area2 = (b2 - a2).perp_dot(c2 - a2);
@@ -138,16 +193,17 @@ fn rasterize(grid: &Grid, local: [Vec3; 3], disc_only: bool, out: &mut [f32]) {
     if hi.x < -1.0 || hi.y < -1.0 || lo.x > 1.0 || lo.y > 1.0 {
         return;
     }
-    let r = grid.resolution;
-    let w = grid.cell_width();
-    let first = |x: f32| (((x + 1.0) / w - 0.5).ceil().max(0.0)) as usize;
-    let last = |x: f32| ((x + 1.0) / w - 0.5).floor().min((r - 1) as f32);
+    let r = grid.resolution as i32;
+    let inv_w = grid.inv_cell_width;
+    // Cells whose centres lie in [lo, hi]: centre i is at -1 + (i + 0.5) w.
+    let first = |x: f32| ceil_i32((x + 1.0) * inv_w - 0.5).max(0);
+    let last = |x: f32| floor_i32((x + 1.0) * inv_w - 0.5).min(r - 1);
     let (i0, j0) = (first(lo.x), first(lo.y));
     let (i1, j1) = (last(hi.x), last(hi.y));
-    if i1 < 0.0 || j1 < 0.0 {
+    if i1 < i0 || j1 < j0 {
         return;
     }
-    let (i1, j1) = (i1 as usize, j1 as usize);
+    let (i0, j0, i1, j1, r) = (i0 as usize, j0 as usize, i1 as usize, j1 as usize, r as usize);
     for j in j0..=j1 {
         for i in i0..=i1 {
             let k = j * r + i;
@@ -182,10 +238,11 @@ fn rasterize(grid: &Grid, local: [Vec3; 3], disc_only: bool, out: &mut [f32]) {
 /// `disc_only`, cells outside the disc are left at [`MISS`] (the descriptor ignores them).
 pub fn heightmap(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
     out.fill(MISS);
-    let (min, max) = frame.query_box();
+    let (min, max) = frame.query_box(disc_only);
+    let project = frame.projector();
     bvh.for_each_overlapping(min, max, |t| {
-        let c = bvh.corners(t);
-        rasterize(grid, c.map(|p| frame.to_local(p)), disc_only, out);
+        let c = bvh.corners_simd(t);
+        rasterize(grid, c.map(|p| project.apply(p)), disc_only, out);
     });
 }
 
@@ -193,9 +250,10 @@ pub fn heightmap(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, disc_only: 
 /// equal exactly.
 pub fn heightmap_all_triangles(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
     out.fill(MISS);
+    let project = frame.projector();
     for t in 0..bvh.len() {
-        let c = bvh.corners(t);
-        rasterize(grid, c.map(|p| frame.to_local(p)), disc_only, out);
+        let c = bvh.corners_simd(t);
+        rasterize(grid, c.map(|p| project.apply(p)), disc_only, out);
     }
 }
 
@@ -217,8 +275,17 @@ pub fn heightmap_ray_cast(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, ou
     }
 }
 
+/// Vertices per batch in [`heightmaps`]: neighbours in space share one BVH query.
+const BATCH: usize = 32;
+
 /// Heightmaps of a range of vertices, `grid.cells()` values each, in parallel. Vertices
 /// without a frame read [`MISS`] everywhere.
+///
+/// Neighbouring vertices need nearly the same triangles, so the range is ordered along a
+/// Morton curve and cut into batches of [`BATCH`]: each batch asks the BVH once for the
+/// triangles under the union of its vertices' query boxes and copies them into a compact local
+/// list, which each vertex then filters by its own box. A vertex's heightmap depends only on
+/// the triangles its own box overlaps, so it is the same as [`heightmap`] gives it alone.
 pub fn heightmaps(
     bvh: &TriangleBvh,
     grid: &Grid,
@@ -229,13 +296,93 @@ pub fn heightmaps(
     disc_only: bool,
 ) -> Vec<f32> {
     let cells = grid.cells();
+    let start = vertices.start;
+    let frames_of: Vec<Option<LocalFrame>> = vertices
+        .clone()
+        .into_par_iter()
+        .map(|v| LocalFrame::of_vertex(frames, positions, v, eps))
+        .collect();
+    let order = morton_order(&positions[vertices.clone()]);
+    let batches: Vec<Vec<(usize, Vec<f32>)>> = order
+        .par_chunks(BATCH)
+        .map_init(
+            || (Vec::<[Vec3A; 3]>::new(), Vec::<(Vec3A, Vec3A)>::new()),
+            |(local, bounds), batch| {
+                let boxes: Vec<Option<(Vec3, Vec3)>> = batch
+                    .iter()
+                    .map(|&i| frames_of[i as usize].map(|f| f.query_box(disc_only)))
+                    .collect();
+                let union = boxes
+                    .iter()
+                    .flatten()
+                    .fold(None, |acc: Option<(Vec3, Vec3)>, &(lo, hi)| {
+                        Some(acc.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))))
+                    });
+                local.clear();
+                bounds.clear();
+                if let Some((lo, hi)) = union {
+                    bvh.for_each_overlapping(lo, hi, |t| {
+                        local.push(bvh.corners_simd(t));
+                        bounds.push(bvh.bounds_simd(t));
+                    });
+                }
+                batch
+                    .iter()
+                    .zip(&boxes)
+                    .map(|(&i, b)| {
+                        let mut hm = vec![MISS; cells];
+                        if let (Some(frame), Some((lo, hi))) = (frames_of[i as usize], b) {
+                            let project = frame.projector();
+                            let (lo, hi) = (Vec3A::from(*lo), Vec3A::from(*hi));
+                            for (tri, (tmin, tmax)) in local.iter().zip(bounds.iter()) {
+                                if tmin.cmple(hi).all() && tmax.cmpge(lo).all() {
+                                    rasterize(grid, tri.map(|p| project.apply(p)), disc_only, &mut hm);
+                                }
+                            }
+                        }
+                        (i as usize, hm)
+                    })
+                    .collect()
+            },
+        )
+        .collect();
     let mut out = vec![MISS; vertices.len() * cells];
-    out.par_chunks_mut(cells).enumerate().for_each(|(i, hm)| {
-        if let Some(frame) = LocalFrame::of_vertex(frames, positions, vertices.start + i, eps) {
-            heightmap(bvh, grid, &frame, disc_only, hm);
-        }
-    });
+    for (i, hm) in batches.into_iter().flatten() {
+        out[i * cells..(i + 1) * cells].copy_from_slice(&hm);
+    }
+    let _ = start;
     out
+}
+
+/// Indices of `points` sorted along a Morton (Z-order) curve over their bounding box; ties
+/// by index.
+fn morton_order(points: &[Vec3]) -> Vec<u32> {
+    let (lo, hi) = points.iter().fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(a, b), &p| (a.min(p), b.max(p)),
+    );
+    let scale = (hi - lo).max(Vec3::splat(f32::MIN_POSITIVE));
+    let spread = |mut x: u64| {
+        x &= 0x1f_ffff;
+        x = (x | x << 32) & 0x1f_0000_0000_ffff;
+        x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+        x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+        x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+        (x | x << 2) & 0x1249_2492_4924_9249
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let q = ((p - lo) / scale * 2_097_151.0).as_uvec3();
+            (
+                spread(q.x.into()) | spread(q.y.into()) << 1 | spread(q.z.into()) << 2,
+                i as u32,
+            )
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 /// Samples a heightmap at a point in eps units by bilinear interpolation between cell
@@ -245,7 +392,8 @@ pub fn sample_bilinear(grid: &Grid, hm: &[f32], p: Vec2) -> f32 {
     let w = grid.cell_width();
     let fx = ((p.x + 1.0) / w - 0.5).clamp(0.0, (r - 1) as f32);
     let fy = ((p.y + 1.0) / w - 0.5).clamp(0.0, (r - 1) as f32);
-    let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+    // Non-negative after the clamp: truncation is floor.
+    let (x0, y0) = (fx as usize, fy as usize);
     let (x1, y1) = ((x0 + 1).min(r - 1), (y0 + 1).min(r - 1));
     let (tx, ty) = (fx - x0 as f32, fy - y0 as f32);
     let at = |x: usize, y: usize| hm[y * r + x];

@@ -12,6 +12,9 @@
 //! holds all its heightmaps) -> [`blur::region_blur`] -> optional [`blur::standardize`] ->
 //! [`query`].
 
+// Numeric kernels index several arrays in step; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod blur;
 pub mod bvh;
 pub mod fixture;
@@ -73,7 +76,11 @@ impl Radius {
             Radius::Relative(f) => f * diagonal,
             Radius::Absolute(r) => r,
         };
-        if eps.is_finite() && eps > 0.0 { Ok(eps) } else { Err(DescriptorError::BadRadius(eps)) }
+        if eps.is_finite() && eps > 0.0 {
+            Ok(eps)
+        } else {
+            Err(DescriptorError::BadRadius(eps))
+        }
     }
 }
 
@@ -90,7 +97,11 @@ pub struct DescriptorParams {
 
 impl Default for DescriptorParams {
     fn default() -> Self {
-        Self { radius: Radius::default(), resolution: 16, signed_m0: false }
+        Self {
+            radius: Radius::default(),
+            resolution: 16,
+            signed_m0: false,
+        }
     }
 }
 
@@ -108,6 +119,15 @@ pub struct VertexMoments {
     pub valid: Vec<bool>,
 }
 
+/// Seconds spent in each part of [`moments`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MomentTimings {
+    /// Casting the heightmaps.
+    pub heightmap_secs: f64,
+    /// Projecting them on the Zernike basis.
+    pub zernike_secs: f64,
+}
+
 /// Heightmaps and their moments for every vertex, chunk by chunk: only [`CHUNK_VERTICES`]
 /// heightmaps are alive at a time.
 pub fn moments(
@@ -116,6 +136,16 @@ pub fn moments(
     bvh: &TriangleBvh,
     params: &DescriptorParams,
 ) -> Result<VertexMoments, DescriptorError> {
+    moments_timed(mesh, frames, bvh, params).map(|(m, _)| m)
+}
+
+/// [`moments`], with the time spent in each part.
+pub fn moments_timed(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    params: &DescriptorParams,
+) -> Result<(VertexMoments, MomentTimings), DescriptorError> {
     if !(4..=128).contains(&params.resolution) {
         return Err(DescriptorError::BadResolution(params.resolution));
     }
@@ -124,13 +154,18 @@ pub fn moments(
     let basis = Basis::new(&grid);
     let n = mesh.vertex_count();
     let mut values = Vec::with_capacity(n);
+    let mut timings = MomentTimings::default();
     for start in (0..n).step_by(CHUNK_VERTICES) {
         let range = start..(start + CHUNK_VERTICES).min(n);
+        let t = std::time::Instant::now();
         let hm = heightmap::heightmaps(bvh, &grid, frames, mesh.positions(), eps, range, true);
+        timings.heightmap_secs += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
         values.extend(basis.project(&hm, params.signed_m0));
+        timings.zernike_secs += t.elapsed().as_secs_f64();
     }
     let valid = (0..n).map(|v| frames.is_valid(v)).collect();
-    Ok(VertexMoments { eps, values, valid })
+    Ok((VertexMoments { eps, values, valid }, timings))
 }
 
 /// The full-grid heightmap of one vertex (cells outside the disc included, for re-sampling).
@@ -151,7 +186,7 @@ pub fn vertex_heightmap(
 /// Matches are re-centred within this fraction of eps (see [`run_query`]).
 pub const CENTRE_SEARCH_RADIUS: f32 = 0.25;
 /// At most this many nearby vertices are tried as a match's centre.
-pub const MAX_CENTRE_CANDIDATES: usize = 48;
+pub const MAX_CENTRE_CANDIDATES: usize = 12;
 
 /// A similarity query: which vertex, which matches, and how alignment is searched.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -207,7 +242,10 @@ pub fn run_query(
 ) -> Result<QueryResult, DescriptorError> {
     let n = mesh.vertex_count();
     if q.vertex >= n {
-        return Err(DescriptorError::NoSuchVertex { vertex: q.vertex, count: n });
+        return Err(DescriptorError::NoSuchVertex {
+            vertex: q.vertex,
+            count: n,
+        });
     }
     if !frames.is_valid(q.vertex) || !descriptors[q.vertex][0].is_finite() {
         return Err(DescriptorError::NoDescriptor(q.vertex));
@@ -215,7 +253,8 @@ pub fn run_query(
     let distances = query::distances(descriptors, q.vertex);
     let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection);
     let grid = Grid::new(resolution);
-    let query_hm = vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
+    let query_hm =
+        vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
     let positions = mesh.positions();
     let radius2 = (CENTRE_SEARCH_RADIUS * eps).powi(2);
     let matches = selected
@@ -247,7 +286,13 @@ pub fn run_query(
                         mirrored: a.mirrored,
                     }
                 }
-                None => Match { vertex: v, distance, position: p, angle: 0.0, mirrored: false },
+                None => Match {
+                    vertex: v,
+                    distance,
+                    position: p,
+                    angle: 0.0,
+                    mirrored: false,
+                },
             }
         })
         .collect::<Vec<_>>();

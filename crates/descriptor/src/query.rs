@@ -12,7 +12,6 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-
 use crate::heightmap::{Grid, sample_bilinear};
 use crate::zernike::{MOMENTS, Moments};
 
@@ -68,7 +67,10 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
         if p.distance_squared(q) < sep2 {
             continue;
         }
-        if kept.iter().any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2) {
+        if kept
+            .iter()
+            .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
+        {
             continue;
         }
         kept.push((i, d));
@@ -93,7 +95,14 @@ const MIRROR_MARGIN: f32 = 0.95;
 
 /// Mean squared height difference over the disc cells between the query and the match's
 /// heightmap re-sampled (bilinearly) at `R(angle) M x`.
-fn alignment_error(grid: &Grid, cells: &[(usize, Vec2)], query: &[f32], matched: &[f32], angle: f32, mirror: bool) -> f32 {
+fn alignment_error(
+    grid: &Grid,
+    cells: &[(usize, Vec2)],
+    query: &[f32],
+    matched: &[f32],
+    angle: f32,
+    mirror: bool,
+) -> f32 {
     let (s, c) = angle.sin_cos();
     let mut e = 0f32;
     for &(k, x) in cells {
@@ -106,7 +115,10 @@ fn alignment_error(grid: &Grid, cells: &[(usize, Vec2)], query: &[f32], matched:
 }
 
 fn disc_cells(grid: &Grid) -> Vec<(usize, Vec2)> {
-    (0..grid.cells()).filter(|&k| grid.in_disc(k)).map(|k| (k, grid.centre(k))).collect()
+    (0..grid.cells())
+        .filter(|&k| grid.in_disc(k))
+        .map(|k| (k, grid.centre(k)))
+        .collect()
 }
 
 /// The best of `count` angles `start + i * step`, for one mirror choice; ties keep the first.
@@ -137,14 +149,22 @@ pub fn align(grid: &Grid, query: &[f32], matched: &[f32], step: f32) -> Alignmen
     let (direct, a_direct) = best_angle(grid, &cells, query, matched, (0.0, step, steps), false);
     let (mirror, a_mirror) = best_angle(grid, &cells, query, matched, (0.0, step, steps), true);
     if mirror < MIRROR_MARGIN * direct {
-        Alignment { angle: a_mirror, mirrored: true, residual: mirror }
+        Alignment {
+            angle: a_mirror,
+            mirrored: true,
+            residual: mirror,
+        }
     } else {
-        Alignment { angle: a_direct, mirrored: false, residual: direct }
+        Alignment {
+            angle: a_direct,
+            mirrored: false,
+            residual: direct,
+        }
     }
 }
 
 /// Coarse angle step of the centre search in [`align_refined`].
-const COARSE_STEP: f32 = 5.0 * std::f32::consts::PI / 180.0;
+const COARSE_STEP: f32 = 10.0 * std::f32::consts::PI / 180.0;
 
 /// Aligns the best of several candidate centres: each candidate's heightmap is aligned at
 /// coarse steps, the one with the smallest residual wins (ties: the earlier candidate), and
@@ -159,9 +179,17 @@ pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: 
         let (direct, a_direct) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), false);
         let (mirror, a_mirror) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), true);
         let a = if mirror < MIRROR_MARGIN * direct {
-            Alignment { angle: a_mirror, mirrored: true, residual: mirror }
+            Alignment {
+                angle: a_mirror,
+                mirrored: true,
+                residual: mirror,
+            }
         } else {
-            Alignment { angle: a_direct, mirrored: false, residual: direct }
+            Alignment {
+                angle: a_direct,
+                mirrored: false,
+                residual: direct,
+            }
         };
         if best.is_none_or(|(_, b)| a.residual < b.residual) {
             best = Some((i, a));
@@ -169,9 +197,22 @@ pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: 
     }
     let (i, coarse) = best?;
     let fine_steps = (2.0 * COARSE_STEP / step).round() as usize + 1;
-    let (residual, angle) =
-        best_angle(grid, &cells, query, &candidates[i], (coarse.angle - COARSE_STEP, step, fine_steps), coarse.mirrored);
-    Some((i, Alignment { angle, mirrored: coarse.mirrored, residual }))
+    let (residual, angle) = best_angle(
+        grid,
+        &cells,
+        query,
+        &candidates[i],
+        (coarse.angle - COARSE_STEP, step, fine_steps),
+        coarse.mirrored,
+    );
+    Some((
+        i,
+        Alignment {
+            angle,
+            mirrored: coarse.mirrored,
+            residual,
+        },
+    ))
 }
 
 #[cfg(test)]
@@ -182,22 +223,39 @@ mod tests {
     fn selection_respects_threshold_k_and_separation() {
         let positions: Vec<Vec3> = (0..6).map(|i| Vec3::new(i as f32, 0.0, 0.0)).collect();
         let d = vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
-        let all = Selection { threshold: None, k: None, separation: 0.5 };
+        let all = Selection {
+            threshold: None,
+            k: None,
+            separation: 0.5,
+        };
         assert_eq!(select(&positions, &d, 0, &all).len(), 5);
-        let tau = Selection { threshold: Some(0.35), ..all };
-        assert_eq!(select(&positions, &d, 0, &tau).iter().map(|m| m.0).collect::<Vec<_>>(), [1, 2, 3]);
+        let tau = Selection {
+            threshold: Some(0.35),
+            ..all
+        };
+        assert_eq!(
+            select(&positions, &d, 0, &tau).iter().map(|m| m.0).collect::<Vec<_>>(),
+            [1, 2, 3]
+        );
         let k2 = Selection { k: Some(2), ..all };
-        assert_eq!(select(&positions, &d, 0, &k2).iter().map(|m| m.0).collect::<Vec<_>>(), [1, 2]);
+        assert_eq!(
+            select(&positions, &d, 0, &k2).iter().map(|m| m.0).collect::<Vec<_>>(),
+            [1, 2]
+        );
         // Separation 1.5: vertex 1 overlaps the query, 3 overlaps 2, 4 is kept after 2.
         let sep = Selection { separation: 1.5, ..all };
-        assert_eq!(select(&positions, &d, 0, &sep).iter().map(|m| m.0).collect::<Vec<_>>(), [2, 4]);
+        assert_eq!(
+            select(&positions, &d, 0, &sep).iter().map(|m| m.0).collect::<Vec<_>>(),
+            [2, 4]
+        );
     }
 
     #[test]
     fn align_recovers_a_rotation_and_a_mirror() {
         let grid = Grid::new(32);
         // An asymmetric pattern: a bump off-centre plus a ridge.
-        let f = |p: Vec2| (-((p - Vec2::new(0.4, 0.1)).length_squared()) * 8.0).exp() + 0.3 * (p.x + 0.5 * p.y).max(0.0);
+        let f =
+            |p: Vec2| (-((p - Vec2::new(0.4, 0.1)).length_squared()) * 8.0).exp() + 0.3 * (p.x + 0.5 * p.y).max(0.0);
         let q: Vec<f32> = (0..grid.cells()).map(|k| f(grid.centre(k))).collect();
         let alpha = 1.1f32;
         // The match's surface at R(alpha) x equals the query's at x: m(y) = f(R(-alpha) y).

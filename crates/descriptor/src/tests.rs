@@ -16,8 +16,9 @@ use crate::{DescriptorParams, QueryParams, Radius, blur, moments, run_query};
 /// A random triangle soup around the origin with some shared vertices.
 fn random_mesh(rng: &mut Rng, scale: f32) -> Mesh {
     let n = 30 + (rng.next_u64() % 60) as usize;
-    let positions: Vec<Vec3> =
-        (0..n).map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-0.5, 0.5)) * scale).collect();
+    let positions: Vec<Vec3> = (0..n)
+        .map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-0.5, 0.5)) * scale)
+        .collect();
     let tris = (0..2 * n)
         .map(|_| [0, 1, 2].map(|_| (rng.next_u64() % n as u64) as u32))
         .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
@@ -83,6 +84,30 @@ fn zbuffer_equals_ray_casting() {
         }
     }
     assert!(differing * 10_000 <= cells, "{differing} of {cells} cells differ");
+}
+
+/// The batched path (vertices grouped in space, one BVH query per group) gives every vertex
+/// the same heightmap as querying alone.
+#[test]
+fn batched_heightmaps_equal_single_queries() {
+    let fixture = Fixture::generate(3, 4, 4, 8_000);
+    let mesh = &fixture.mesh;
+    let frames = compute_frames(mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(mesh);
+    let grid = Grid::new(16);
+    let eps = 0.9;
+    let n = mesh.vertex_count();
+    let batched = heightmap::heightmaps(&bvh, &grid, &frames, mesh.positions(), eps, 100..n, true);
+    let mut single = vec![0.0; grid.cells()];
+    for v in 100..n {
+        let f = LocalFrame::of_vertex(&frames, mesh.positions(), v, eps).unwrap();
+        heightmap::heightmap(&bvh, &grid, &f, true, &mut single);
+        assert_eq!(
+            &batched[(v - 100) * grid.cells()..(v - 99) * grid.cells()],
+            &single[..],
+            "vertex {v}"
+        );
+    }
 }
 
 #[test]
@@ -154,7 +179,12 @@ fn icosphere(levels: usize) -> Mesh {
                     (p.len() - 1) as u32
                 });
             }
-            next.extend([[t[0], m[0], m[2]], [t[1], m[1], m[0]], [t[2], m[2], m[1]], [m[0], m[1], m[2]]]);
+            next.extend([
+                [t[0], m[0], m[2]],
+                [t[1], m[1], m[0]],
+                [t[2], m[2], m[1]],
+                [m[0], m[1], m[2]],
+            ]);
         }
         f = next;
     }
@@ -219,7 +249,12 @@ fn zernike_magnitudes_are_rotation_invariant() {
     let mut worst = 0f32;
     for _ in 0..50 {
         let z = moments_at(rng.range(0.0, std::f32::consts::TAU));
-        let diff = z.iter().zip(&reference).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
+        let diff = z
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f32>()
+            .sqrt();
         worst = worst.max(diff / norm);
     }
     println!("rotation invariance: worst relative difference {worst}");
@@ -229,7 +264,10 @@ fn zernike_magnitudes_are_rotation_invariant() {
 fn feature_space(mesh: &Mesh, eps: f32) -> (Frames, TriangleBvh, Vec<crate::zernike::Moments>) {
     let frames = compute_frames(mesh, &mesh.vertex_faces());
     let bvh = TriangleBvh::build(mesh);
-    let params = DescriptorParams { radius: Radius::Absolute(eps), ..DescriptorParams::default() };
+    let params = DescriptorParams {
+        radius: Radius::Absolute(eps),
+        ..DescriptorParams::default()
+    };
     let m = moments(mesh, &frames, &bvh, &params).unwrap();
     let d = blur::region_blur(mesh.positions(), &m.values, &m.valid, eps);
     (frames, bvh, d)
@@ -239,13 +277,21 @@ fn feature_space(mesh: &Mesh, eps: f32) -> (Frames, TriangleBvh, Vec<crate::zern
 fn results_do_not_depend_on_the_thread_count() {
     let fixture = Fixture::generate(9, 3, 3, 20_000);
     let run = |threads| {
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
-            let (_, _, d) = feature_space(&fixture.mesh, 1.0);
-            d
-        })
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let (_, _, d) = feature_space(&fixture.mesh, 1.0);
+                d
+            })
     };
     let (one, two) = (run(1), run(3));
-    assert!(one.iter().zip(&two).all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())));
+    assert!(
+        one.iter()
+            .zip(&two)
+            .all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()))
+    );
 }
 
 /// R-precision of a query at a copy's centre: of the R best matches (R = other copies), the
@@ -256,7 +302,11 @@ fn r_precision(fixture: &Fixture, eps: f32) -> (f32, Vec<(f32, f32)>) {
     let query = fixture.centre_vertex(0);
     let q = QueryParams {
         vertex: query,
-        selection: Selection { threshold: None, k: Some(copies - 1), separation: 2.0 * eps },
+        selection: Selection {
+            threshold: None,
+            k: Some(copies - 1),
+            separation: 2.0 * eps,
+        },
         angle_step: 1f32.to_radians(),
     };
     let result = run_query(&fixture.mesh, &frames, &bvh, &d, eps, 16, &q).unwrap();
@@ -303,7 +353,11 @@ fn query_errors_name_the_vertex() {
     let (frames, bvh, d) = feature_space(&fixture.mesh, 1.0);
     let q = QueryParams {
         vertex: 10_000_000,
-        selection: Selection { threshold: Some(1.0), k: None, separation: 2.0 },
+        selection: Selection {
+            threshold: Some(1.0),
+            k: None,
+            separation: 2.0,
+        },
         angle_step: 0.1,
     };
     let err = run_query(&fixture.mesh, &frames, &bvh, &d, 1.0, 16, &q).unwrap_err();
@@ -318,8 +372,10 @@ fn report_r_precision_against_eps() {
     let fixture = Fixture::generate(2024, 8, 12, 60_000);
     for eps in [0.6f32, 0.8, 1.0, 1.2, 1.4, 1.7, 2.0] {
         let (p, angles) = r_precision(&fixture, eps);
-        let worst = angles.iter().map(|&(e, g)| angle_difference(e, g).to_degrees()).fold(0f32, f32::max);
+        let worst = angles
+            .iter()
+            .map(|&(e, g)| angle_difference(e, g).to_degrees())
+            .fold(0f32, f32::max);
         println!("eps {eps:.1}: R-precision {p:.3}, worst alpha error {worst:.1} deg");
     }
 }
-

@@ -106,7 +106,11 @@ impl Basis {
                 let mut z = [0f32; MOMENTS];
                 for (q, &(_, m)) in ms.iter().enumerate() {
                     let (re, im) = (row[2 * q], row[2 * q + 1]);
-                    z[q] = if signed_m0 && m == 0 { re } else { (re * re + im * im).sqrt() };
+                    z[q] = if signed_m0 && m == 0 {
+                        re
+                    } else {
+                        (re * re + im * im).sqrt()
+                    };
                 }
                 z
             })
