@@ -77,27 +77,50 @@ impl SpatialGrid {
 
 /// Equation (5) over every vertex. `valid[j]` false leaves vertex j's moments out; a vertex
 /// with no valid neighbour at all gets NaN (it can then never match).
+///
+/// Positions and moments are first copied in the grid's order, so that a cell's vertices are
+/// contiguous in memory and the neighbour scans read sequentially; vertices are processed in
+/// that order too, and the results put back in index order.
 pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps: f32) -> Vec<Moments> {
     assert_eq!(positions.len(), moments.len());
     let grid = SpatialGrid::new(positions, eps);
+    let sorted_positions: Vec<Vec3> = grid.order.iter().map(|&i| positions[i as usize]).collect();
+    // Invalid vertices carry zero weight; their moments are never read.
+    let sorted: Vec<(Moments, f32)> = grid
+        .order
+        .iter()
+        .map(|&i| (moments[i as usize], if valid[i as usize] { 1.0 } else { 0.0 }))
+        .collect();
     let sigma = eps / 2.0;
     let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
-    (0..positions.len())
-        .into_par_iter()
-        .map(|i| {
+    let r2 = eps * eps;
+    let blurred: Vec<Moments> = sorted_positions
+        .par_iter()
+        .map(|&p| {
             let mut acc = [0f32; MOMENTS];
             let mut total = 0f32;
-            grid.for_each_within(positions, positions[i], eps, |j, d2| {
-                if !valid[j as usize] {
-                    return;
+            let c = (p / grid.cell).floor().as_ivec3();
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let Some(&(s, e)) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
+                            continue;
+                        };
+                        for slot in s as usize..e as usize {
+                            let d2 = sorted_positions[slot].distance_squared(p);
+                            let (z, valid) = &sorted[slot];
+                            if d2 > r2 || *valid == 0.0 {
+                                continue;
+                            }
+                            let w = (-d2 * inv_two_sigma2).exp();
+                            total += w;
+                            for q in 0..MOMENTS {
+                                acc[q] += w * z[q];
+                            }
+                        }
+                    }
                 }
-                let w = (-d2 * inv_two_sigma2).exp();
-                total += w;
-                let z = &moments[j as usize];
-                for q in 0..MOMENTS {
-                    acc[q] += w * z[q];
-                }
-            });
+            }
             if total > 0.0 {
                 acc.iter_mut().for_each(|a| *a /= total);
                 acc
@@ -105,7 +128,12 @@ pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps:
                 [f32::NAN; MOMENTS]
             }
         })
-        .collect()
+        .collect();
+    let mut out = vec![[0f32; MOMENTS]; positions.len()];
+    for (slot, &i) in grid.order.iter().enumerate() {
+        out[i as usize] = blurred[slot];
+    }
+    out
 }
 
 /// Scales each dimension by its standard deviation over the valid (finite) descriptors, so

@@ -379,3 +379,62 @@ fn report_r_precision_against_eps() {
         println!("eps {eps:.1}: R-precision {p:.3}, worst alpha error {worst:.1} deg");
     }
 }
+
+/// Judges the two options on the planted fixture: R-precision of the keys (the dents are the
+/// keys' exact negatives, which magnitudes alone cannot tell apart) with and without
+/// `signed_m0` and `standardize`. Run with `--ignored --nocapture`; figures in the README.
+#[test]
+#[ignore]
+fn report_options() {
+    let fixture = Fixture::generate(2024, 8, 12, 60_000);
+    let mesh = &fixture.mesh;
+    let frames = compute_frames(mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(mesh);
+    let eps = 1.0;
+    let copies = fixture.features.iter().filter(|f| f.shape == Shape::Key).count();
+    for (signed_m0, standardize) in [(false, false), (true, false), (false, true), (true, true)] {
+        let params = DescriptorParams {
+            radius: Radius::Absolute(eps),
+            signed_m0,
+            ..DescriptorParams::default()
+        };
+        let m = moments(mesh, &frames, &bvh, &params).unwrap();
+        let mut d = blur::region_blur(mesh.positions(), &m.values, &m.valid, eps);
+        if standardize {
+            blur::standardize(&mut d);
+        }
+        let query = fixture.centre_vertex(0);
+        let dist = crate::query::distances(&d, query);
+        let sel = Selection {
+            threshold: None,
+            k: Some(copies - 1),
+            separation: 2.0 * eps,
+        };
+        let matches = crate::query::select(mesh.positions(), &dist, query, &sel);
+        let hits = matches
+            .iter()
+            .filter(|&&(v, _)| {
+                fixture
+                    .feature_at(mesh.positions()[v as usize], 0.35)
+                    .is_some_and(|f| fixture.features[f].shape == Shape::Key)
+            })
+            .count();
+        let by_shape = |s: Shape| {
+            fixture
+                .features
+                .iter()
+                .enumerate()
+                .filter(|(i, f)| f.shape == s && *i != 0)
+                .map(|(i, _)| dist[fixture.centre_vertex(i)])
+                .fold(f32::INFINITY, f32::min)
+        };
+        println!(
+            "signed_m0 {signed_m0:5} standardize {standardize:5}: R-precision {:.3}; nearest centre distance: key {:.4}, dent {:.4}, bump {:.4}, ridge {:.4}",
+            hits as f32 / (copies - 1) as f32,
+            by_shape(Shape::Key),
+            by_shape(Shape::Dent),
+            by_shape(Shape::RoundBump),
+            by_shape(Shape::Ridge)
+        );
+    }
+}
