@@ -77,10 +77,17 @@ fn run(args: &BenchArgs) -> Result<()> {
         k: Some(args.matches),
         separation: 2.0 * m.eps,
     };
-    let t = Instant::now();
-    let d = sample_descriptor::query::distances(&descriptors, query_vertex);
-    let selected = sample_descriptor::query::select(mesh.positions(), &d, query_vertex, &selection);
-    time("query: distances + select", t.elapsed().as_secs_f64());
+    // A query is fast: report the median of 21 runs rather than one cold run.
+    let mut runs = Vec::new();
+    let mut selected = Vec::new();
+    for _ in 0..21 {
+        let t = Instant::now();
+        let d = sample_descriptor::query::distances(&descriptors, query_vertex);
+        selected = sample_descriptor::query::select(mesh.positions(), &d, query_vertex, &selection);
+        runs.push(t.elapsed().as_secs_f64());
+    }
+    runs.sort_by(f64::total_cmp);
+    time("query: distances + select", runs[runs.len() / 2]);
     let q = QueryParams {
         vertex: query_vertex,
         selection,

@@ -54,26 +54,45 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
         .filter(|&(i, &d)| i != query && d < tau && d.is_finite())
         .map(|(i, &d)| (d, i as u32))
         .collect();
-    candidates.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let order = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
     let limit = sel.k.unwrap_or(usize::MAX);
     let sep2 = sel.separation * sel.separation;
     let mut kept: Vec<(u32, f32)> = Vec::new();
     let q = positions[query];
-    for (d, i) in candidates {
-        if kept.len() >= limit {
-            break;
+    // With k, only the best few hundred candidates are usually looked at: sort those first
+    // (a partial selection), and the rest only if the non-overlap rule exhausts them.
+    let head = if sel.k.is_some() {
+        limit.saturating_mul(16).max(256).min(candidates.len())
+    } else {
+        candidates.len()
+    };
+    if head < candidates.len() {
+        candidates.select_nth_unstable_by(head, order);
+    }
+    let (first, rest) = candidates.split_at_mut(head);
+    first.par_sort_unstable_by(order);
+    let walk = |slice: &[(f32, u32)], kept: &mut Vec<(u32, f32)>| {
+        for &(d, i) in slice {
+            if kept.len() >= limit {
+                return;
+            }
+            let p = positions[i as usize];
+            if p.distance_squared(q) < sep2 {
+                continue;
+            }
+            if kept
+                .iter()
+                .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
+            {
+                continue;
+            }
+            kept.push((i, d));
         }
-        let p = positions[i as usize];
-        if p.distance_squared(q) < sep2 {
-            continue;
-        }
-        if kept
-            .iter()
-            .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
-        {
-            continue;
-        }
-        kept.push((i, d));
+    };
+    walk(first, &mut kept);
+    if kept.len() < limit && !rest.is_empty() {
+        rest.par_sort_unstable_by(order);
+        walk(rest, &mut kept);
     }
     kept
 }

@@ -26,13 +26,22 @@ pub(crate) struct RawMesh {
 
 impl RawMesh {
     pub(crate) fn into_mesh(self) -> Parse<(Mesh, Vec<String>)> {
-        let place = |e: &MeshError| match e {
-            MeshError::NonFinitePosition { vertex, .. } => format!("vertex {vertex}"),
-            MeshError::IndexOutOfRange { face, .. } => format!("face {face}"),
-            MeshError::AttributeLength { name, .. } => format!("attribute {name}"),
-            MeshError::TooManyVertices(_) => "vertices".into(),
+        // The place names the vertex or face; the message says what is wrong there.
+        let wrap = |e: MeshError| match e {
+            MeshError::NonFinitePosition { vertex, position } => {
+                malformed(format!("vertex {vertex}"), format!("non-finite position {position:?}"))
+            }
+            MeshError::IndexOutOfRange {
+                face,
+                index,
+                vertex_count,
+            } => malformed(
+                format!("face {face}"),
+                format!("vertex index {index} out of range ({vertex_count} vertices)"),
+            ),
+            MeshError::AttributeLength { ref name, .. } => malformed(format!("attribute {name}"), e.to_string()),
+            MeshError::TooManyVertices(_) => malformed("vertices", e.to_string()),
         };
-        let wrap = |e: MeshError| malformed(place(&e), e);
         let mut mesh = Mesh::new(self.positions, self.triangles).map_err(wrap)?;
         // Attributes that are not finite are dropped rather than refused: they are not
         // geometry, and a renderer or a stage downstream would only be misled by them.
