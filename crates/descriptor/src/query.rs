@@ -164,9 +164,20 @@ pub fn align(grid: &Grid, query: &[f32], matched: &[f32], step: f32) -> Alignmen
     assert!(step > 0.0, "rotation step must be positive");
     let steps = ((std::f32::consts::TAU / step).round() as usize).max(1);
     let step = std::f32::consts::TAU / steps as f32;
-    let cells = disc_cells(grid);
-    let (direct, a_direct) = best_angle(grid, &cells, query, matched, (0.0, step, steps), false);
-    let (mirror, a_mirror) = best_angle(grid, &cells, query, matched, (0.0, step, steps), true);
+    align_over(grid, &disc_cells(grid), query, matched, (0.0, step, steps))
+}
+
+/// The best rotation among `angles`, direct or mirrored; the mirror wins only by
+/// [`MIRROR_MARGIN`].
+fn align_over(
+    grid: &Grid,
+    cells: &[(usize, Vec2)],
+    query: &[f32],
+    matched: &[f32],
+    angles: (f32, f32, usize),
+) -> Alignment {
+    let (direct, a_direct) = best_angle(grid, cells, query, matched, angles, false);
+    let (mirror, a_mirror) = best_angle(grid, cells, query, matched, angles, true);
     if mirror < MIRROR_MARGIN * direct {
         Alignment {
             angle: a_mirror,
@@ -195,21 +206,7 @@ pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: 
     let coarse_steps = (std::f32::consts::TAU / COARSE_STEP).round() as usize;
     let mut best: Option<(usize, Alignment)> = None;
     for (i, hm) in candidates.iter().enumerate() {
-        let (direct, a_direct) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), false);
-        let (mirror, a_mirror) = best_angle(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps), true);
-        let a = if mirror < MIRROR_MARGIN * direct {
-            Alignment {
-                angle: a_mirror,
-                mirrored: true,
-                residual: mirror,
-            }
-        } else {
-            Alignment {
-                angle: a_direct,
-                mirrored: false,
-                residual: direct,
-            }
-        };
+        let a = align_over(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps));
         if best.is_none_or(|(_, b)| a.residual < b.residual) {
             best = Some((i, a));
         }
