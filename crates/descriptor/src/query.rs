@@ -48,8 +48,9 @@ pub struct Selection {
 /// non-overlapping vertex is a match.
 pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selection) -> Vec<(u32, f32)> {
     let tau = sel.threshold.unwrap_or(f32::INFINITY);
+    // Sequential: a filter over 100k floats is faster than waking the pool for it.
     let mut candidates: Vec<(f32, u32)> = distances
-        .par_iter()
+        .iter()
         .enumerate()
         .filter(|&(i, &d)| i != query && d < tau && d.is_finite())
         .map(|(i, &d)| (d, i as u32))

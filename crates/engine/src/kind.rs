@@ -1,0 +1,268 @@
+//! What a node kind declares: a stable id and a version, typed input and output ports,
+//! parameters with type, default, range and a doc line, and how it evaluates. Kinds are
+//! registered explicitly in a [`Registry`] that is passed around (nothing registers itself
+//! before `main`).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::sync::Arc;
+
+use crate::value::Value;
+
+/// A named, typed port. Types are names compared for equality (`"Mesh"`, `"Moments"`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PortSpec {
+    /// The port's name, as files refer to it.
+    pub name: &'static str,
+    /// The value type flowing through it.
+    pub ty: &'static str,
+    /// One line for `sample nodes` and the editor.
+    pub doc: &'static str,
+}
+
+/// The single rule for wires, used by validation and by the editor alike.
+pub fn can_connect(from: &PortSpec, to: &PortSpec) -> bool {
+    from.ty == to.ty
+}
+
+/// What values a parameter takes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamKind {
+    /// true or false.
+    Bool,
+    /// An integer in `min..=max`.
+    Int {
+        /// Smallest allowed.
+        min: i64,
+        /// Largest allowed.
+        max: i64,
+    },
+    /// A number in `min..=max`.
+    Float {
+        /// Smallest allowed.
+        min: f64,
+        /// Largest allowed.
+        max: f64,
+    },
+    /// Free text.
+    Text,
+    /// A file path, relative to the graph file.
+    Path,
+}
+
+/// A parameter's value.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamValue {
+    /// A boolean.
+    Bool(bool),
+    /// An integer.
+    Int(i64),
+    /// A number.
+    Float(f64),
+    /// Text.
+    Text(String),
+    /// A path.
+    Path(String),
+}
+
+impl fmt::Display for ParamValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ParamValue::Bool(b) => write!(f, "{b}"),
+            ParamValue::Int(i) => write!(f, "{i}"),
+            ParamValue::Float(x) => write!(f, "{x:?}"),
+            ParamValue::Text(s) | ParamValue::Path(s) => write!(f, "{s:?}"),
+        }
+    }
+}
+
+/// A declared parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSpec {
+    /// Its name, as files refer to it.
+    pub name: &'static str,
+    /// What it takes.
+    pub kind: ParamKind,
+    /// Its value when a graph does not set it.
+    pub default: ParamValue,
+    /// One line for `sample nodes` and the editor.
+    pub doc: &'static str,
+}
+
+impl ParamSpec {
+    /// Checks a value against the kind and range; integers are accepted where numbers are.
+    pub fn check(&self, value: &ParamValue) -> Result<ParamValue, String> {
+        match (&self.kind, value) {
+            (ParamKind::Bool, ParamValue::Bool(_)) | (ParamKind::Text, ParamValue::Text(_)) => Ok(value.clone()),
+            (ParamKind::Path, ParamValue::Path(_)) => Ok(value.clone()),
+            (ParamKind::Path, ParamValue::Text(s)) => Ok(ParamValue::Path(s.clone())),
+            (ParamKind::Int { min, max }, ParamValue::Int(i)) => {
+                if (min..=max).contains(&i) {
+                    Ok(value.clone())
+                } else {
+                    Err(format!("{i} is outside {min}..={max}"))
+                }
+            }
+            (ParamKind::Float { min, max }, ParamValue::Float(_) | ParamValue::Int(_)) => {
+                let x = match value {
+                    ParamValue::Float(x) => *x,
+                    ParamValue::Int(i) => *i as f64,
+                    _ => unreachable!("matched above"),
+                };
+                if x.is_finite() && x >= *min && x <= *max {
+                    Ok(ParamValue::Float(x))
+                } else {
+                    Err(format!("{x} is outside {min}..={max}"))
+                }
+            }
+            (kind, v) => Err(format!("expected {kind:?}, found {v}")),
+        }
+    }
+}
+
+/// The parameter values a node evaluates with: every declared parameter, defaults filled in.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Params(pub BTreeMap<String, ParamValue>);
+
+impl Params {
+    /// A boolean parameter (false when absent or of another type).
+    pub fn bool(&self, name: &str) -> bool {
+        matches!(self.0.get(name), Some(ParamValue::Bool(true)))
+    }
+    /// An integer parameter.
+    pub fn int(&self, name: &str) -> Option<i64> {
+        match self.0.get(name) {
+            Some(ParamValue::Int(i)) => Some(*i),
+            _ => None,
+        }
+    }
+    /// A number parameter.
+    pub fn float(&self, name: &str) -> Option<f64> {
+        match self.0.get(name) {
+            Some(ParamValue::Float(x)) => Some(*x),
+            Some(ParamValue::Int(i)) => Some(*i as f64),
+            _ => None,
+        }
+    }
+    /// A text or path parameter.
+    pub fn text(&self, name: &str) -> Option<&str> {
+        match self.0.get(name) {
+            Some(ParamValue::Text(s) | ParamValue::Path(s)) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// A node kind: declaration and evaluation.
+pub trait NodeKind: Send + Sync {
+    /// Stable id, as graph files name it (`"load"`, `"heightmap"`).
+    fn id(&self) -> &'static str;
+    /// Bumped whenever the kind's results change for the same inputs: old cache entries then
+    /// stop matching.
+    fn version(&self) -> u32;
+    /// One line for `sample nodes`.
+    fn doc(&self) -> &'static str;
+    /// Input ports, in the order `eval` receives them.
+    fn inputs(&self) -> Vec<PortSpec>;
+    /// Output ports, in the order `eval` returns them.
+    fn outputs(&self) -> Vec<PortSpec>;
+    /// Parameters.
+    fn params(&self) -> Vec<ParamSpec>;
+    /// Computes the outputs from the inputs; an error is the node's failure message.
+    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String>;
+}
+
+/// The kinds a program knows, by id.
+#[derive(Clone, Default)]
+pub struct Registry {
+    kinds: BTreeMap<&'static str, Arc<dyn NodeKind>>,
+}
+
+impl Registry {
+    /// An empty registry.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a kind; two kinds with one id are a programming error and refused.
+    pub fn register(&mut self, kind: Arc<dyn NodeKind>) -> Result<(), String> {
+        let id = kind.id();
+        if self.kinds.insert(id, kind).is_some() {
+            return Err(format!("node kind `{id}` registered twice"));
+        }
+        Ok(())
+    }
+
+    /// The kind with an id.
+    pub fn get(&self, id: &str) -> Option<&Arc<dyn NodeKind>> {
+        self.kinds.get(id)
+    }
+
+    /// Every kind, by id.
+    pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn NodeKind>> {
+        self.kinds.values()
+    }
+
+    /// The registered id closest to `word`, for "did you mean".
+    pub fn suggest(&self, word: &str) -> Option<&'static str> {
+        suggest(word, self.kinds.keys().copied())
+    }
+}
+
+/// The candidate closest to `word` by edit distance, if it is close enough to be a typo.
+pub fn suggest<'a>(word: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+    candidates
+        .map(|c| (edit_distance(word, c), c))
+        .filter(|&(d, c)| d <= (c.len().max(word.len()).div_ceil(3)).max(1))
+        .min()
+        .map(|(_, c)| c)
+}
+
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn suggestions_catch_typos_only() {
+        let ids = ["heightmap", "zernike", "region_blur", "load"];
+        assert_eq!(suggest("hieghtmap", ids.iter().copied()), Some("heightmap"));
+        assert_eq!(suggest("zernik", ids.iter().copied()), Some("zernike"));
+        assert_eq!(suggest("render", ids.iter().copied()), None);
+    }
+
+    #[test]
+    fn params_are_checked_against_kind_and_range() {
+        let p = ParamSpec {
+            name: "k",
+            kind: ParamKind::Int { min: 1, max: 10 },
+            default: ParamValue::Int(3),
+            doc: "",
+        };
+        assert!(p.check(&ParamValue::Int(5)).is_ok());
+        assert!(p.check(&ParamValue::Int(11)).unwrap_err().contains("outside"));
+        assert!(p.check(&ParamValue::Text("x".into())).is_err());
+        let f = ParamSpec {
+            name: "t",
+            kind: ParamKind::Float { min: 0.0, max: 1.0 },
+            default: ParamValue::Float(0.5),
+            doc: "",
+        };
+        assert_eq!(f.check(&ParamValue::Int(1)), Ok(ParamValue::Float(1.0)));
+        assert!(f.check(&ParamValue::Float(f64::NAN)).is_err());
+    }
+}

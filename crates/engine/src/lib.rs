@@ -1,0 +1,20 @@
+//! A generic typed dataflow engine: node kinds with stable ids and versions, named and typed
+//! ports, parameters with defaults and ranges, an explicit [`Registry`], validated graphs
+//! (petgraph `StableGraph`), evaluation of independent nodes in parallel, results as `Arc`
+//! values cached under keys of exactly what each node reads, and early cutoff.
+//!
+//! Architecture invariant: the engine does no IO and knows nothing about meshes. File
+//! formats, the disk cache and the node catalogue live elsewhere and depend on it.
+
+pub mod eval;
+pub mod graph;
+pub mod kind;
+pub mod value;
+
+pub use eval::{Engine, Evaluation, LogEntry, Status};
+pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
+pub use kind::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect};
+pub use value::{Fingerprint, PortValue, Value, downcast, fingerprint_of};
+
+#[cfg(test)]
+mod tests;
