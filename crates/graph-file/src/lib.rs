@@ -1,0 +1,357 @@
+//! The graph file format: RON, versioned and strict. The only crate that derives
+//! `Deserialize` for graph documents; the engine's runtime types stay free to change.
+//!
+//! ```ron
+//! (
+//!     format: 1,
+//!     nodes: {
+//!         "mesh": (kind: "load", params: {"path": "meshes/dip40.obj"}),
+//!         "blur": (kind: "region_blur", inputs: {"moments": "zernike"}),
+//!     },
+//!     layout: {"mesh": (0.0, 0.0)},
+//! )
+//! ```
+//!
+//! Nodes are keyed by id; each has its kind, its parameters as `name: value` pairs and its
+//! inputs by reference (`"node"` or `"node.port"`). The optional layout (editor positions)
+//! survives a round trip. Strictness that RON does not give by default: unknown fields and
+//! duplicate keys are errors, a UTF-8 BOM is stripped, and every error points at
+//! `file:line:column`.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use sample_engine::{GraphError, GraphSpec, NodeSpec, ParamValue, PortRef};
+use serde::Deserialize;
+use serde::de::{self, MapAccess, Visitor};
+
+/// The format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// An error in a graph file, with its place.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{}:{line}:{column}: {message}", path.display())]
+pub struct FileError {
+    /// The graph file.
+    pub path: PathBuf,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub column: usize,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// A map that refuses duplicate keys (RON and serde keep the last one silently).
+#[derive(Debug)]
+struct UniqueMap<V>(Vec<(String, V)>);
+
+impl<V> Default for UniqueMap<V> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+impl<'de, V: Deserialize<'de>> Deserialize<'de> for UniqueMap<V> {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V2<V>(std::marker::PhantomData<V>);
+        impl<'de, V: Deserialize<'de>> Visitor<'de> for V2<V> {
+            type Value = UniqueMap<V>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a map with string keys")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let mut out: Vec<(String, V)> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    if out.iter().any(|(k, _)| *k == key) {
+                        return Err(de::Error::custom(format!("duplicate key `{key}`")));
+                    }
+                    let value = map.next_value()?;
+                    out.push((key, value));
+                }
+                Ok(UniqueMap(out))
+            }
+        }
+        d.deserialize_map(V2(std::marker::PhantomData))
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Document {
+    format: u32,
+    nodes: UniqueMap<NodeDoc>,
+    #[serde(default)]
+    layout: UniqueMap<(f32, f32)>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NodeDoc {
+    kind: String,
+    #[serde(default)]
+    params: UniqueMap<ron::Value>,
+    #[serde(default)]
+    inputs: UniqueMap<String>,
+}
+
+/// A parsed graph file.
+#[derive(Clone, Debug)]
+pub struct GraphFile {
+    /// Where it was read from (relative paths inside resolve against its folder).
+    pub path: PathBuf,
+    /// Its text, for locating validation errors.
+    pub source: String,
+    /// The graph, nodes in file order.
+    pub spec: GraphSpec,
+    /// Editor positions by node id.
+    pub layout: BTreeMap<String, (f32, f32)>,
+}
+
+impl GraphFile {
+    /// The folder relative paths resolve against.
+    pub fn base_dir(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new("."))
+    }
+
+    /// Points a validation error at the node (or its parameter or input) it names.
+    pub fn locate(&self, error: &GraphError) -> FileError {
+        let (node, detail): (&str, Option<&str>) = match error {
+            GraphError::DuplicateId(n) | GraphError::Cycle(n) => (n, None),
+            GraphError::UnknownKind { node, .. } => (node, Some("kind")),
+            GraphError::UnknownParam { node, param, .. } | GraphError::BadParam { node, param, .. } => {
+                (node, Some(param))
+            }
+            GraphError::UnknownPort { node, port, .. }
+            | GraphError::MissingInput { node, port }
+            | GraphError::Dangling { node, port, .. }
+            | GraphError::AmbiguousOutput { node, port, .. }
+            | GraphError::TypeMismatch { node, port, .. } => (node, Some(port)),
+        };
+        let (line, column) = self.position_of(node, detail);
+        FileError {
+            path: self.path.clone(),
+            line,
+            column,
+            message: error.to_string(),
+        }
+    }
+
+    /// Line and column of `"node"` as a key, then of `detail` after it (1-based; 1:1 when
+    /// not found).
+    fn position_of(&self, node: &str, detail: Option<&str>) -> (usize, usize) {
+        let s = &self.source;
+        let Some(at) = find_key(s, node, 0) else { return (1, 1) };
+        let at = detail
+            .and_then(|d| find_key(s, d, at).or_else(|| s[at..].find(d).map(|i| at + i)))
+            .unwrap_or(at);
+        line_col(s, at)
+    }
+}
+
+/// Byte offset of `"key"` (or a bare `key`) followed by `:` at or after `from`.
+fn find_key(s: &str, key: &str, from: usize) -> Option<usize> {
+    let quoted = format!("\"{key}\"");
+    let mut start = from;
+    while let Some(i) = s[start..].find(&quoted) {
+        let at = start + i;
+        if s[at + quoted.len()..].trim_start().starts_with(':') {
+            return Some(at);
+        }
+        start = at + quoted.len();
+    }
+    None
+}
+
+fn line_col(s: &str, offset: usize) -> (usize, usize) {
+    let before = &s[..offset.min(s.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.chars().count(), |nl| before[nl + 1..].chars().count())
+        + 1;
+    (line, column)
+}
+
+fn param_value(v: &ron::Value) -> Result<ParamValue, String> {
+    use ron::Value as V;
+    Ok(match v {
+        V::Bool(b) => ParamValue::Bool(*b),
+        V::String(s) => ParamValue::Text(s.clone()),
+        V::Number(n) => match n {
+            ron::Number::F32(x) => ParamValue::Float(f64::from(x.get())),
+            ron::Number::F64(x) => ParamValue::Float(x.get()),
+            other => match other.into_f64() {
+                x if x.fract() == 0.0 && x.abs() < 9.0e15 => ParamValue::Int(x as i64),
+                x => ParamValue::Float(x),
+            },
+        },
+        other => return Err(format!("a parameter is a bool, a number or a string, not {other:?}")),
+    })
+}
+
+/// Parses a graph file's text; `path` names it in errors.
+pub fn parse(path: &Path, text: &str) -> Result<GraphFile, FileError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let err = |line: usize, column: usize, message: String| FileError {
+        path: path.to_owned(),
+        line,
+        column,
+        message,
+    };
+    let doc: Document =
+        ron::from_str(text).map_err(|e| err(e.span.start.line, e.span.start.col, e.code.to_string()))?;
+    if doc.format != FORMAT_VERSION {
+        let (l, c) = find_key(text, "format", 0)
+            .or_else(|| text.find("format"))
+            .map_or((1, 1), |o| line_col(text, o));
+        return Err(err(
+            l,
+            c,
+            format!(
+                "format {} is not supported (this build reads format {FORMAT_VERSION})",
+                doc.format
+            ),
+        ));
+    }
+    let mut nodes = Vec::with_capacity(doc.nodes.0.len());
+    for (id, n) in doc.nodes.0 {
+        let mut params = BTreeMap::new();
+        for (name, v) in n.params.0 {
+            let value = param_value(&v).map_err(|m| {
+                let (l, c) = find_key(text, &id, 0)
+                    .and_then(|at| find_key(text, &name, at))
+                    .map_or((1, 1), |o| line_col(text, o));
+                err(l, c, format!("node `{id}`: parameter `{name}`: {m}"))
+            })?;
+            params.insert(name, value);
+        }
+        let inputs = n
+            .inputs
+            .0
+            .into_iter()
+            .map(|(port, r)| (port, PortRef::parse(&r)))
+            .collect();
+        nodes.push(NodeSpec {
+            id,
+            kind: n.kind,
+            params,
+            inputs,
+        });
+    }
+    Ok(GraphFile {
+        path: path.to_owned(),
+        source: text.to_owned(),
+        spec: GraphSpec { nodes },
+        layout: doc.layout.0.into_iter().collect(),
+    })
+}
+
+/// Reads and parses a graph file.
+pub fn read(path: &Path) -> Result<GraphFile, FileError> {
+    let bytes = std::fs::read(path).map_err(|e| FileError {
+        path: path.to_owned(),
+        line: 1,
+        column: 1,
+        message: format!("cannot read: {e}"),
+    })?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let (line, column) = line_col(
+            &String::from_utf8_lossy(&e.as_bytes()[..e.utf8_error().valid_up_to()]),
+            usize::MAX,
+        );
+        FileError {
+            path: path.to_owned(),
+            line,
+            column,
+            message: "the file is not valid UTF-8".into(),
+        }
+    })?;
+    parse(path, &text)
+}
+
+fn quote(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            '\n' => out.push_str("\\n"),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// Writes a graph in the file format (nodes in order, then the layout).
+pub fn write(spec: &GraphSpec, layout: &BTreeMap<String, (f32, f32)>) -> String {
+    let mut out = format!("(\n    format: {FORMAT_VERSION},\n    nodes: {{\n");
+    for n in &spec.nodes {
+        out.push_str(&format!(
+            "        {}: (\n            kind: {},\n",
+            quote(&n.id),
+            quote(&n.kind)
+        ));
+        if !n.params.is_empty() {
+            out.push_str("            params: {");
+            let ps: Vec<String> = n
+                .params
+                .iter()
+                .map(|(k, v)| {
+                    let v = match v {
+                        ParamValue::Text(s) | ParamValue::Path(s) => quote(s),
+                        other => other.to_string(),
+                    };
+                    format!("{}: {v}", quote(k))
+                })
+                .collect();
+            out.push_str(&ps.join(", "));
+            out.push_str("},\n");
+        }
+        if !n.inputs.is_empty() {
+            out.push_str("            inputs: {");
+            let is: Vec<String> = n
+                .inputs
+                .iter()
+                .map(|(k, r)| {
+                    let target = match &r.port {
+                        Some(p) => format!("{}.{p}", r.node),
+                        None => r.node.clone(),
+                    };
+                    format!("{}: {}", quote(k), quote(&target))
+                })
+                .collect();
+            out.push_str(&is.join(", "));
+            out.push_str("},\n");
+        }
+        out.push_str("        ),\n");
+    }
+    out.push_str("    },\n");
+    if !layout.is_empty() {
+        out.push_str("    layout: {\n");
+        for (id, (x, y)) in layout {
+            out.push_str(&format!("        {}: ({x:?}, {y:?}),\n", quote(id)));
+        }
+        out.push_str("    },\n");
+    }
+    out.push_str(")\n");
+    out
+}
+
+/// Parses `NODE.PARAM=VALUE` (VALUE a RON literal: `0.2`, `true`, `"text"`).
+pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), String> {
+    let (target, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected NODE.PARAM=VALUE"))?;
+    let (node, param) = target
+        .split_once('.')
+        .ok_or_else(|| format!("`{s}`: expected NODE.PARAM=VALUE"))?;
+    let v: ron::Value = ron::from_str(value)
+        .map_err(|e| format!("`{s}`: `{value}` is not a RON literal ({}); quote strings", e.code))?;
+    Ok((node.to_owned(), param.to_owned(), param_value(&v)?))
+}
+
+#[cfg(test)]
+mod tests;
