@@ -2,5 +2,6 @@
 
 mod info;
 mod malformed;
+mod run;
 mod shared_data;
 mod support;

@@ -1,9 +1,10 @@
-//! The `sample` command line: `sample info` today; `run`, `check`, `watch`, `edit` and the
-//! rest arrive with the engine. Each subcommand lives in its own module; this file only
+//! The `sample` command line: `info`, `run`, `check`, `nodes`, `bench`; `watch` and `edit`
+//! come later. Each subcommand lives in its own module; this file only
 //! parses arguments and maps results to exit codes.
 
 mod bench;
 mod info;
+mod run;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -29,6 +30,34 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluates a graph file, printing one line per node (status, time).
+    Run {
+        /// The graph file (RON).
+        graph: PathBuf,
+        /// Override a parameter: NODE.PARAM=VALUE, VALUE a RON literal (strings quoted).
+        #[arg(long = "set", value_name = "NODE.PARAM=VALUE")]
+        sets: Vec<String>,
+        /// Also write one JSON object per node and line (node, kind, status, secs).
+        #[arg(long, value_name = "FILE")]
+        log_json: Option<PathBuf>,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Validates a graph file without running it.
+    Check {
+        /// The graph file (RON).
+        graph: PathBuf,
+        /// Overrides, as for `run`.
+        #[arg(long = "set", value_name = "NODE.PARAM=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Lists every node kind with its ports, parameters, defaults and docs.
+    Nodes {
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Times each stage of the feature space and a query, on a mesh or a generated fixture.
     Bench {
         /// A mesh file; without one, a planted fixture is generated.
@@ -50,6 +79,14 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { files, json } => info::run(&files, json),
+        Command::Run {
+            graph,
+            sets,
+            log_json,
+            threads,
+        } => run::run(&graph, &sets, log_json.as_deref(), threads),
+        Command::Check { graph, sets } => run::check(&graph, &sets),
+        Command::Nodes { json } => run::nodes(json),
         Command::Bench {
             mesh,
             vertices,

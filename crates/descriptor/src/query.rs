@@ -152,7 +152,10 @@ fn best_angle(
 ) -> (f32, f32) {
     (0..count)
         .map(|i| {
-            let a = (start + i as f32 * step).rem_euclid(std::f32::consts::TAU);
+            let mut a = (start + i as f32 * step).rem_euclid(std::f32::consts::TAU);
+            if a >= std::f32::consts::TAU - 1e-4 {
+                a = 0.0; // a hair below a full turn is no turn
+            }
             (alignment_error(grid, cells, query, matched, a, mirror), a)
         })
         .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })

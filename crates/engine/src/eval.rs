@@ -142,6 +142,20 @@ impl Engine {
             name.hash(&mut key);
             hash_param(&mut key, v);
         }
+        match node.kind.external_fingerprint(&node.params) {
+            Ok(Some(f)) => f.hash(&mut key),
+            Ok(None) => {}
+            Err(e) => {
+                let key = key.finish128();
+                return Outcome {
+                    node: i,
+                    log: log(Status::Failed, Some(e)),
+                    entry: None,
+                    key,
+                    fresh: false,
+                };
+            }
+        }
         let mut inputs = Vec::with_capacity(node.inputs.len());
         for &(from, out) in &node.inputs {
             let (Some(o), Some(f)) = (outputs.get(&from), fingerprints.get(&from)) else {

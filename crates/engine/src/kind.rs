@@ -170,6 +170,12 @@ pub trait NodeKind: Send + Sync {
     fn params(&self) -> Vec<ParamSpec>;
     /// Computes the outputs from the inputs; an error is the node's failure message.
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String>;
+
+    /// What the node reads besides its inputs and parameters (a file's content, say), as a
+    /// fingerprint that enters its cache key. The engine never reads files itself.
+    fn external_fingerprint(&self, _params: &Params) -> Result<Option<crate::Fingerprint>, String> {
+        Ok(None)
+    }
 }
 
 /// The kinds a program knows, by id.

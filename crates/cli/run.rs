@@ -1,0 +1,162 @@
+//! `sample run`, `sample check` and `sample nodes`: graph files in, evaluation out.
+//! Exit codes: 0 success, 1 evaluation failed, 2 invalid graph or usage.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use sample_engine::{Engine, Graph, ParamKind, ParamValue, Registry};
+use sample_graph_file::{GraphFile, parse_override};
+use serde_json::json;
+
+fn registry() -> Registry {
+    let mut r = Registry::new();
+    sample_nodes::register_all(&mut r).expect("the catalogue registers each kind once");
+    r
+}
+
+/// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
+fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
+    let mut file = sample_graph_file::read(path).map_err(|e| {
+        eprintln!("{e}");
+        ExitCode::from(2)
+    })?;
+    for s in sets {
+        let (node, param, value) = parse_override(s).map_err(|e| {
+            eprintln!("--set {e}");
+            ExitCode::from(2)
+        })?;
+        let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
+            eprintln!("--set {s}: {}: no node `{node}`", path.display());
+            return Err(ExitCode::from(2));
+        };
+        n.params.insert(param, value);
+    }
+    // Paths are relative to the graph file.
+    let base = file.base_dir().to_owned();
+    for n in &mut file.spec.nodes {
+        let Some(kind) = registry.get(&n.kind) else { continue };
+        for p in kind.params() {
+            if p.kind != ParamKind::Path {
+                continue;
+            }
+            if let Some(ParamValue::Text(s) | ParamValue::Path(s)) = n.params.get(p.name) {
+                let resolved: PathBuf = if Path::new(s).is_absolute() {
+                    PathBuf::from(s)
+                } else {
+                    base.join(s)
+                };
+                n.params.insert(
+                    p.name.to_owned(),
+                    ParamValue::Path(resolved.to_string_lossy().into_owned()),
+                );
+            }
+        }
+    }
+    match Graph::build(&file.spec, registry) {
+        Ok(g) => Ok((file, g)),
+        Err(errors) => {
+            for e in &errors {
+                eprintln!("{}", file.locate(e));
+            }
+            Err(ExitCode::from(2))
+        }
+    }
+}
+
+pub(crate) fn check(path: &Path, sets: &[String]) -> ExitCode {
+    match load(path, sets, &registry()) {
+        Ok((file, _)) => {
+            let _ = writeln!(
+                std::io::stdout(),
+                "{}: ok, {} nodes",
+                path.display(),
+                file.spec.nodes.len()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(code) => code,
+    }
+}
+
+pub(crate) fn run(path: &Path, sets: &[String], log_json: Option<&Path>, threads: Option<usize>) -> ExitCode {
+    if let Some(n) = threads
+        && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
+    {
+        eprintln!("sample run: cannot set {n} threads: {e}");
+        return ExitCode::from(2);
+    }
+    let reg = registry();
+    let (_, graph) = match load(path, sets, &reg) {
+        Ok(x) => x,
+        Err(code) => return code,
+    };
+    let evaluation = Engine::new().run(&graph);
+    let mut out = std::io::stdout().lock();
+    let mut json_lines = String::new();
+    for e in &evaluation.log {
+        let _ = writeln!(
+            out,
+            "{:<9} {:<16} {:<13} {:>8.3} s",
+            e.status.name(),
+            e.node,
+            e.kind,
+            e.secs
+        );
+        if let Some(err) = &e.error {
+            eprintln!("{}: node `{}` failed: {err}", path.display(), e.node);
+        }
+        json_lines.push_str(
+            &json!({"node": e.node, "kind": e.kind, "status": e.status.name(), "secs": e.secs, "error": e.error})
+                .to_string(),
+        );
+        json_lines.push('\n');
+    }
+    if let Some(log) = log_json
+        && let Err(e) = std::fs::write(log, json_lines)
+    {
+        eprintln!("{}: {e}", log.display());
+        return ExitCode::FAILURE;
+    }
+    if evaluation.ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+pub(crate) fn nodes(as_json: bool) -> ExitCode {
+    let reg = registry();
+    let mut out = std::io::stdout().lock();
+    let mut all = Vec::new();
+    for k in reg.kinds() {
+        let ports = |ps: Vec<sample_engine::PortSpec>| {
+            ps.iter()
+                .map(|p| json!({"name": p.name, "type": p.ty, "doc": p.doc}))
+                .collect::<Vec<_>>()
+        };
+        let params: Vec<_> = k
+            .params()
+            .iter()
+            .map(|p| json!({"name": p.name, "kind": format!("{:?}", p.kind), "default": p.default.to_string(), "doc": p.doc}))
+            .collect();
+        if as_json {
+            all.push(json!({"id": k.id(), "version": k.version(), "doc": k.doc(), "inputs": ports(k.inputs()), "outputs": ports(k.outputs()), "params": params}));
+        } else {
+            let _ = writeln!(out, "{} (v{}): {}", k.id(), k.version(), k.doc());
+            for p in k.inputs() {
+                let _ = writeln!(out, "  in   {}: {} — {}", p.name, p.ty, p.doc);
+            }
+            for p in k.outputs() {
+                let _ = writeln!(out, "  out  {}: {} — {}", p.name, p.ty, p.doc);
+            }
+            for p in k.params() {
+                let _ = writeln!(out, "  param {} = {} ({:?}) — {}", p.name, p.default, p.kind, p.doc);
+            }
+        }
+    }
+    if as_json {
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&all).unwrap_or_default());
+    }
+    ExitCode::SUCCESS
+}

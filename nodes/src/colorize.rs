@@ -1,0 +1,97 @@
+//! `colorize`: a per-vertex scalar field to vertex colours, blue (low, similar) through green
+//! to red (high, dissimilar), as in the paper's figures. Non-finite values are grey.
+
+use std::sync::Arc;
+
+use glam::Vec3;
+use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+
+use crate::MeshValue;
+
+pub(crate) struct Colorize;
+
+/// Blue → cyan → green → yellow → red over [0, 1].
+fn ramp(t: f32) -> Vec3 {
+    let t = t.clamp(0.0, 1.0) * 4.0;
+    match t {
+        t if t < 1.0 => Vec3::new(0.0, t, 1.0),
+        t if t < 2.0 => Vec3::new(0.0, 1.0, 2.0 - t),
+        t if t < 3.0 => Vec3::new(t - 2.0, 1.0, 0.0),
+        t => Vec3::new(1.0, 4.0 - t, 0.0),
+    }
+}
+
+impl NodeKind for Colorize {
+    fn id(&self) -> &'static str {
+        "colorize"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn doc(&self) -> &'static str {
+        "Vertex colours from a scalar field: blue = low (similar) to red = high (dissimilar)."
+    }
+    fn inputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "mesh",
+            ty: "Mesh",
+            doc: "a mesh with the field",
+        }]
+    }
+    fn outputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "mesh",
+            ty: "Mesh",
+            doc: "the mesh with colours",
+        }]
+    }
+    fn params(&self) -> Vec<ParamSpec> {
+        vec![
+            ParamSpec {
+                name: "field",
+                kind: ParamKind::Text,
+                default: ParamValue::Text("distance".into()),
+                doc: "the field to colour by",
+            },
+            ParamSpec {
+                name: "rank",
+                kind: ParamKind::Bool,
+                default: ParamValue::Bool(true),
+                doc: "colour by rank (distance order, as the paper's figures) instead of by value",
+            },
+        ]
+    }
+    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let name = params.text("field").unwrap_or("distance");
+        let f = m
+            .mesh
+            .field(name)
+            .ok_or_else(|| format!("the mesh has no field `{name}`"))?;
+        let finite: Vec<usize> = (0..f.len()).filter(|&i| f[i].is_finite()).collect();
+        let mut t = vec![f32::NAN; f.len()];
+        if params.bool("rank") {
+            let mut order = finite.clone();
+            order.sort_by(|&a, &b| f[a].total_cmp(&f[b]).then(a.cmp(&b)));
+            let n = order.len().max(2) - 1;
+            for (r, &i) in order.iter().enumerate() {
+                t[i] = r as f32 / n as f32;
+            }
+        } else {
+            let (lo, hi) = finite.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &i| {
+                (a.min(f[i]), b.max(f[i]))
+            });
+            let span = (hi - lo).max(f32::MIN_POSITIVE);
+            for &i in &finite {
+                t[i] = (f[i] - lo) / span;
+            }
+        }
+        let colors = t
+            .iter()
+            .map(|&x| if x.is_finite() { ramp(x) } else { Vec3::splat(0.5) })
+            .collect();
+        let mut mesh = (*m.mesh).clone();
+        mesh.set_colors(Some(colors)).map_err(|e| e.to_string())?;
+        Ok(vec![Arc::new(MeshValue::new(mesh))])
+    }
+}

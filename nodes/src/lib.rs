@@ -1,0 +1,66 @@
+//! The node catalogue: one small file per node kind, each a thin typed adapter from library
+//! code (`sample-mesh-io`, `sample-descriptor`) to the engine. [`register_all`] is the one
+//! explicit registration; nothing registers itself before `main`.
+//!
+//! Port types: `Mesh` (a mesh with its fields), `Heightmaps` (a mesh with its frames, BVH, eps
+//! and grid: heightmaps are cast chunk by chunk where they are consumed, never all stored),
+//! `Moments` (per-vertex descriptors), `Matches` (a query's result), `Written` (a saved file).
+
+mod colorize;
+mod heightmap;
+mod load;
+mod region_blur;
+mod save;
+mod similar;
+mod values;
+mod zernike;
+
+use std::sync::Arc;
+
+use sample_engine::Registry;
+
+pub use values::{HeightmapField, Matches, MeshValue, MomentsValue, Written};
+
+/// Registers every kind of the catalogue.
+pub fn register_all(registry: &mut Registry) -> Result<(), String> {
+    registry.register(Arc::new(load::Load))?;
+    registry.register(Arc::new(heightmap::Heightmap))?;
+    registry.register(Arc::new(zernike::Zernike))?;
+    registry.register(Arc::new(region_blur::RegionBlur))?;
+    registry.register(Arc::new(similar::Similar))?;
+    registry.register(Arc::new(colorize::Colorize))?;
+    registry.register(Arc::new(save::Save))?;
+    registry.register(Arc::new(save::SaveMatches))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_registers_once_with_consistent_declarations() {
+        let mut r = Registry::new();
+        register_all(&mut r).unwrap();
+        assert!(register_all(&mut r).is_err(), "a second registration is refused");
+        let mut count = 0;
+        for k in r.kinds() {
+            count += 1;
+            assert!(!k.doc().is_empty(), "{}", k.id());
+            for p in k.params() {
+                assert_eq!(
+                    p.check(&p.default),
+                    Ok(p.default.clone()),
+                    "{}.{}: default outside its own range",
+                    k.id(),
+                    p.name
+                );
+            }
+            let mut names: Vec<&str> = k.inputs().iter().map(|p| p.name).collect();
+            names.sort_unstable();
+            names.dedup();
+            assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
+        }
+        assert_eq!(count, 8);
+    }
+}

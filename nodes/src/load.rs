@@ -1,0 +1,56 @@
+//! `load`: reads a mesh file (OBJ, PLY, glTF/GLB, OFF, STL, `.gz`). Its cache key includes
+//! the file's content, not its path or modification time.
+
+use std::sync::Arc;
+
+use sample_engine::{Fingerprint, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of};
+
+use crate::MeshValue;
+
+pub(crate) struct Load;
+
+fn path(params: &Params) -> Result<&str, String> {
+    params
+        .text("path")
+        .filter(|p| !p.is_empty())
+        .ok_or_else(|| "parameter `path` is empty".to_owned())
+}
+
+impl NodeKind for Load {
+    fn id(&self) -> &'static str {
+        "load"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn doc(&self) -> &'static str {
+        "Reads a mesh file: OBJ, PLY, glTF/GLB, OFF or STL (gzip read transparently)."
+    }
+    fn inputs(&self) -> Vec<PortSpec> {
+        vec![]
+    }
+    fn outputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "mesh",
+            ty: "Mesh",
+            doc: "the mesh, vertices as in the file",
+        }]
+    }
+    fn params(&self) -> Vec<ParamSpec> {
+        vec![ParamSpec {
+            name: "path",
+            kind: ParamKind::Path,
+            default: ParamValue::Path(String::new()),
+            doc: "the mesh file, relative to the graph file",
+        }]
+    }
+    fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
+        let p = path(params)?;
+        let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
+        Ok(Some(fingerprint_of(&bytes[..])))
+    }
+    fn eval(&self, _inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+        let loaded = sample_mesh_io::load(std::path::Path::new(path(params)?)).map_err(|e| e.to_string())?;
+        Ok(vec![Arc::new(MeshValue::new(loaded.mesh))])
+    }
+}

@@ -1,0 +1,131 @@
+//! `save` and `save_matches`: write a mesh (PLY, OBJ, GLB, with its fields where the format
+//! holds them) or a query's matches (JSON), each through a temporary file renamed into place.
+
+use std::sync::Arc;
+
+use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast};
+use serde_json::json;
+
+use crate::{Matches, MeshValue, Written};
+
+pub(crate) struct Save;
+pub(crate) struct SaveMatches;
+
+fn path_param() -> ParamSpec {
+    ParamSpec {
+        name: "path",
+        kind: ParamKind::Path,
+        default: ParamValue::Path(String::new()),
+        doc: "the output file, relative to the graph file",
+    }
+}
+
+fn target(params: &Params) -> Result<std::path::PathBuf, String> {
+    let p = params
+        .text("path")
+        .filter(|p| !p.is_empty())
+        .ok_or("parameter `path` is empty")?;
+    let p = std::path::PathBuf::from(p);
+    if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    Ok(p)
+}
+
+impl NodeKind for Save {
+    fn id(&self) -> &'static str {
+        "save"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn doc(&self) -> &'static str {
+        "Writes a mesh: .ply (every field as a float property), .obj, or .glb."
+    }
+    fn inputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "mesh",
+            ty: "Mesh",
+            doc: "what to write",
+        }]
+    }
+    fn outputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "file",
+            ty: "Written",
+            doc: "the file written",
+        }]
+    }
+    fn params(&self) -> Vec<ParamSpec> {
+        vec![path_param()]
+    }
+    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let path = target(params)?;
+        sample_mesh_io::save(&m.mesh, &path, &Default::default()).map_err(|e| e.to_string())?;
+        Ok(vec![Arc::new(Written {
+            path,
+            content: m.fingerprint(),
+        })])
+    }
+}
+
+impl NodeKind for SaveMatches {
+    fn id(&self) -> &'static str {
+        "save_matches"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn doc(&self) -> &'static str {
+        "Writes a query's matches as JSON: query, eps, and per match vertex, distance, position, angle, mirrored."
+    }
+    fn inputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "matches",
+            ty: "Matches",
+            doc: "from `similar`",
+        }]
+    }
+    fn outputs(&self) -> Vec<PortSpec> {
+        vec![PortSpec {
+            name: "file",
+            ty: "Written",
+            doc: "the file written",
+        }]
+    }
+    fn params(&self) -> Vec<ParamSpec> {
+        vec![path_param()]
+    }
+    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+        let m = downcast::<Matches>(&inputs[0]).ok_or("input `matches` has the wrong type")?;
+        let path = target(params)?;
+        let doc = json!({
+            "query": m.query,
+            "eps": m.eps,
+            "matches": m.matches.iter().map(|x| json!({
+                "vertex": x.vertex,
+                "distance": x.distance,
+                "position": x.position.to_array(),
+                "angle": x.angle,
+                "mirrored": x.mirrored,
+            })).collect::<Vec<_>>(),
+        });
+        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+        let dir = path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
+        let tmp = dir.join(format!(
+            ".sample-tmp-{}-{}",
+            std::process::id(),
+            path.file_name().map(|f| f.to_string_lossy()).unwrap_or_default()
+        ));
+        std::fs::write(&tmp, text.as_bytes()).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(vec![Arc::new(Written {
+            path,
+            content: m.fingerprint(),
+        })])
+    }
+}

@@ -1,0 +1,209 @@
+//! `sample run`, `check` and `nodes` end to end: every example graph runs, a broken graph is
+//! refused with `file:line:col` and exit 2, overrides and the JSON log work.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::support::{root, run_sample};
+
+/// A copy of `graphs/` in a temporary folder, so that runs write their outputs there.
+fn graphs_copy() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let dst = dir.path().join("graphs");
+    copy_dir(&root().join("graphs"), &dst);
+    (dir, dst)
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        if p.file_name().is_some_and(|n| n == "out") {
+            continue;
+        }
+        if p.is_dir() {
+            copy_dir(&p, &to.join(e.file_name()));
+        } else {
+            std::fs::copy(&p, to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+#[test]
+fn every_example_graph_runs() {
+    let (_dir, graphs) = graphs_copy();
+    let mut count = 0;
+    for e in std::fs::read_dir(&graphs).unwrap().flatten() {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "ron") {
+            count += 1;
+            let out = run_sample(&["run".as_ref(), p.as_os_str()], Duration::from_secs(300));
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                p.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    assert!(count >= 1);
+}
+
+#[test]
+fn similar_writes_its_outputs_and_takes_overrides() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let log = graphs.join("log.jsonl");
+    let out = run_sample(
+        &[
+            "run".as_ref(),
+            graph.as_os_str(),
+            "--set".as_ref(),
+            "similar.k=5".as_ref(),
+            "--log-json".as_ref(),
+            log.as_os_str(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for node in [
+        "mesh",
+        "heightmap",
+        "zernike",
+        "blur",
+        "similar",
+        "distances",
+        "matches",
+    ] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with("computed") && l.contains(node)),
+            "{node} in\n{stdout}"
+        );
+    }
+    let matches: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
+    assert_eq!(matches["query"], 3864);
+    let list = matches["matches"].as_array().unwrap();
+    assert_eq!(list.len(), 5, "k = 5 from --set");
+    for m in list {
+        for key in ["vertex", "distance", "position", "angle", "mirrored"] {
+            assert!(m.get(key).is_some(), "{key}");
+        }
+    }
+    let d: Vec<f64> = list.iter().map(|m| m["distance"].as_f64().unwrap()).collect();
+    assert!(d.windows(2).all(|w| w[0] <= w[1]), "sorted by distance: {d:?}");
+    let ply = sample_mesh_io::load(&graphs.join("out/similar_distances.ply")).unwrap();
+    assert_eq!(ply.mesh.vertex_count(), 5480);
+    assert!(ply.mesh.field("distance").is_some() && ply.mesh.colors().is_some());
+    let log = std::fs::read_to_string(log).unwrap();
+    assert_eq!(log.lines().count(), 8);
+    for line in log.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        for key in ["node", "kind", "status", "secs"] {
+            assert!(v.get(key).is_some(), "{key} in {line}");
+        }
+    }
+}
+
+#[test]
+fn a_broken_graph_is_refused_with_file_line_col_and_exit_2() {
+    let (_dir, graphs) = graphs_copy();
+    let text = std::fs::read_to_string(graphs.join("similar.ron")).unwrap();
+    let cases = [
+        (
+            text.replace("kind: \"zernike\"", "kind: \"zernik\""),
+            "did you mean `zernike`",
+        ),
+        (
+            text.replace("\"threshold\": 1e30", "\"treshold\": 1e30"),
+            "did you mean `threshold`",
+        ),
+        (
+            text.replace("{\"mesh\": \"colorize\"}", "{\"mesh\": \"similar.matches\"}"),
+            "takes Mesh but `similar.matches` gives Matches",
+        ),
+        (
+            text.replace(
+                "inputs: {\"heightmaps\": \"heightmap\"}),",
+                "inputs: {\"heightmaps\": \"heightmap\"},",
+            ),
+            "Expected",
+        ),
+        (
+            text.replace(
+                "\"mesh\": (kind: \"load\", params: {\"path\": \"meshes/dip40.obj\"}),",
+                "\"mesh\": (kind: \"load\", params: {\"path\": \"meshes/dip40.obj\"}, inputs: {\"x\": \"blur\"}),",
+            ),
+            "no input port `x`",
+        ),
+    ];
+    for (i, (broken, want)) in cases.iter().enumerate() {
+        let path = graphs.join(format!("broken{i}.ron"));
+        std::fs::write(&path, broken).unwrap();
+        let out = run_sample(&["check".as_ref(), path.as_os_str()], Duration::from_secs(60));
+        assert_eq!(out.status.code(), Some(2), "case {i}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let prefix = format!("{}:", path.display());
+        let located = stderr.lines().any(|l| {
+            l.strip_prefix(&prefix)
+                .and_then(|rest| rest.split(':').next())
+                .is_some_and(|n| n.parse::<usize>().is_ok())
+        });
+        assert!(located, "case {i}: no file:line:col in {stderr}");
+        assert!(stderr.contains(want), "case {i}: wanted `{want}` in {stderr}");
+        let out = run_sample(&["run".as_ref(), path.as_os_str()], Duration::from_secs(60));
+        assert_eq!(out.status.code(), Some(2), "run, case {i}");
+    }
+}
+
+#[test]
+fn a_failing_node_exits_1_and_says_why() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let out = run_sample(
+        &[
+            "run".as_ref(),
+            graph.as_os_str(),
+            "--set".as_ref(),
+            "mesh.path=\"meshes/missing.obj\"".as_ref(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("missing.obj"), "{stderr}");
+}
+
+#[test]
+fn nodes_lists_every_kind_with_ports_and_params() {
+    let out = run_sample(&["nodes".as_ref(), "--json".as_ref()], Duration::from_secs(30));
+    assert!(out.status.success());
+    let kinds: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ids: Vec<&str> = kinds
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| k["id"].as_str().unwrap())
+        .collect();
+    for id in [
+        "load",
+        "heightmap",
+        "zernike",
+        "region_blur",
+        "similar",
+        "colorize",
+        "save",
+        "save_matches",
+    ] {
+        assert!(ids.contains(&id), "{id} missing from {ids:?}");
+    }
+    let similar = kinds.as_array().unwrap().iter().find(|k| k["id"] == "similar").unwrap();
+    let params: Vec<&str> = similar["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert!(params.contains(&"threshold") && params.contains(&"k") && params.contains(&"query"));
+}
