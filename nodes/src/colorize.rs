@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use glam::Vec3;
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::MeshValue;
 
@@ -22,44 +22,36 @@ fn ramp(t: f32) -> Vec3 {
 }
 
 impl NodeKind for Colorize {
-    fn id(&self) -> &'static str {
-        "colorize"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Vertex colours from a scalar field: blue = low (similar) to red = high (dissimilar)."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "mesh",
-            ty: "Mesh",
-            doc: "a mesh with the field",
-        }]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "mesh",
-            ty: "Mesh",
-            doc: "the mesh with colours",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![
-            ParamSpec {
-                name: "field",
-                kind: ParamKind::Text,
-                default: ParamValue::Text("distance".into()),
-                doc: "the field to colour by",
-            },
-            ParamSpec {
-                name: "rank",
-                kind: ParamKind::Bool,
-                default: ParamValue::Bool(true),
-                doc: "colour by rank (distance order, as the paper's figures) instead of by value",
-            },
-        ]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "colorize",
+            version: 1,
+            doc: "Vertex colours from a scalar field: blue = low (similar) to red = high (dissimilar).",
+            inputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "a mesh with the field",
+            }],
+            outputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "the mesh with colours",
+            }],
+            params: vec![
+                ParamSpec {
+                    name: "field",
+                    kind: ParamKind::Text,
+                    default: ParamValue::Text("distance".into()),
+                    doc: "the field to colour by",
+                },
+                ParamSpec {
+                    name: "rank",
+                    kind: ParamKind::Bool,
+                    default: ParamValue::Bool(true),
+                    doc: "colour by rank (distance order, as the paper's figures) instead of by value",
+                },
+            ],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;

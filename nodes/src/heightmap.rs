@@ -7,57 +7,51 @@ use std::sync::Arc;
 use sample_descriptor::Radius;
 use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::frames::compute_frames;
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{
+    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
+};
 
 use crate::{HeightmapField, MeshValue};
 
 pub(crate) struct Heightmap;
 
 impl NodeKind for Heightmap {
-    fn id(&self) -> &'static str {
-        "heightmap"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Local frames (normal, principal directions) and the BVH the per-vertex heightmaps are cast through."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "mesh",
-            ty: "Mesh",
-            doc: "the mesh",
-        }]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "heightmaps",
-            ty: "Heightmaps",
-            doc: "frames, BVH, eps and grid",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![
-            ParamSpec {
-                name: "radius",
-                kind: ParamKind::Float { min: 1e-6, max: 1e9 },
-                default: ParamValue::Float(0.025),
-                doc: "eps: a fraction of the bounding-box diagonal, or a length with `absolute`",
-            },
-            ParamSpec {
-                name: "absolute",
-                kind: ParamKind::Bool,
-                default: ParamValue::Bool(false),
-                doc: "read `radius` as a length in mesh units",
-            },
-            ParamSpec {
-                name: "resolution",
-                kind: ParamKind::Int { min: 4, max: 128 },
-                default: ParamValue::Int(16),
-                doc: "heightmap cells per side",
-            },
-        ]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "heightmap",
+            version: 1,
+            doc: "Local frames (normal, principal directions) and the BVH the per-vertex heightmaps are cast through.",
+            inputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "the mesh",
+            }],
+            outputs: vec![PortSpec {
+                name: "heightmaps",
+                ty: "Heightmaps",
+                doc: "frames, BVH, eps and grid",
+            }],
+            params: vec![
+                ParamSpec {
+                    name: "radius",
+                    kind: ParamKind::Float { min: 1e-6, max: 1e9 },
+                    default: ParamValue::Float(0.025),
+                    doc: "eps: a fraction of the bounding-box diagonal, or a length with `absolute`",
+                },
+                ParamSpec {
+                    name: "absolute",
+                    kind: ParamKind::Bool,
+                    default: ParamValue::Bool(false),
+                    doc: "read `radius` as a length in mesh units",
+                },
+                ParamSpec {
+                    name: "resolution",
+                    kind: ParamKind::Int { min: 4, max: 128 },
+                    default: ParamValue::Int(16),
+                    doc: "heightmap cells per side",
+                },
+            ],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` is not a mesh")?;

@@ -3,7 +3,9 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Fingerprint, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of};
+use sample_engine::{
+    Fingerprint, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of,
+};
 
 use crate::MeshValue;
 
@@ -17,32 +19,24 @@ fn path(params: &Params) -> Result<&str, String> {
 }
 
 impl NodeKind for Load {
-    fn id(&self) -> &'static str {
-        "load"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Reads a mesh file: OBJ, PLY, glTF/GLB, OFF or STL (gzip read transparently)."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "mesh",
-            ty: "Mesh",
-            doc: "the mesh, vertices as in the file",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![ParamSpec {
-            name: "path",
-            kind: ParamKind::Path,
-            default: ParamValue::Path(String::new()),
-            doc: "the mesh file, relative to the graph file",
-        }]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "load",
+            version: 1,
+            doc: "Reads a mesh file: OBJ, PLY, glTF/GLB, OFF or STL (gzip read transparently).",
+            inputs: vec![],
+            outputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "the mesh, vertices as in the file",
+            }],
+            params: vec![ParamSpec {
+                name: "path",
+                kind: ParamKind::Path,
+                default: ParamValue::Path(String::new()),
+                doc: "the mesh file, relative to the graph file",
+            }],
+        }
     }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
         let p = path(params)?;

@@ -4,50 +4,42 @@
 use std::sync::Arc;
 
 use sample_descriptor::blur::{region_blur, standardize};
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, MomentsValue};
 
 pub(crate) struct RegionBlur;
 
 impl NodeKind for RegionBlur {
-    fn id(&self) -> &'static str {
-        "region_blur"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Region descriptors: Gaussian average (sigma = eps/2) of the moments within eps."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![
-            PortSpec {
-                name: "heightmaps",
-                ty: "Heightmaps",
-                doc: "for the positions and eps",
-            },
-            PortSpec {
-                name: "moments",
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "region_blur",
+            version: 1,
+            doc: "Region descriptors: Gaussian average (sigma = eps/2) of the moments within eps.",
+            inputs: vec![
+                PortSpec {
+                    name: "heightmaps",
+                    ty: "Heightmaps",
+                    doc: "for the positions and eps",
+                },
+                PortSpec {
+                    name: "moments",
+                    ty: "Moments",
+                    doc: "from `zernike`",
+                },
+            ],
+            outputs: vec![PortSpec {
+                name: "descriptors",
                 ty: "Moments",
-                doc: "from `zernike`",
-            },
-        ]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "descriptors",
-            ty: "Moments",
-            doc: "the feature space, R^25 per vertex",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![ParamSpec {
-            name: "standardize",
-            kind: ParamKind::Bool,
-            default: ParamValue::Bool(false),
-            doc: "scale each dimension by its standard deviation over the mesh",
-        }]
+                doc: "the feature space, R^25 per vertex",
+            }],
+            params: vec![ParamSpec {
+                name: "standardize",
+                kind: ParamKind::Bool,
+                default: ParamValue::Bool(false),
+                doc: "scale each dimension by its standard deviation over the mesh",
+            }],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;

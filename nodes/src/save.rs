@@ -3,7 +3,9 @@
 
 use std::sync::Arc;
 
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{
+    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
+};
 use serde_json::json;
 
 use crate::{Matches, MeshValue, Written};
@@ -33,31 +35,23 @@ fn target(params: &Params) -> Result<std::path::PathBuf, String> {
 }
 
 impl NodeKind for Save {
-    fn id(&self) -> &'static str {
-        "save"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Writes a mesh: .ply (every field as a float property), .obj, or .glb."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "mesh",
-            ty: "Mesh",
-            doc: "what to write",
-        }]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "file",
-            ty: "Written",
-            doc: "the file written",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![path_param()]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "save",
+            version: 1,
+            doc: "Writes a mesh: .ply (every field as a float property), .obj, or .glb.",
+            inputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "what to write",
+            }],
+            outputs: vec![PortSpec {
+                name: "file",
+                ty: "Written",
+                doc: "the file written",
+            }],
+            params: vec![path_param()],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
@@ -71,31 +65,23 @@ impl NodeKind for Save {
 }
 
 impl NodeKind for SaveMatches {
-    fn id(&self) -> &'static str {
-        "save_matches"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Writes a query's matches as JSON: query, eps, and per match vertex, distance, position, angle, mirrored."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "matches",
-            ty: "Matches",
-            doc: "from `similar`",
-        }]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "file",
-            ty: "Written",
-            doc: "the file written",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![path_param()]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "save_matches",
+            version: 1,
+            doc: "Writes a query's matches as JSON: query, eps, and per match vertex, distance, position, angle, mirrored.",
+            inputs: vec![PortSpec {
+                name: "matches",
+                ty: "Matches",
+                doc: "from `similar`",
+            }],
+            outputs: vec![PortSpec {
+                name: "file",
+                ty: "Written",
+                doc: "the file written",
+            }],
+            params: vec![path_param()],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let m = downcast::<Matches>(&inputs[0]).ok_or("input `matches` has the wrong type")?;

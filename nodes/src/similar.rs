@@ -5,86 +5,78 @@ use std::sync::Arc;
 
 use sample_descriptor::query::Selection;
 use sample_descriptor::{QueryParams, run_query};
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, Matches, MeshValue, MomentsValue};
 
 pub(crate) struct Similar;
 
 impl NodeKind for Similar {
-    fn id(&self) -> &'static str {
-        "similar"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![
-            PortSpec {
-                name: "heightmaps",
-                ty: "Heightmaps",
-                doc: "frames and BVH, for alpha",
-            },
-            PortSpec {
-                name: "descriptors",
-                ty: "Moments",
-                doc: "from `region_blur`",
-            },
-        ]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![
-            PortSpec {
-                name: "matches",
-                ty: "Matches",
-                doc: "best first, with angle and mirrored",
-            },
-            PortSpec {
-                name: "distances",
-                ty: "Mesh",
-                doc: "the mesh with a `distance` field",
-            },
-        ]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![
-            ParamSpec {
-                name: "query",
-                kind: ParamKind::Int {
-                    min: 0,
-                    max: u32::MAX as i64,
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "similar",
+            version: 1,
+            doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha.",
+            inputs: vec![
+                PortSpec {
+                    name: "heightmaps",
+                    ty: "Heightmaps",
+                    doc: "frames and BVH, for alpha",
                 },
-                default: ParamValue::Int(0),
-                doc: "the exemplar's centre vertex",
-            },
-            ParamSpec {
-                name: "threshold",
-                kind: ParamKind::Float { min: 0.0, max: 1e30 },
-                default: ParamValue::Float(1e30),
-                doc: "keep matches closer than this in feature space (tau)",
-            },
-            ParamSpec {
-                name: "k",
-                kind: ParamKind::Int { min: 0, max: 1_000_000 },
-                default: ParamValue::Int(0),
-                doc: "keep at most this many matches (0: no limit)",
-            },
-            ParamSpec {
-                name: "separation",
-                kind: ParamKind::Float { min: 0.0, max: 1e3 },
-                default: ParamValue::Float(2.0),
-                doc: "minimum distance between matches and the query, in eps",
-            },
-            ParamSpec {
-                name: "angle_step",
-                kind: ParamKind::Float { min: 0.01, max: 90.0 },
-                default: ParamValue::Float(1.0),
-                doc: "rotation step of the alpha search, degrees",
-            },
-        ]
+                PortSpec {
+                    name: "descriptors",
+                    ty: "Moments",
+                    doc: "from `region_blur`",
+                },
+            ],
+            outputs: vec![
+                PortSpec {
+                    name: "matches",
+                    ty: "Matches",
+                    doc: "best first, with angle and mirrored",
+                },
+                PortSpec {
+                    name: "distances",
+                    ty: "Mesh",
+                    doc: "the mesh with a `distance` field",
+                },
+            ],
+            params: vec![
+                ParamSpec {
+                    name: "query",
+                    kind: ParamKind::Int {
+                        min: 0,
+                        max: u32::MAX as i64,
+                    },
+                    default: ParamValue::Int(0),
+                    doc: "the exemplar's centre vertex",
+                },
+                ParamSpec {
+                    name: "threshold",
+                    kind: ParamKind::Float { min: 0.0, max: 1e30 },
+                    default: ParamValue::Float(1e30),
+                    doc: "keep matches closer than this in feature space (tau)",
+                },
+                ParamSpec {
+                    name: "k",
+                    kind: ParamKind::Int { min: 0, max: 1_000_000 },
+                    default: ParamValue::Int(0),
+                    doc: "keep at most this many matches (0: no limit)",
+                },
+                ParamSpec {
+                    name: "separation",
+                    kind: ParamKind::Float { min: 0.0, max: 1e3 },
+                    default: ParamValue::Float(2.0),
+                    doc: "minimum distance between matches and the query, in eps",
+                },
+                ParamSpec {
+                    name: "angle_step",
+                    kind: ParamKind::Float { min: 0.01, max: 90.0 },
+                    default: ParamValue::Float(1.0),
+                    doc: "rotation step of the alpha search, degrees",
+                },
+            ],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;

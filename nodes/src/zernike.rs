@@ -4,43 +4,35 @@
 use std::sync::Arc;
 
 use sample_descriptor::{DescriptorParams, Radius, moments};
-use sample_engine::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, MomentsValue};
 
 pub(crate) struct Zernike;
 
 impl NodeKind for Zernike {
-    fn id(&self) -> &'static str {
-        "zernike"
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "Per-vertex heightmaps projected on the 25 Zernike polynomials (order <= 8, m >= 0)."
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "heightmaps",
-            ty: "Heightmaps",
-            doc: "from `heightmap`",
-        }]
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        vec![PortSpec {
-            name: "moments",
-            ty: "Moments",
-            doc: "25 values per vertex",
-        }]
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        vec![ParamSpec {
-            name: "signed_m0",
-            kind: ParamKind::Bool,
-            default: ParamValue::Bool(false),
-            doc: "keep the sign of the m = 0 moments (a bump and a dent then differ)",
-        }]
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "zernike",
+            version: 1,
+            doc: "Per-vertex heightmaps projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
+            inputs: vec![PortSpec {
+                name: "heightmaps",
+                ty: "Heightmaps",
+                doc: "from `heightmap`",
+            }],
+            outputs: vec![PortSpec {
+                name: "moments",
+                ty: "Moments",
+                doc: "25 values per vertex",
+            }],
+            params: vec![ParamSpec {
+                name: "signed_m0",
+                kind: ParamKind::Bool,
+                default: ParamValue::Bool(false),
+                doc: "keep the sign of the m = 0 moments (a bump and a dent then differ)",
+            }],
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;

@@ -153,21 +153,29 @@ impl Params {
     }
 }
 
-/// A node kind: declaration and evaluation.
-pub trait NodeKind: Send + Sync {
+/// Everything a node kind declares.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KindSpec {
     /// Stable id, as graph files name it (`"load"`, `"heightmap"`).
-    fn id(&self) -> &'static str;
+    pub id: &'static str,
     /// Bumped whenever the kind's results change for the same inputs: old cache entries then
     /// stop matching.
-    fn version(&self) -> u32;
+    pub version: u32,
     /// One line for `sample nodes`.
-    fn doc(&self) -> &'static str;
+    pub doc: &'static str,
     /// Input ports, in the order `eval` receives them.
-    fn inputs(&self) -> Vec<PortSpec>;
+    pub inputs: Vec<PortSpec>,
     /// Output ports, in the order `eval` returns them.
-    fn outputs(&self) -> Vec<PortSpec>;
+    pub outputs: Vec<PortSpec>,
     /// Parameters.
-    fn params(&self) -> Vec<ParamSpec>;
+    pub params: Vec<ParamSpec>,
+}
+
+/// A node kind: its declaration and how it evaluates.
+pub trait NodeKind: Send + Sync {
+    /// The declaration.
+    fn spec(&self) -> KindSpec;
+
     /// Computes the outputs from the inputs; an error is the node's failure message.
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String>;
 
@@ -175,6 +183,31 @@ pub trait NodeKind: Send + Sync {
     /// fingerprint that enters its cache key. The engine never reads files itself.
     fn external_fingerprint(&self, _params: &Params) -> Result<Option<crate::Fingerprint>, String> {
         Ok(None)
+    }
+
+    /// The stable id.
+    fn id(&self) -> &'static str {
+        self.spec().id
+    }
+    /// The version.
+    fn version(&self) -> u32 {
+        self.spec().version
+    }
+    /// The doc line.
+    fn doc(&self) -> &'static str {
+        self.spec().doc
+    }
+    /// The input ports.
+    fn inputs(&self) -> Vec<PortSpec> {
+        self.spec().inputs
+    }
+    /// The output ports.
+    fn outputs(&self) -> Vec<PortSpec> {
+        self.spec().outputs
+    }
+    /// The parameters.
+    fn params(&self) -> Vec<ParamSpec> {
+        self.spec().params
     }
 }
 

@@ -13,7 +13,7 @@ pub mod value;
 
 pub use eval::{Engine, Evaluation, LogEntry, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
-pub use kind::{NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect};
+pub use kind::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect};
 pub use value::{Fingerprint, PortValue, Value, downcast, fingerprint_of};
 
 #[cfg(test)]

@@ -48,33 +48,27 @@ struct Toy {
 }
 
 impl NodeKind for Toy {
-    fn id(&self) -> &'static str {
-        self.id
-    }
-    fn version(&self) -> u32 {
-        1
-    }
-    fn doc(&self) -> &'static str {
-        "a toy"
-    }
-    fn inputs(&self) -> Vec<PortSpec> {
-        self.inputs
-            .iter()
-            .map(|&n| PortSpec {
-                name: n,
-                ty: NUM,
-                doc: "",
-            })
-            .collect()
-    }
-    fn outputs(&self) -> Vec<PortSpec> {
-        self.outputs
-            .iter()
-            .map(|&(n, ty)| PortSpec { name: n, ty, doc: "" })
-            .collect()
-    }
-    fn params(&self) -> Vec<ParamSpec> {
-        self.params.clone()
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: self.id,
+            version: 1,
+            doc: "a toy",
+            inputs: self
+                .inputs
+                .iter()
+                .map(|&n| PortSpec {
+                    name: n,
+                    ty: NUM,
+                    doc: "",
+                })
+                .collect(),
+            outputs: self
+                .outputs
+                .iter()
+                .map(|&(n, ty)| PortSpec { name: n, ty, doc: "" })
+                .collect(),
+            params: self.params.clone(),
+        }
     }
     fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
         (self.f)(inputs, params)
