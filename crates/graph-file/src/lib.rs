@@ -189,6 +189,10 @@ fn param_value(v: &ron::Value) -> Result<ParamValue, String> {
         },
         other => return Err(format!("a parameter is a bool, a number or a string, not {other:?}")),
     })
+    .and_then(|v| match v {
+        ParamValue::Float(x) if !x.is_finite() => Err(format!("{x} is not a finite number")),
+        v => Ok(v),
+    })
 }
 
 /// Parses a graph file's text; `path` names it in errors.

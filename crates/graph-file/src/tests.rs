@@ -62,6 +62,7 @@ fn strictness_with_line_and_column() {
         ),
         (GOOD.replace("inputs: {", "inputs: {{"), "g.ron:8:"),
         (GOOD.replace("\"value\": 3", "\"value\": [1, 2]"), "g.ron:4:"),
+        (GOOD.replace("\"value\": 3", "\"value\": inf"), "not a finite number"),
     ];
     for (text, want) in cases {
         let e = p(&text).unwrap_err().to_string();
