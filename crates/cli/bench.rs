@@ -88,6 +88,19 @@ fn run(args: &BenchArgs) -> Result<()> {
     }
     runs.sort_by(f64::total_cmp);
     time("query: distances + select", runs[runs.len() / 2]);
+    if std::env::var_os("SAMPLE_BENCH_SPLIT").is_some() {
+        let t = Instant::now();
+        let d = sample_descriptor::query::distances(&descriptors, query_vertex);
+        let a = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let s = sample_descriptor::query::select(mesh.positions(), &d, query_vertex, &selection);
+        say!(
+            "  split: distances {:.4} s, select {:.4} s ({})",
+            a,
+            t.elapsed().as_secs_f64(),
+            s.len()
+        );
+    }
     let q = QueryParams {
         vertex: query_vertex,
         selection,

@@ -60,22 +60,25 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
     let sep2 = sel.separation * sel.separation;
     let mut kept: Vec<(u32, f32)> = Vec::new();
     let q = positions[query];
-    // With k, only the best few hundred candidates are usually looked at: sort those first
-    // (a partial selection), and the rest only if the non-overlap rule exhausts them.
-    let head = if sel.k.is_some() {
-        limit.saturating_mul(16).max(256).min(candidates.len())
+    // With k, usually only the best few hundred candidates are looked at: sort a head of
+    // them (a partial selection), and a head four times larger of the rest only when the
+    // non-overlap rule has used up the previous one.
+    let mut rest: &mut [(f32, u32)] = &mut candidates;
+    let mut head = if sel.k.is_some() {
+        limit.saturating_mul(16).max(256)
     } else {
-        candidates.len()
+        usize::MAX
     };
-    if head < candidates.len() {
-        candidates.select_nth_unstable_by(head, order);
-    }
-    let (first, rest) = candidates.split_at_mut(head);
-    first.par_sort_unstable_by(order);
-    let walk = |slice: &[(f32, u32)], kept: &mut Vec<(u32, f32)>| {
-        for &(d, i) in slice {
+    while !rest.is_empty() && kept.len() < limit {
+        let h = head.min(rest.len());
+        if h < rest.len() {
+            rest.select_nth_unstable_by(h, order);
+        }
+        let (first, tail) = rest.split_at_mut(h);
+        first.par_sort_unstable_by(order);
+        for &(d, i) in first.iter() {
             if kept.len() >= limit {
-                return;
+                break;
             }
             let p = positions[i as usize];
             if p.distance_squared(q) < sep2 {
@@ -89,11 +92,8 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
             }
             kept.push((i, d));
         }
-    };
-    walk(first, &mut kept);
-    if kept.len() < limit && !rest.is_empty() {
-        rest.par_sort_unstable_by(order);
-        walk(rest, &mut kept);
+        rest = tail;
+        head = head.saturating_mul(4);
     }
     kept
 }
