@@ -98,17 +98,7 @@ impl NodeKind for SaveMatches {
             })).collect::<Vec<_>>(),
         });
         let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
-        let dir = path
-            .parent()
-            .filter(|d| !d.as_os_str().is_empty())
-            .unwrap_or(std::path::Path::new("."));
-        let tmp = dir.join(format!(
-            ".sample-tmp-{}-{}",
-            std::process::id(),
-            path.file_name().map(|f| f.to_string_lossy()).unwrap_or_default()
-        ));
-        std::fs::write(&tmp, text.as_bytes()).map_err(|e| format!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+        sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(Written {
             path,
             content: m.fingerprint(),

@@ -296,7 +296,6 @@ pub fn heightmaps(
     disc_only: bool,
 ) -> Vec<f32> {
     let cells = grid.cells();
-    let start = vertices.start;
     let frames_of: Vec<Option<LocalFrame>> = vertices
         .clone()
         .into_par_iter()
@@ -350,7 +349,6 @@ pub fn heightmaps(
     for (i, hm) in batches.into_iter().flatten() {
         out[i * cells..(i + 1) * cells].copy_from_slice(&hm);
     }
-    let _ = start;
     out
 }
 

@@ -72,6 +72,30 @@ impl Hasher for FingerprintHasher {
     fn finish(&self) -> u64 {
         self.finish128().0 as u64
     }
+
+    // Integers as little-endian bytes and usize as 64 bits, so fingerprints are the same on
+    // every platform (the defaults use native byte order and width).
+    fn write_u16(&mut self, i: u16) {
+        self.write(&i.to_le_bytes());
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.write(&i.to_le_bytes());
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.write(&i.to_le_bytes());
+    }
+    fn write_u128(&mut self, i: u128) {
+        self.write(&i.to_le_bytes());
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.write(&(i as u64).to_le_bytes());
+    }
+    fn write_i64(&mut self, i: i64) {
+        self.write(&i.to_le_bytes());
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.write(&i.to_le_bytes());
+    }
 }
 
 /// Fingerprint of anything hashable.
@@ -85,12 +109,17 @@ pub fn fingerprint_of<T: Hash + ?Sized>(value: &T) -> Fingerprint {
 mod tests {
     use super::*;
 
+    /// `fingerprint_of(&42u64)`, as first computed.
+    const PINNED_42: u128 = 0xa624_5a5d_cf27_8758_32ac_571e_acb2_2e7a;
+
     #[test]
     fn fingerprints_tell_contents_apart_and_are_stable() {
         assert_eq!(fingerprint_of(&[1u32, 2, 3][..]), fingerprint_of(&[1u32, 2, 3][..]));
         assert_ne!(fingerprint_of(&[1u32, 2, 3][..]), fingerprint_of(&[1u32, 2, 4][..]));
         assert_ne!(fingerprint_of("ab"), fingerprint_of("ba"));
-        // A fixed value: the fingerprint must not change between builds, or disk caches go stale.
-        assert_eq!(fingerprint_of(&42u64), fingerprint_of(&42u64));
+        // A pinned value: the fingerprint must not change between builds or platforms, or disk
+        // caches go stale.
+        println!("fingerprint of 42u64: {:#034x}", fingerprint_of(&42u64).0);
+        assert_eq!(fingerprint_of(&42u64).0, PINNED_42);
     }
 }

@@ -28,7 +28,7 @@ use sample_mesh::Mesh;
 
 pub use error::LoadError;
 pub use format::Format;
-pub use write::{SaveError, SaveOptions, save};
+pub use write::{SaveError, SaveOptions, save, write_atomically};
 
 /// A mesh as loaded from a file, with what the loader had to say about it.
 #[derive(Clone, Debug)]

@@ -101,6 +101,12 @@ fn relative_to(file: &Path, dir: &Path) -> String {
     }
 }
 
+/// Writes `bytes` to `path` through a temporary file in the same folder, synced, then renamed
+/// into place: a crash never leaves a half-written file where a good one was.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SaveError> {
+    atomic_write(path, |w| w.write_all(bytes))
+}
+
 /// Writes through a temporary file in the target's folder, then renames it into place.
 pub(crate) fn atomic_write(path: &Path, body: impl FnOnce(&mut dyn Write) -> io::Result<()>) -> Result<(), SaveError> {
     let io = |source| SaveError::Io {
