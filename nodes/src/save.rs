@@ -13,6 +13,15 @@ use crate::{Matches, MeshValue, Written};
 pub(crate) struct Save;
 pub(crate) struct SaveMatches;
 
+/// The output both save kinds have: the file they wrote.
+fn written_port() -> PortSpec {
+    PortSpec {
+        name: "file",
+        ty: "Written",
+        doc: "the file written",
+    }
+}
+
 fn path_param() -> ParamSpec {
     ParamSpec {
         name: "path",
@@ -45,11 +54,7 @@ impl NodeKind for Save {
                 ty: "Mesh",
                 doc: "what to write",
             }],
-            outputs: vec![PortSpec {
-                name: "file",
-                ty: "Written",
-                doc: "the file written",
-            }],
+            outputs: vec![written_port()],
             params: vec![path_param()],
         }
     }
@@ -75,11 +80,7 @@ impl NodeKind for SaveMatches {
                 ty: "Matches",
                 doc: "from `similar`",
             }],
-            outputs: vec![PortSpec {
-                name: "file",
-                ty: "Written",
-                doc: "the file written",
-            }],
+            outputs: vec![written_port()],
             params: vec![path_param()],
         }
     }
