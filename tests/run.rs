@@ -7,7 +7,7 @@ use std::time::Duration;
 use crate::support::{root, run_sample};
 
 /// A copy of `graphs/` in a temporary folder, so that runs write their outputs there.
-fn graphs_copy() -> (tempfile::TempDir, PathBuf) {
+pub fn graphs_copy() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let dst = dir.path().join("graphs");
     copy_dir(&root().join("graphs"), &dst);
@@ -18,7 +18,7 @@ fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for e in std::fs::read_dir(from).unwrap().flatten() {
         let p = e.path();
-        if p.file_name().is_some_and(|n| n == "out") {
+        if p.file_name().is_some_and(|n| n == "out" || n == ".sample-cache") {
             continue;
         }
         if p.is_dir() {

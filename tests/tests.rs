@@ -1,5 +1,6 @@
 //! End-to-end tests of the `sample` binary: one test binary, one module per behaviour.
 
+mod cache;
 mod info;
 mod malformed;
 mod run;

@@ -1,9 +1,11 @@
-//! The `sample` command line: `info`, `run`, `check`, `nodes`, `bench`; `watch` and `edit`
-//! come later. Each subcommand lives in its own module; this file only
+//! The `sample` command line: `info`, `run`, `check`, `nodes`, `cache`, `bench`; `watch` and
+//! `edit` come later. Each subcommand lives in its own module; this file only
 //! parses arguments and maps results to exit codes.
 
 mod bench;
+mod cache;
 mod info;
+mod progress;
 mod run;
 
 use std::path::PathBuf;
@@ -31,19 +33,10 @@ enum Command {
         json: bool,
     },
     /// Evaluates a graph file, printing one line per node (status, time).
-    Run {
-        /// The graph file (RON).
-        graph: PathBuf,
-        /// Override a parameter: NODE.PARAM=VALUE, VALUE a RON literal (strings quoted).
-        #[arg(long = "set", value_name = "NODE.PARAM=VALUE")]
-        sets: Vec<String>,
-        /// Also write one JSON object per node and line (node, kind, status, secs).
-        #[arg(long, value_name = "FILE")]
-        log_json: Option<PathBuf>,
-        /// Worker threads (default: one per core).
-        #[arg(long)]
-        threads: Option<usize>,
-    },
+    Run(run::RunArgs),
+    /// Inspects or empties a persistent cache.
+    #[command(subcommand)]
+    Cache(cache::CacheCommand),
     /// Validates a graph file without running it.
     Check {
         /// The graph file (RON).
@@ -79,12 +72,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { files, json } => info::run(&files, json),
-        Command::Run {
-            graph,
-            sets,
-            log_json,
-            threads,
-        } => run::run(&graph, &sets, log_json.as_deref(), threads),
+        Command::Run(args) => run::run(&args),
+        Command::Cache(c) => cache::main(&c),
         Command::Check { graph, sets } => run::check(&graph, &sets),
         Command::Nodes { json } => run::nodes(json),
         Command::Bench {

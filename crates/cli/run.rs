@@ -5,18 +5,21 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use sample_engine::{Engine, Graph, ParamKind, ParamValue, Registry};
+use sample_engine::{Engine, Evaluation, Graph, ParamKind, ParamValue, Registry, RunOptions};
 use sample_graph_file::{GraphFile, parse_override};
 use serde_json::json;
 
-fn registry() -> Registry {
+use crate::cache::CacheArgs;
+use crate::progress::Bars;
+
+pub(crate) fn registry() -> Registry {
     let mut r = Registry::new();
     sample_nodes::register_all(&mut r).expect("the catalogue registers each kind once");
     r
 }
 
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
-fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
+pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
     let mut file = sample_graph_file::read(path).map_err(|e| {
         eprintln!("{e}");
         ExitCode::from(2)
@@ -79,21 +82,81 @@ pub(crate) fn check(path: &Path, sets: &[String]) -> ExitCode {
     }
 }
 
-pub(crate) fn run(path: &Path, sets: &[String], log_json: Option<&Path>, threads: Option<usize>) -> ExitCode {
+/// Options shared by `run` and `watch`.
+#[derive(clap::Args, Clone, Debug)]
+pub(crate) struct RunArgs {
+    /// The graph file (RON).
+    pub graph: PathBuf,
+    /// Override a parameter: NODE.PARAM=VALUE, VALUE a RON literal (strings quoted).
+    #[arg(long = "set", value_name = "NODE.PARAM=VALUE")]
+    pub sets: Vec<String>,
+    /// Also write one JSON object per node and line (node, kind, status, secs).
+    #[arg(long, value_name = "FILE")]
+    pub log_json: Option<PathBuf>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    #[command(flatten)]
+    pub cache: CacheArgs,
+}
+
+/// Sets the worker thread count once per process.
+pub(crate) fn set_threads(threads: Option<usize>) -> Result<(), ExitCode> {
     if let Some(n) = threads
         && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
     {
-        eprintln!("sample run: cannot set {n} threads: {e}");
-        return ExitCode::from(2);
+        eprintln!("sample: cannot set {n} threads: {e}");
+        return Err(ExitCode::from(2));
+    }
+    Ok(())
+}
+
+/// An engine on the graph's cache (or in memory with `--no-cache`).
+pub(crate) fn engine(args: &RunArgs) -> Engine {
+    match args.cache.open(&args.graph) {
+        Some(store) => Engine::with_store(store),
+        None => Engine::new(),
+    }
+}
+
+/// The log as JSON lines: one object per node, keys `node`, `kind`, `status`, `secs`
+/// (and `error`).
+pub(crate) fn json_lines(evaluation: &Evaluation) -> String {
+    let mut lines = String::new();
+    for e in &evaluation.log {
+        lines.push_str(
+            &json!({"node": e.node, "kind": e.kind, "status": e.status.name(), "secs": e.secs, "error": e.error})
+                .to_string(),
+        );
+        lines.push('\n');
+    }
+    lines
+}
+
+/// Writes the JSON log through a temporary file renamed into place.
+pub(crate) fn write_log(path: &Path, evaluation: &Evaluation) -> Result<(), String> {
+    sample_mesh_io::write_atomically(path, json_lines(evaluation).as_bytes()).map_err(|e| e.to_string())
+}
+
+pub(crate) fn run(args: &RunArgs) -> ExitCode {
+    if let Err(code) = set_threads(args.threads) {
+        return code;
     }
     let reg = registry();
-    let (_, graph) = match load(path, sets, &reg) {
+    let (_, graph) = match load(&args.graph, &args.sets, &reg) {
         Ok(x) => x,
         Err(code) => return code,
     };
-    let evaluation = Engine::new().run(&graph);
+    let mut engine = engine(args);
+    let (bars, progress) = Bars::new(false);
+    let opts = RunOptions {
+        progress,
+        verify: args.cache.verify(),
+        ..RunOptions::default()
+    };
+    let evaluation = engine.run_with(&graph, &opts);
+    drop(bars);
     let mut out = std::io::stdout().lock();
-    let mut json_lines = String::new();
     for e in &evaluation.log {
         let _ = writeln!(
             out,
@@ -104,18 +167,16 @@ pub(crate) fn run(path: &Path, sets: &[String], log_json: Option<&Path>, threads
             e.secs
         );
         if let Some(err) = &e.error {
-            eprintln!("{}: node `{}` failed: {err}", path.display(), e.node);
+            eprintln!("{}: node `{}` failed: {err}", args.graph.display(), e.node);
         }
-        json_lines.push_str(
-            &json!({"node": e.node, "kind": e.kind, "status": e.status.name(), "secs": e.secs, "error": e.error})
-                .to_string(),
-        );
-        json_lines.push('\n');
     }
-    if let Some(log) = log_json
-        && let Err(e) = std::fs::write(log, json_lines)
+    for w in &evaluation.warnings {
+        eprintln!("warning: {w}");
+    }
+    if let Some(log) = &args.log_json
+        && let Err(e) = write_log(log, &evaluation)
     {
-        eprintln!("{}: {e}", log.display());
+        eprintln!("{e}");
         return ExitCode::FAILURE;
     }
     if evaluation.ok() {

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use glam::Vec3;
-use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::MeshValue;
 
@@ -53,7 +53,7 @@ impl NodeKind for Colorize {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let name = params.text("field").unwrap_or("distance");
         let f = m

@@ -5,10 +5,9 @@
 use std::sync::Arc;
 
 use sample_descriptor::Radius;
-use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::frames::compute_frames;
 use sample_engine::{
-    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
+    Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
 };
 
 use crate::{HeightmapField, MeshValue};
@@ -53,7 +52,7 @@ impl NodeKind for Heightmap {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` is not a mesh")?;
         let r = params.float("radius").unwrap_or(0.025) as f32;
         let radius = if params.bool("absolute") {
@@ -64,14 +63,13 @@ impl NodeKind for Heightmap {
         let eps = radius.resolve(m.mesh.diagonal()).map_err(|e| e.to_string())?;
         let resolution = params.int("resolution").unwrap_or(16) as usize;
         let frames = compute_frames(&m.mesh, &m.mesh.vertex_faces());
-        let bvh = TriangleBvh::build(&m.mesh);
-        Ok(vec![Arc::new(HeightmapField {
-            mesh: m.mesh.clone(),
-            mesh_fp: m.fingerprint(),
+        ctx.check()?;
+        Ok(vec![Arc::new(HeightmapField::new(
+            m.mesh.clone(),
+            m.fingerprint(),
             frames,
-            bvh,
             eps,
             resolution,
-        })])
+        ))])
     }
 }

@@ -31,6 +31,7 @@ pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(colorize::Colorize))?;
     registry.register(Arc::new(save::Save))?;
     registry.register(Arc::new(save::SaveMatches))?;
+    values::register_decoders(registry)?;
     Ok(())
 }
 

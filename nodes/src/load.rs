@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use sample_engine::{
-    Fingerprint, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of,
+    Context, Fingerprint, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of,
 };
 
 use crate::MeshValue;
@@ -43,7 +43,7 @@ impl NodeKind for Load {
         let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
         Ok(Some(fingerprint_of(&bytes[..])))
     }
-    fn eval(&self, _inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let loaded = sample_mesh_io::load(std::path::Path::new(path(params)?)).map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(MeshValue::new(loaded.mesh))])
     }

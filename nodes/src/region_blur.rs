@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use sample_descriptor::blur::{region_blur, standardize};
-use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_descriptor::blur::{region_blur_with_progress, standardize};
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, MomentsValue};
 
@@ -41,7 +41,7 @@ impl NodeKind for RegionBlur {
             }],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<MomentsValue>(&inputs[1]).ok_or("input `moments` has the wrong type")?;
         if m.values.len() != h.mesh.vertex_count() {
@@ -51,7 +51,12 @@ impl NodeKind for RegionBlur {
                 h.mesh.vertex_count()
             ));
         }
-        let mut d = region_blur(h.mesh.positions(), &m.values, &m.valid, h.eps);
+        let mut progress = |f| {
+            ctx.progress(f);
+            !ctx.is_cancelled()
+        };
+        let mut d = region_blur_with_progress(h.mesh.positions(), &m.values, &m.valid, h.eps, &mut progress)
+            .ok_or(sample_engine::context::CANCELLED)?;
         if params.bool("standardize") {
             standardize(&mut d);
         }

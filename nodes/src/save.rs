@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use sample_engine::{
-    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
+    Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
 };
 use serde_json::json;
 
@@ -58,14 +58,14 @@ impl NodeKind for Save {
             params: vec![path_param()],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn has_effects(&self) -> bool {
+        true
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let path = target(params)?;
         sample_mesh_io::save(&m.mesh, &path, &Default::default()).map_err(|e| e.to_string())?;
-        Ok(vec![Arc::new(Written {
-            path,
-            content: m.fingerprint(),
-        })])
+        Ok(vec![Arc::new(Written::record(path, m.fingerprint())?)])
     }
 }
 
@@ -84,7 +84,10 @@ impl NodeKind for SaveMatches {
             params: vec![path_param()],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn has_effects(&self) -> bool {
+        true
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<Matches>(&inputs[0]).ok_or("input `matches` has the wrong type")?;
         let path = target(params)?;
         let doc = json!({
@@ -100,9 +103,6 @@ impl NodeKind for SaveMatches {
         });
         let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
         sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
-        Ok(vec![Arc::new(Written {
-            path,
-            content: m.fingerprint(),
-        })])
+        Ok(vec![Arc::new(Written::record(path, m.fingerprint())?)])
     }
 }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use sample_descriptor::query::Selection;
 use sample_descriptor::{QueryParams, run_query};
-use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, Matches, MeshValue, MomentsValue};
 
@@ -78,7 +78,7 @@ impl NodeKind for Similar {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let d = downcast::<MomentsValue>(&inputs[1]).ok_or("input `descriptors` has the wrong type")?;
         let k = params.int("k").unwrap_or(0) as usize;

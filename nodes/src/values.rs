@@ -5,18 +5,111 @@ use std::hash::{Hash, Hasher};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use glam::{Vec2, Vec3};
 use sample_descriptor::Match;
 use sample_descriptor::bvh::TriangleBvh;
-use sample_descriptor::frames::Frames;
-use sample_descriptor::zernike::Moments;
+use sample_descriptor::frames::{FrameKind, Frames};
+use sample_descriptor::zernike::{MOMENTS, Moments};
+use sample_engine::codec::{ByteReader, ByteWriter};
 use sample_engine::value::FingerprintHasher;
-use sample_engine::{Fingerprint, PortValue};
+use sample_engine::{Fingerprint, PortValue, Registry, Value};
 use sample_mesh::Mesh;
 
+/// Hashes floats by their bits, a block of bytes at a time (the hasher is fastest on long
+/// writes).
 fn floats(h: &mut FingerprintHasher, values: impl Iterator<Item = f32>) {
+    let mut block = Vec::with_capacity(4096);
     for v in values {
-        h.write_u32(v.to_bits());
+        block.extend_from_slice(&v.to_bits().to_le_bytes());
+        if block.len() == 4096 {
+            h.write(&block);
+            block.clear();
+        }
     }
+    h.write(&block);
+}
+
+fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
+    w.f32s(&v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+}
+
+fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, String> {
+    let f = r.f32s()?;
+    if f.len() % 3 != 0 {
+        return Err(format!("{} floats are not triples", f.len()));
+    }
+    Ok(f.chunks_exact(3).map(Vec3::from_slice).collect())
+}
+
+fn optional_vec3s(w: &mut ByteWriter, v: Option<&[Vec3]>) {
+    w.u8(u8::from(v.is_some()));
+    if let Some(v) = v {
+        vec3s(w, v);
+    }
+}
+
+fn read_optional_vec3s(r: &mut ByteReader<'_>) -> Result<Option<Vec<Vec3>>, String> {
+    match r.u8()? {
+        0 => Ok(None),
+        1 => read_vec3s(r).map(Some),
+        b => Err(format!("bad presence byte {b}")),
+    }
+}
+
+fn encode_mesh(w: &mut ByteWriter, mesh: &Mesh) {
+    vec3s(w, mesh.positions());
+    w.u32s(&mesh.triangles().iter().flatten().copied().collect::<Vec<u32>>());
+    optional_vec3s(w, mesh.normals());
+    w.u8(u8::from(mesh.uvs().is_some()));
+    if let Some(uv) = mesh.uvs() {
+        w.f32s(&uv.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+    }
+    optional_vec3s(w, mesh.colors());
+    w.u64(mesh.fields().len() as u64);
+    for (name, f) in mesh.fields() {
+        w.str(name).f32s(f);
+    }
+}
+
+fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
+    let positions = read_vec3s(r)?;
+    let t = r.u32s()?;
+    if t.len() % 3 != 0 {
+        return Err(format!("{} indices are not triangles", t.len()));
+    }
+    let triangles = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let mut mesh = Mesh::new(positions, triangles).map_err(|e| e.to_string())?;
+    mesh.set_normals(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
+    let uvs = match r.u8()? {
+        0 => None,
+        1 => {
+            let f = r.f32s()?;
+            if f.len() % 2 != 0 {
+                return Err("odd number of UV floats".into());
+            }
+            Some(f.chunks_exact(2).map(Vec2::from_slice).collect())
+        }
+        b => return Err(format!("bad presence byte {b}")),
+    };
+    mesh.set_uvs(uvs).map_err(|e| e.to_string())?;
+    mesh.set_colors(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
+    let fields = r.u64()?;
+    for _ in 0..fields {
+        let name = r.str()?;
+        let f = r.f32s()?;
+        mesh.set_field(&name, f).map_err(|e| e.to_string())?;
+    }
+    Ok(mesh)
+}
+
+/// Registers how every value type of the catalogue is read back from the persistent cache.
+pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), String> {
+    registry.register_decoder("Mesh", MeshValue::decode)?;
+    registry.register_decoder("Heightmaps", HeightmapField::decode)?;
+    registry.register_decoder("Moments", MomentsValue::decode)?;
+    registry.register_decoder("Matches", Matches::decode)?;
+    registry.register_decoder("Written", Written::decode)?;
+    Ok(())
 }
 
 /// A mesh on a port.
@@ -53,6 +146,13 @@ impl MeshValue {
             fp: h.finish128(),
         }
     }
+
+    fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let mesh = decode_mesh(&mut r)?;
+        r.finish()?;
+        Ok(Arc::new(Self::new(mesh)))
+    }
 }
 
 impl PortValue for MeshValue {
@@ -61,6 +161,11 @@ impl PortValue for MeshValue {
     }
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        encode_mesh(&mut w, &self.mesh);
+        Some(w.finish())
     }
 }
 
@@ -93,6 +198,55 @@ impl std::fmt::Debug for HeightmapField {
     }
 }
 
+impl HeightmapField {
+    /// The frames and BVH of a mesh, with eps and the grid.
+    pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, frames: Frames, eps: f32, resolution: usize) -> Self {
+        let bvh = TriangleBvh::build(&mesh);
+        Self {
+            mesh,
+            mesh_fp,
+            frames,
+            bvh,
+            eps,
+            resolution,
+        }
+    }
+
+    /// The BVH is not stored: it is rebuilt from the mesh (deterministically, in parallel).
+    fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let mesh = decode_mesh(&mut r)?;
+        let mesh_fp = Fingerprint(r.u128()?);
+        let normal = read_vec3s(&mut r)?;
+        let tangent = read_vec3s(&mut r)?;
+        let bitangent = read_vec3s(&mut r)?;
+        let kind = r
+            .bytes()?
+            .iter()
+            .map(|&k| match k {
+                0 => Ok(FrameKind::Principal),
+                1 => Ok(FrameKind::Fallback),
+                2 => Ok(FrameKind::Invalid),
+                k => Err(format!("bad frame kind {k}")),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let eps = r.f32()?;
+        let resolution = r.u32()? as usize;
+        r.finish()?;
+        let n = mesh.vertex_count();
+        if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
+            return Err(format!("frames do not match the mesh's {n} vertices"));
+        }
+        let frames = Frames {
+            normal,
+            tangent,
+            bitangent,
+            kind,
+        };
+        Ok(Arc::new(Self::new(Arc::new(mesh), mesh_fp, frames, eps, resolution)))
+    }
+}
+
 impl PortValue for HeightmapField {
     fn fingerprint(&self) -> Fingerprint {
         let mut h = FingerprintHasher::default();
@@ -103,6 +257,26 @@ impl PortValue for HeightmapField {
     }
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        encode_mesh(&mut w, &self.mesh);
+        w.u128(self.mesh_fp.0);
+        vec3s(&mut w, &self.frames.normal);
+        vec3s(&mut w, &self.frames.tangent);
+        vec3s(&mut w, &self.frames.bitangent);
+        let kinds: Vec<u8> = self
+            .frames
+            .kind
+            .iter()
+            .map(|k| match k {
+                FrameKind::Principal => 0,
+                FrameKind::Fallback => 1,
+                FrameKind::Invalid => 2,
+            })
+            .collect();
+        w.bytes(&kinds).f32(self.eps).u32(self.resolution as u32);
+        Some(w.finish())
     }
 }
 
@@ -117,6 +291,24 @@ pub struct MomentsValue {
     pub valid: Vec<bool>,
 }
 
+impl MomentsValue {
+    fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let eps = r.f32()?;
+        let flat = r.f32s()?;
+        let valid: Vec<bool> = r.bytes()?.iter().map(|&b| b != 0).collect();
+        r.finish()?;
+        if flat.len() != valid.len() * MOMENTS {
+            return Err(format!("{} values for {} vertices", flat.len(), valid.len()));
+        }
+        let values = flat
+            .chunks_exact(MOMENTS)
+            .map(|c| c.try_into().expect("MOMENTS floats"))
+            .collect();
+        Ok(Arc::new(Self { eps, values, valid }))
+    }
+}
+
 impl PortValue for MomentsValue {
     fn fingerprint(&self) -> Fingerprint {
         let mut h = FingerprintHasher::default();
@@ -127,6 +319,13 @@ impl PortValue for MomentsValue {
     }
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        w.f32(self.eps);
+        w.f32s(&self.values.iter().flatten().copied().collect::<Vec<f32>>());
+        w.bytes(&self.valid.iter().map(|&v| u8::from(v)).collect::<Vec<u8>>());
+        Some(w.finish())
     }
 }
 
@@ -141,6 +340,27 @@ pub struct Matches {
     pub matches: Vec<Match>,
 }
 
+impl Matches {
+    fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let query = r.u32()?;
+        let eps = r.f32()?;
+        let n = r.u64()?;
+        let mut matches = Vec::new();
+        for _ in 0..n {
+            matches.push(Match {
+                vertex: r.u32()?,
+                distance: r.f32()?,
+                position: Vec3::new(r.f32()?, r.f32()?, r.f32()?),
+                angle: r.f32()?,
+                mirrored: r.u8()? != 0,
+            });
+        }
+        r.finish()?;
+        Ok(Arc::new(Self { query, eps, matches }))
+    }
+}
+
 impl PortValue for Matches {
     fn fingerprint(&self) -> Fingerprint {
         let mut h = FingerprintHasher::default();
@@ -148,13 +368,25 @@ impl PortValue for Matches {
         self.eps.to_bits().hash(&mut h);
         for m in &self.matches {
             m.vertex.hash(&mut h);
-            floats(&mut h, [m.distance, m.angle].into_iter());
+            floats(&mut h, [m.distance, m.angle].into_iter().chain(m.position.to_array()));
             m.mirrored.hash(&mut h);
         }
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        w.u32(self.query).f32(self.eps).u64(self.matches.len() as u64);
+        for m in &self.matches {
+            w.u32(m.vertex).f32(m.distance);
+            for c in m.position.to_array() {
+                w.f32(c);
+            }
+            w.f32(m.angle).u8(u8::from(m.mirrored));
+        }
+        Some(w.finish())
     }
 }
 
@@ -163,8 +395,31 @@ impl PortValue for Matches {
 pub struct Written {
     /// Where.
     pub path: PathBuf,
-    /// Fingerprint of what was written.
+    /// Fingerprint of what was written (the value saved).
     pub content: Fingerprint,
+    /// Fingerprint of the file's bytes, to tell whether it is still there as written.
+    pub file: Fingerprint,
+}
+
+impl Written {
+    /// Records a file just written, with its bytes' fingerprint.
+    pub fn record(path: PathBuf, content: Fingerprint) -> Result<Self, String> {
+        let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self {
+            path,
+            content,
+            file: sample_engine::fingerprint_of(&bytes[..]),
+        })
+    }
+
+    fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let path = PathBuf::from(r.str()?);
+        let content = Fingerprint(r.u128()?);
+        let file = Fingerprint(r.u128()?);
+        r.finish()?;
+        Ok(Arc::new(Self { path, content, file }))
+    }
 }
 
 impl PortValue for Written {
@@ -173,5 +428,14 @@ impl PortValue for Written {
     }
     fn as_any(&self) -> &dyn Any {
         self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        w.str(self.path.to_str()?).u128(self.content.0).u128(self.file.0);
+        Some(w.finish())
+    }
+    /// The file is still there with the bytes written (someone may have deleted or edited it).
+    fn still_valid(&self) -> bool {
+        std::fs::read(&self.path).is_ok_and(|b| sample_engine::fingerprint_of(&b[..]) == self.file)
     }
 }

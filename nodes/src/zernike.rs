@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use sample_descriptor::{DescriptorParams, Radius, moments};
-use sample_engine::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_descriptor::{DescriptorError, DescriptorParams, Radius, moments_with_progress};
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, MomentsValue};
 
@@ -34,14 +34,21 @@ impl NodeKind for Zernike {
             }],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let p = DescriptorParams {
             radius: Radius::Absolute(h.eps),
             resolution: h.resolution,
             signed_m0: params.bool("signed_m0"),
         };
-        let m = moments(&h.mesh, &h.frames, &h.bvh, &p).map_err(|e| e.to_string())?;
+        let mut progress = |f| {
+            ctx.progress(f);
+            !ctx.is_cancelled()
+        };
+        let (m, _) = moments_with_progress(&h.mesh, &h.frames, &h.bvh, &p, &mut progress).map_err(|e| match e {
+            DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
+            e => e.to_string(),
+        })?;
         Ok(vec![Arc::new(MomentsValue {
             eps: m.eps,
             values: m.values,

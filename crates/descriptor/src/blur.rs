@@ -82,6 +82,21 @@ impl SpatialGrid {
 /// contiguous in memory and the neighbour scans read sequentially; vertices are processed in
 /// that order too, and the results put back in index order.
 pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps: f32) -> Vec<Moments> {
+    region_blur_with_progress(positions, moments, valid, eps, &mut |_| true).expect("never cancelled")
+}
+
+/// Vertices per chunk between two calls of the progress callback.
+const BLUR_CHUNK: usize = 32 * 1024;
+
+/// [`region_blur`], calling `progress` with the fraction done after each chunk of vertices;
+/// `None` when it returned false (cancelled).
+pub fn region_blur_with_progress(
+    positions: &[Vec3],
+    moments: &[Moments],
+    valid: &[bool],
+    eps: f32,
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Vec<Moments>> {
     assert_eq!(positions.len(), moments.len());
     let grid = SpatialGrid::new(positions, eps);
     let sorted_positions: Vec<Vec3> = grid.order.iter().map(|&i| positions[i as usize]).collect();
@@ -94,46 +109,50 @@ pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps:
     let sigma = eps / 2.0;
     let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
     let r2 = eps * eps;
-    let blurred: Vec<Moments> = sorted_positions
-        .par_iter()
-        .map(|&p| {
-            let mut acc = [0f32; MOMENTS];
-            let mut total = 0f32;
-            let c = (p / grid.cell).floor().as_ivec3();
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let Some(&(s, e)) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
+    let blur_one = |&p: &Vec3| {
+        let mut acc = [0f32; MOMENTS];
+        let mut total = 0f32;
+        let c = (p / grid.cell).floor().as_ivec3();
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(&(s, e)) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
+                        continue;
+                    };
+                    for slot in s as usize..e as usize {
+                        let d2 = sorted_positions[slot].distance_squared(p);
+                        let (z, valid) = &sorted[slot];
+                        if d2 > r2 || *valid == 0.0 {
                             continue;
-                        };
-                        for slot in s as usize..e as usize {
-                            let d2 = sorted_positions[slot].distance_squared(p);
-                            let (z, valid) = &sorted[slot];
-                            if d2 > r2 || *valid == 0.0 {
-                                continue;
-                            }
-                            let w = (-d2 * inv_two_sigma2).exp();
-                            total += w;
-                            for q in 0..MOMENTS {
-                                acc[q] += w * z[q];
-                            }
+                        }
+                        let w = (-d2 * inv_two_sigma2).exp();
+                        total += w;
+                        for q in 0..MOMENTS {
+                            acc[q] += w * z[q];
                         }
                     }
                 }
             }
-            if total > 0.0 {
-                acc.iter_mut().for_each(|a| *a /= total);
-                acc
-            } else {
-                [f32::NAN; MOMENTS]
-            }
-        })
-        .collect();
+        }
+        if total > 0.0 {
+            acc.iter_mut().for_each(|a| *a /= total);
+            acc
+        } else {
+            [f32::NAN; MOMENTS]
+        }
+    };
+    let mut blurred: Vec<Moments> = Vec::with_capacity(positions.len());
+    for chunk in sorted_positions.chunks(BLUR_CHUNK) {
+        blurred.par_extend(chunk.par_iter().map(blur_one));
+        if !progress(blurred.len() as f32 / positions.len() as f32) {
+            return None;
+        }
+    }
     let mut out = vec![[0f32; MOMENTS]; positions.len()];
     for (slot, &i) in grid.order.iter().enumerate() {
         out[i as usize] = blurred[slot];
     }
-    out
+    Some(out)
 }
 
 /// Scales each dimension by its standard deviation over the valid (finite) descriptors, so

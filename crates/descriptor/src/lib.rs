@@ -67,6 +67,9 @@ pub enum DescriptorError {
     /// A query vertex has no descriptor (isolated, or all its faces degenerate).
     #[error("vertex {0} has no descriptor: it has no normal (isolated, or only degenerate faces around it)")]
     NoDescriptor(usize),
+    /// The caller's progress callback asked to stop.
+    #[error("cancelled")]
+    Cancelled,
 }
 
 impl Radius {
@@ -146,6 +149,18 @@ pub fn moments_timed(
     bvh: &TriangleBvh,
     params: &DescriptorParams,
 ) -> Result<(VertexMoments, MomentTimings), DescriptorError> {
+    moments_with_progress(mesh, frames, bvh, params, &mut |_| true)
+}
+
+/// [`moments_timed`], calling `progress` with the fraction done after each chunk of
+/// [`CHUNK_VERTICES`]; when it returns false the work stops with [`DescriptorError::Cancelled`].
+pub fn moments_with_progress(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    params: &DescriptorParams,
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Result<(VertexMoments, MomentTimings), DescriptorError> {
     if !(4..=128).contains(&params.resolution) {
         return Err(DescriptorError::BadResolution(params.resolution));
     }
@@ -158,11 +173,14 @@ pub fn moments_timed(
     for start in (0..n).step_by(CHUNK_VERTICES) {
         let range = start..(start + CHUNK_VERTICES).min(n);
         let t = std::time::Instant::now();
-        let hm = heightmap::heightmaps(bvh, &grid, frames, mesh.positions(), eps, range, true);
+        let hm = heightmap::heightmaps(bvh, &grid, frames, mesh.positions(), eps, range.clone(), true);
         timings.heightmap_secs += t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
         values.extend(basis.project(&hm, params.signed_m0));
         timings.zernike_secs += t.elapsed().as_secs_f64();
+        if !progress(range.end as f32 / n as f32) {
+            return Err(DescriptorError::Cancelled);
+        }
     }
     let valid = (0..n).map(|v| frames.is_valid(v)).collect();
     Ok((VertexMoments { eps, values, valid }, timings))

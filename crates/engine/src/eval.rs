@@ -3,16 +3,25 @@
 //! values, input fingerprints). Because keys use the inputs' fingerprints rather than the
 //! upstream keys, a node that recomputes to an equal output stops the recompute from
 //! spreading (early cutoff): its dependants' keys are unchanged and hit the cache.
+//!
+//! Results live in memory for the next evaluation and, with a [`Store`], on disk for the next
+//! process. A hit on disk yields only the output fingerprints; a value is decoded when a node
+//! that must compute reads it (so a warm run that changes a leaf never decodes the upstream
+//! feature space it does not need). An entry that fails to decode is dropped and recomputed
+//! from its own inputs. In verify mode every hit is recomputed and compared.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::hash::Hash;
+use std::sync::Arc;
 use std::time::Instant;
 
 use petgraph::stable_graph::NodeIndex;
 use rayon::prelude::*;
 
+use crate::context::{CANCELLED, CancelToken, Context, ProgressSink};
 use crate::graph::Graph;
 use crate::kind::ParamValue;
+use crate::store::{Store, StoredOutput};
 use crate::value::{Fingerprint, FingerprintHasher, Value};
 
 /// What happened to a node in one evaluation.
@@ -26,6 +35,8 @@ pub enum Status {
     Cutoff,
     /// Evaluation failed (or an input failed).
     Failed,
+    /// Not finished: the evaluation was cancelled.
+    Cancelled,
 }
 
 impl Status {
@@ -36,6 +47,7 @@ impl Status {
             Status::Cached => "cached",
             Status::Cutoff => "cutoff",
             Status::Failed => "failed",
+            Status::Cancelled => "cancelled",
         }
     }
 }
@@ -61,30 +73,55 @@ struct Entry {
     fingerprints: Vec<Fingerprint>,
 }
 
-/// Holds results between evaluations (in memory), keyed by what each node reads.
+/// How one evaluation runs.
+#[derive(Clone, Default)]
+pub struct RunOptions {
+    /// Cancels the evaluation: running nodes stop at their next check, the rest are skipped.
+    pub cancel: CancelToken,
+    /// Receives progress from long nodes.
+    pub progress: Option<ProgressSink>,
+    /// Recompute every cache hit and compare fingerprints: a mismatch fails the node with a
+    /// bug report (a kind whose results changed without a version bump, or nondeterminism).
+    pub verify: bool,
+}
+
+/// Holds results between evaluations: in memory (the entries the last evaluation used) and,
+/// optionally, in a persistent [`Store`].
 #[derive(Default)]
 pub struct Engine {
-    cache: HashMap<Fingerprint, Entry>,
+    memory: HashMap<Fingerprint, Entry>,
     /// The output fingerprints each node id had last time, for cutoff.
     previous: HashMap<String, Vec<Fingerprint>>,
+    store: Option<Arc<dyn Store>>,
 }
 
 /// The outcome of one evaluation.
 pub struct Evaluation {
     /// One entry per node, in evaluation order.
     pub log: Vec<LogEntry>,
+    /// Problems that did not fail a node (an unusable cache entry, a failed cache write).
+    pub warnings: Vec<String>,
     outputs: HashMap<NodeIndex, Vec<Value>>,
+    fingerprints: HashMap<NodeIndex, Vec<Fingerprint>>,
 }
 
 impl Evaluation {
-    /// The outputs of a node that succeeded.
+    /// The outputs of a node that succeeded and whose values were needed (a node found in
+    /// the persistent cache whose outputs nobody read has fingerprints only).
     pub fn outputs(&self, node: NodeIndex) -> Option<&[Value]> {
         self.outputs.get(&node).map(Vec::as_slice)
     }
 
+    /// The output fingerprints of a node that succeeded (loaded or not).
+    pub fn fingerprints(&self, node: NodeIndex) -> Option<&[Fingerprint]> {
+        self.fingerprints.get(&node).map(Vec::as_slice)
+    }
+
     /// True when every node succeeded.
     pub fn ok(&self) -> bool {
-        self.log.iter().all(|e| e.status != Status::Failed)
+        self.log
+            .iter()
+            .all(|e| !matches!(e.status, Status::Failed | Status::Cancelled))
     }
 
     /// The ids of nodes with a status, in evaluation order.
@@ -107,34 +144,46 @@ fn hash_param(h: &mut FingerprintHasher, v: &ParamValue) {
     }
 }
 
-/// What evaluating one node gave.
-struct Outcome {
-    node: NodeIndex,
-    log: LogEntry,
-    entry: Option<Entry>,
+/// A node that succeeded: its key, output fingerprints, and values once loaded.
+struct Slot {
     key: Fingerprint,
-    /// Computed now (to be cached), rather than found in the cache.
-    fresh: bool,
+    fingerprints: Vec<Fingerprint>,
+    values: Option<Vec<Value>>,
+}
+
+/// Where a node's key led.
+enum Found {
+    Failed(String),
+    Memory(Fingerprint, Entry),
+    Disk(Fingerprint, Vec<Fingerprint>),
+    Miss(Fingerprint),
+}
+
+/// A node to evaluate: its key, and the fingerprints a verified hit must reproduce.
+struct Task {
+    node: NodeIndex,
+    key: Fingerprint,
+    expected: Option<Vec<Fingerprint>>,
 }
 
 impl Engine {
-    /// One node: its key, then the cache or its kind's `eval`.
-    fn evaluate(
-        &self,
-        graph: &Graph,
-        i: NodeIndex,
-        outputs: &HashMap<NodeIndex, Vec<Value>>,
-        fingerprints: &HashMap<NodeIndex, Vec<Fingerprint>>,
-    ) -> Outcome {
+    /// An engine with an empty cache, in memory only.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// An engine that also keeps results in a persistent store.
+    pub fn with_store(store: Arc<dyn Store>) -> Self {
+        Self {
+            store: Some(store),
+            ..Self::default()
+        }
+    }
+
+    /// A node's cache key: kind id and version, parameters, what it reads outside the graph,
+    /// and its inputs' fingerprints.
+    fn key(&self, graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Fingerprint, String> {
         let node = graph.node(i);
-        let start = Instant::now();
-        let log = |status, error| LogEntry {
-            node: node.id.clone(),
-            kind: node.kind.id().to_owned(),
-            status,
-            secs: start.elapsed().as_secs_f64(),
-            error,
-        };
         let mut key = FingerprintHasher::default();
         node.kind.id().hash(&mut key);
         node.kind.version().hash(&mut key);
@@ -142,94 +191,170 @@ impl Engine {
             name.hash(&mut key);
             hash_param(&mut key, v);
         }
-        match node.kind.external_fingerprint(&node.params) {
-            Ok(Some(f)) => f.hash(&mut key),
-            Ok(None) => {}
-            Err(e) => {
-                let key = key.finish128();
-                return Outcome {
-                    node: i,
-                    log: log(Status::Failed, Some(e)),
-                    entry: None,
-                    key,
-                    fresh: false,
-                };
-            }
+        if let Some(f) = node.kind.external_fingerprint(&node.params)? {
+            f.hash(&mut key);
         }
-        let mut inputs = Vec::with_capacity(node.inputs.len());
         for &(from, out) in &node.inputs {
-            let (Some(o), Some(f)) = (outputs.get(&from), fingerprints.get(&from)) else {
+            let Some(slot) = slots.get(&from) else {
                 // An input that failed fails this node too, without evaluating it.
-                let failed = &graph.node(from).id;
-                let key = key.finish128();
-                return Outcome {
-                    node: i,
-                    log: log(Status::Failed, Some(format!("input `{failed}` failed"))),
-                    entry: None,
-                    key,
-                    fresh: false,
-                };
+                return Err(format!("input `{}` failed", graph.node(from).id));
             };
-            inputs.push(o[out].clone());
-            f[out].hash(&mut key);
+            slot.fingerprints[out].hash(&mut key);
         }
-        let key = key.finish128();
-        if let Some(hit) = self.cache.get(&key) {
-            return Outcome {
-                node: i,
-                log: log(Status::Cached, None),
-                entry: Some(hit.clone()),
-                key,
-                fresh: false,
-            };
+        Ok(key.finish128())
+    }
+
+    /// Looks a key up in memory, then in the store (whose entry must match the kind's
+    /// declared output types).
+    fn find(&self, graph: &Graph, i: NodeIndex, key: Fingerprint) -> Found {
+        if let Some(e) = self.memory.get(&key) {
+            return Found::Memory(key, e.clone());
         }
-        let declared = node.kind.outputs().len();
-        match node.kind.eval(&inputs, &node.params) {
-            Ok(out) if out.len() == declared => {
-                let fps: Vec<Fingerprint> = out.iter().map(|v| v.fingerprint()).collect();
-                let status = if self.previous.get(&node.id) == Some(&fps) {
-                    Status::Cutoff
-                } else {
-                    Status::Computed
-                };
-                Outcome {
-                    node: i,
-                    log: log(status, None),
-                    entry: Some(Entry {
-                        outputs: out,
-                        fingerprints: fps,
-                    }),
-                    key,
-                    fresh: true,
-                }
+        let Some(store) = &self.store else {
+            return Found::Miss(key);
+        };
+        let declared = graph.node(i).kind.outputs();
+        match store.lookup(key) {
+            Some(outs) if outs.len() == declared.len() && outs.iter().zip(&declared).all(|(o, d)| o.ty == d.ty) => {
+                Found::Disk(key, outs.into_iter().map(|o| o.fingerprint).collect())
             }
-            Ok(out) => Outcome {
-                node: i,
-                log: log(
-                    Status::Failed,
-                    Some(format!("returned {} outputs, declares {declared}", out.len())),
-                ),
-                entry: None,
-                key,
-                fresh: false,
-            },
-            Err(e) => Outcome {
-                node: i,
-                log: log(Status::Failed, Some(e)),
-                entry: None,
-                key,
-                fresh: false,
-            },
+            _ => Found::Miss(key),
         }
     }
 
-    /// An engine with an empty cache.
-    pub fn new() -> Self {
-        Self::default()
+    /// Evaluates a node's kind on its (loaded) inputs.
+    fn compute(
+        &self,
+        graph: &Graph,
+        i: NodeIndex,
+        slots: &HashMap<NodeIndex, Slot>,
+        opts: &RunOptions,
+    ) -> Result<Entry, String> {
+        let node = graph.node(i);
+        let mut inputs = Vec::with_capacity(node.inputs.len());
+        for &(from, out) in &node.inputs {
+            let values = slots
+                .get(&from)
+                .and_then(|s| s.values.as_ref())
+                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id))?;
+            inputs.push(values[out].clone());
+        }
+        if opts.cancel.is_cancelled() {
+            return Err(CANCELLED.to_owned());
+        }
+        let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
+        let declared = node.kind.outputs().len();
+        // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
+        ctx.progress(0.0);
+        let outputs = node.kind.eval(&inputs, &node.params, &ctx);
+        ctx.progress(1.0);
+        let outputs = outputs?;
+        if outputs.len() != declared {
+            return Err(format!("returned {} outputs, declares {declared}", outputs.len()));
+        }
+        let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
+        Ok(Entry { outputs, fingerprints })
+    }
+
+    /// Decodes a node's outputs from the store, checking they are what the entry recorded.
+    fn decode(&self, graph: &Graph, i: NodeIndex, key: Fingerprint, fps: &[Fingerprint]) -> Result<Entry, String> {
+        let store = self.store.as_ref().ok_or("no store")?;
+        let node = graph.node(i);
+        let mut outputs = Vec::with_capacity(fps.len());
+        for (port, (spec, &fp)) in node.kind.outputs().iter().zip(fps).enumerate() {
+            let bytes = store.load(key, port)?;
+            let decoder = graph
+                .registry()
+                .decoder(spec.ty)
+                .ok_or_else(|| format!("no decoder for `{}`", spec.ty))?;
+            let value = decoder(&bytes).map_err(|e| format!("output `{}`: {e}", spec.name))?;
+            if value.fingerprint() != fp {
+                return Err(format!("output `{}` decodes to a different value", spec.name));
+            }
+            outputs.push(value);
+        }
+        Ok(Entry {
+            outputs,
+            fingerprints: fps.to_vec(),
+        })
+    }
+
+    /// Writes a fresh entry to the store when every output can be encoded.
+    fn persist(&self, graph: &Graph, i: NodeIndex, key: Fingerprint, entry: &Entry) -> Option<String> {
+        let store = self.store.as_ref()?;
+        let node = graph.node(i);
+        let mut outs = Vec::with_capacity(entry.outputs.len());
+        for ((spec, v), &fp) in node.kind.outputs().iter().zip(&entry.outputs).zip(&entry.fingerprints) {
+            graph.registry().decoder(spec.ty)?;
+            let bytes = v.encode()?;
+            outs.push((
+                StoredOutput {
+                    ty: spec.ty.to_owned(),
+                    fingerprint: fp,
+                },
+                bytes,
+            ));
+        }
+        store
+            .save(key, node.kind.id(), &outs)
+            .err()
+            .map(|e| format!("`{}`: could not write its cache entry: {e}", node.id))
+    }
+
+    /// Makes a node's values available: from memory, by decoding its stored entry, or, when
+    /// that entry is unusable, by recomputing it from its own (recursively loaded) inputs.
+    fn materialize(
+        &mut self,
+        graph: &Graph,
+        i: NodeIndex,
+        slots: &mut HashMap<NodeIndex, Slot>,
+        opts: &RunOptions,
+        warnings: &mut Vec<String>,
+    ) -> Result<(), String> {
+        let slot = slots
+            .get(&i)
+            .ok_or_else(|| format!("input `{}` failed", graph.node(i).id))?;
+        if slot.values.is_some() {
+            return Ok(());
+        }
+        let (key, fps) = (slot.key, slot.fingerprints.clone());
+        let entry = match self.memory.get(&key) {
+            Some(e) => e.clone(),
+            None => match self.decode(graph, i, key, &fps) {
+                Ok(e) => e,
+                Err(why) => {
+                    let id = &graph.node(i).id;
+                    warnings.push(format!("`{id}`: cache entry unusable ({why}); recomputed"));
+                    if let Some(store) = &self.store {
+                        store.forget(key);
+                    }
+                    for (from, _) in graph.node(i).inputs.clone() {
+                        self.materialize(graph, from, slots, opts, warnings)?;
+                    }
+                    let e = self.compute(graph, i, slots, opts)?;
+                    if e.fingerprints != fps {
+                        return Err(format!(
+                            "`{id}` recomputed to a result other than the one its cache entry records: \
+                             its kind is not deterministic or changed without a version bump (a bug)"
+                        ));
+                    }
+                    warnings.extend(self.persist(graph, i, key, &e));
+                    e
+                }
+            },
+        };
+        self.memory.insert(key, entry.clone());
+        slots.get_mut(&i).expect("checked above").values = Some(entry.outputs);
+        Ok(())
     }
 
     /// Evaluates every node of the graph.
     pub fn run(&mut self, graph: &Graph) -> Evaluation {
+        self.run_with(graph, &RunOptions::default())
+    }
+
+    /// Evaluates every node of the graph with options.
+    pub fn run_with(&mut self, graph: &Graph, opts: &RunOptions) -> Evaluation {
         // Levels: a node's level is one more than its deepest input's; a level runs in parallel.
         let mut level: HashMap<NodeIndex, usize> = HashMap::new();
         let mut levels: Vec<Vec<NodeIndex>> = Vec::new();
@@ -251,26 +376,187 @@ impl Engine {
         for l in &mut levels {
             l.sort_unstable();
         }
-        let mut outputs: HashMap<NodeIndex, Vec<Value>> = HashMap::new();
-        let mut fingerprints: HashMap<NodeIndex, Vec<Fingerprint>> = HashMap::new();
+        let mut slots: HashMap<NodeIndex, Slot> = HashMap::new();
         let mut log = Vec::new();
+        let mut warnings = Vec::new();
+        let mut used: HashSet<Fingerprint> = HashSet::new();
         for nodes in levels {
-            let results: Vec<Outcome> = nodes
-                .par_iter()
-                .map(|&i| self.evaluate(graph, i, &outputs, &fingerprints))
-                .collect();
-            for o in results {
-                if let Some(entry) = o.entry {
-                    if o.fresh {
-                        self.cache.insert(o.key, entry.clone());
-                    }
-                    self.previous.insert(o.log.node.clone(), entry.fingerprints.clone());
-                    outputs.insert(o.node, entry.outputs);
-                    fingerprints.insert(o.node, entry.fingerprints);
+            let entry = |i: NodeIndex, start: Instant, status, error| {
+                let node = graph.node(i);
+                LogEntry {
+                    node: node.id.clone(),
+                    kind: node.kind.id().to_owned(),
+                    status,
+                    secs: start.elapsed().as_secs_f64(),
+                    error,
                 }
-                log.push(o.log);
+            };
+            if opts.cancel.is_cancelled() {
+                let now = Instant::now();
+                log.extend(nodes.iter().map(|&i| entry(i, now, Status::Cancelled, None)));
+                continue;
             }
+            let found: Vec<(NodeIndex, Instant, Found)> = nodes
+                .par_iter()
+                .map(|&i| {
+                    let start = Instant::now();
+                    let found = match self.key(graph, i, &slots) {
+                        Ok(key) => self.find(graph, i, key),
+                        Err(e) => Found::Failed(e),
+                    };
+                    (i, start, found)
+                })
+                .collect();
+            let mut level_log: HashMap<NodeIndex, LogEntry> = HashMap::new();
+            let mut starts: HashMap<NodeIndex, Instant> = HashMap::new();
+            let mut tasks = Vec::new();
+            let mut hits = Vec::new();
+            for (i, start, found) in found {
+                starts.insert(i, start);
+                match found {
+                    Found::Failed(e) => {
+                        level_log.insert(i, entry(i, start, Status::Failed, Some(e)));
+                    }
+                    Found::Miss(key) => tasks.push(Task {
+                        node: i,
+                        key,
+                        expected: None,
+                    }),
+                    Found::Memory(key, e) => hits.push((i, start, key, e.fingerprints, Some(e.outputs))),
+                    Found::Disk(key, fps) => hits.push((i, start, key, fps, None)),
+                }
+            }
+            for (i, start, key, fps, values) in hits {
+                used.insert(key);
+                slots.insert(
+                    i,
+                    Slot {
+                        key,
+                        fingerprints: fps.clone(),
+                        values,
+                    },
+                );
+                // A kind with effects outside the process has its result loaded and checked.
+                let valid = !graph.node(i).kind.has_effects()
+                    || (self.materialize(graph, i, &mut slots, opts, &mut warnings).is_ok()
+                        && slots[&i].values.iter().flatten().all(|v| v.still_valid()));
+                if !valid {
+                    slots.remove(&i);
+                    tasks.push(Task {
+                        node: i,
+                        key,
+                        expected: None,
+                    });
+                } else if opts.verify {
+                    tasks.push(Task {
+                        node: i,
+                        key,
+                        expected: Some(fps),
+                    });
+                } else {
+                    level_log.insert(i, entry(i, start, Status::Cached, None));
+                }
+            }
+            // Load what the nodes to evaluate read.
+            let mut ready = Vec::new();
+            for t in tasks {
+                let inputs = graph.node(t.node).inputs.clone();
+                let loaded = inputs
+                    .iter()
+                    .try_for_each(|&(from, _)| self.materialize(graph, from, &mut slots, opts, &mut warnings));
+                match loaded {
+                    Ok(()) => ready.push(t),
+                    Err(e) => {
+                        slots.remove(&t.node);
+                        level_log.insert(t.node, entry(t.node, starts[&t.node], Status::Failed, Some(e)));
+                    }
+                }
+            }
+            let results: Vec<(Task, Result<Entry, String>)> = ready
+                .into_par_iter()
+                .map(|t| {
+                    let r = self.compute(graph, t.node, &slots, opts);
+                    (t, r)
+                })
+                .collect();
+            let mut fresh = Vec::new();
+            for (t, r) in results {
+                let i = t.node;
+                let start = starts[&i];
+                let id = &graph.node(i).id;
+                match (r, t.expected) {
+                    (Err(e), _) => {
+                        slots.remove(&i);
+                        let status = if e == CANCELLED && opts.cancel.is_cancelled() {
+                            Status::Cancelled
+                        } else {
+                            Status::Failed
+                        };
+                        level_log.insert(i, entry(i, start, status, (status == Status::Failed).then_some(e)));
+                    }
+                    (Ok(e), Some(expected)) => {
+                        if e.fingerprints == expected {
+                            level_log.insert(i, entry(i, start, Status::Cached, None));
+                            let slot = slots.get_mut(&i).expect("a hit has a slot");
+                            slot.values.get_or_insert(e.outputs.clone());
+                            self.memory.entry(t.key).or_insert(e);
+                        } else {
+                            slots.remove(&i);
+                            let msg = format!(
+                                "cache verification failed: `{id}` recomputed to a result other than its cached \
+                                 one (its kind is not deterministic or changed without a version bump: a bug)"
+                            );
+                            level_log.insert(i, entry(i, start, Status::Failed, Some(msg)));
+                        }
+                    }
+                    (Ok(e), None) => {
+                        let status = if self.previous.get(id) == Some(&e.fingerprints) {
+                            Status::Cutoff
+                        } else {
+                            Status::Computed
+                        };
+                        level_log.insert(i, entry(i, start, status, None));
+                        used.insert(t.key);
+                        slots.insert(
+                            i,
+                            Slot {
+                                key: t.key,
+                                fingerprints: e.fingerprints.clone(),
+                                values: Some(e.outputs.clone()),
+                            },
+                        );
+                        self.memory.insert(t.key, e.clone());
+                        fresh.push((i, t.key, e));
+                    }
+                }
+            }
+            let failed_writes: Vec<String> = fresh
+                .par_iter()
+                .filter_map(|(i, key, e)| self.persist(graph, *i, *key, e))
+                .collect();
+            warnings.extend(failed_writes);
+            let mut level_log: Vec<LogEntry> = nodes.iter().filter_map(|i| level_log.remove(i)).collect();
+            log.append(&mut level_log);
         }
-        Evaluation { log, outputs }
+        for (&i, slot) in &slots {
+            self.previous
+                .insert(graph.node(i).id.clone(), slot.fingerprints.clone());
+        }
+        // With a store, memory keeps only what this evaluation used (older results remain on
+        // disk); without one, memory is the only cache and keeps everything.
+        if self.store.is_some() {
+            self.memory.retain(|k, _| used.contains(k));
+        }
+        let fingerprints = slots.iter().map(|(&i, s)| (i, s.fingerprints.clone())).collect();
+        let outputs = slots
+            .into_iter()
+            .filter_map(|(i, s)| s.values.map(|v| (i, v)))
+            .collect();
+        Evaluation {
+            log,
+            warnings,
+            outputs,
+            fingerprints,
+        }
     }
 }

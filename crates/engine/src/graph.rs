@@ -179,6 +179,7 @@ pub struct Graph {
     graph: StableDiGraph<Node, ()>,
     order: Vec<NodeIndex>,
     by_id: BTreeMap<String, NodeIndex>,
+    registry: Registry,
 }
 
 impl Graph {
@@ -277,7 +278,12 @@ impl Graph {
             return Err(errors);
         }
         let order = toposort(&graph, None).map_err(|c| vec![GraphError::Cycle(graph[c.node_id()].id.clone())])?;
-        Ok(Graph { graph, order, by_id })
+        Ok(Graph {
+            graph,
+            order,
+            by_id,
+            registry: registry.clone(),
+        })
     }
 
     /// Nodes in an order where every node comes after its inputs.
@@ -288,6 +294,11 @@ impl Graph {
     /// A node.
     pub fn node(&self, i: NodeIndex) -> &Node {
         &self.graph[i]
+    }
+
+    /// The registry the graph was validated against (kinds and decoders).
+    pub fn registry(&self) -> &Registry {
+        &self.registry
     }
 
     /// A node by id.

@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::sync::Arc;
 
-use crate::value::Value;
+use crate::context::Context;
+use crate::value::{Decoder, Value};
 
 /// A named, typed port. Types are names compared for equality (`"Mesh"`, `"Moments"`).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -176,13 +177,20 @@ pub trait NodeKind: Send + Sync {
     /// The declaration.
     fn spec(&self) -> KindSpec;
 
-    /// Computes the outputs from the inputs; an error is the node's failure message.
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String>;
+    /// Computes the outputs from the inputs; an error is the node's failure message. Long
+    /// kinds call `ctx.check()?` between chunks of work and report `ctx.progress`.
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String>;
 
     /// What the node reads besides its inputs and parameters (a file's content, say), as a
     /// fingerprint that enters its cache key. The engine never reads files itself.
     fn external_fingerprint(&self, _params: &Params) -> Result<Option<crate::Fingerprint>, String> {
         Ok(None)
+    }
+
+    /// True for kinds that act outside the process (writing a file): a cached result is
+    /// loaded and its values' [`crate::PortValue::still_valid`] checked before it is trusted.
+    fn has_effects(&self) -> bool {
+        false
     }
 
     /// The stable id.
@@ -211,10 +219,12 @@ pub trait NodeKind: Send + Sync {
     }
 }
 
-/// The kinds a program knows, by id.
+/// The kinds a program knows, by id, and how to decode each port type from a persistent
+/// cache.
 #[derive(Clone, Default)]
 pub struct Registry {
     kinds: BTreeMap<&'static str, Arc<dyn NodeKind>>,
+    decoders: BTreeMap<&'static str, Decoder>,
 }
 
 impl Registry {
@@ -230,6 +240,20 @@ impl Registry {
             return Err(format!("node kind `{id}` registered twice"));
         }
         Ok(())
+    }
+
+    /// Says how values of a port type are decoded from the bytes their
+    /// [`crate::PortValue::encode`] wrote; two decoders for one type are refused.
+    pub fn register_decoder(&mut self, ty: &'static str, decoder: Decoder) -> Result<(), String> {
+        if self.decoders.insert(ty, decoder).is_some() {
+            return Err(format!("a decoder for `{ty}` registered twice"));
+        }
+        Ok(())
+    }
+
+    /// The decoder for a port type.
+    pub fn decoder(&self, ty: &str) -> Option<Decoder> {
+        self.decoders.get(ty).copied()
     }
 
     /// The kind with an id.

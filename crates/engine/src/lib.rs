@@ -6,15 +6,20 @@
 //! Architecture invariant: the engine does no IO and knows nothing about meshes. File
 //! formats, the disk cache and the node catalogue live elsewhere and depend on it.
 
+pub mod codec;
+pub mod context;
 pub mod eval;
 pub mod graph;
 pub mod kind;
+pub mod store;
 pub mod value;
 
-pub use eval::{Engine, Evaluation, LogEntry, Status};
+pub use context::{CancelToken, Context, ProgressSink};
+pub use eval::{Engine, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
 pub use kind::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect};
-pub use value::{Fingerprint, PortValue, Value, downcast, fingerprint_of};
+pub use store::{Store, StoredOutput};
+pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};
 
 #[cfg(test)]
 mod tests;

@@ -18,6 +18,14 @@ impl PortValue for Num {
     fn as_any(&self) -> &dyn Any {
         self
     }
+    fn encode(&self) -> Option<Vec<u8>> {
+        Some(self.0.to_bits().to_le_bytes().to_vec())
+    }
+}
+
+fn decode_num(bytes: &[u8]) -> Result<Value, String> {
+    let b: [u8; 8] = bytes.try_into().map_err(|_| format!("{} bytes, not 8", bytes.len()))?;
+    Ok(Arc::new(Num(f64::from_bits(u64::from_le_bytes(b)))))
 }
 
 #[derive(Debug)]
@@ -70,7 +78,7 @@ impl NodeKind for Toy {
             params: self.params.clone(),
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         (self.f)(inputs, params)
     }
 }
@@ -131,6 +139,7 @@ fn registry() -> Registry {
     for k in kinds {
         r.register(Arc::new(k)).unwrap();
     }
+    r.register_decoder(NUM, decode_num).unwrap();
     r
 }
 
@@ -357,4 +366,290 @@ fn independent_branches_and_thread_counts_give_the_same_results() {
     };
     assert_eq!(run(1), run(4));
     assert_eq!(run(1)[49], 51.0);
+}
+
+/// Stored entries by key.
+type Entries = BTreeMap<Fingerprint, Vec<(StoredOutput, Vec<u8>)>>;
+
+/// A store in memory that counts loads and can be made to return corrupt bytes.
+#[derive(Default)]
+struct MapStore {
+    entries: std::sync::Mutex<Entries>,
+    loads: std::sync::atomic::AtomicUsize,
+}
+
+impl Store for MapStore {
+    fn lookup(&self, key: Fingerprint) -> Option<Vec<StoredOutput>> {
+        let e = self.entries.lock().unwrap();
+        e.get(&key).map(|outs| outs.iter().map(|(o, _)| o.clone()).collect())
+    }
+    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String> {
+        self.loads.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let e = self.entries.lock().unwrap();
+        e.get(&key).map(|outs| outs[output].1.clone()).ok_or("gone".into())
+    }
+    fn save(&self, key: Fingerprint, _kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
+        self.entries.lock().unwrap().insert(key, outputs.to_vec());
+        Ok(())
+    }
+    fn forget(&self, key: Fingerprint) {
+        self.entries.lock().unwrap().remove(&key);
+    }
+}
+
+impl MapStore {
+    fn loads(&self) -> usize {
+        self.loads.swap(0, std::sync::atomic::Ordering::SeqCst)
+    }
+}
+
+fn chain_with_max(a: f64, max: f64) -> GraphSpec {
+    let mut g = chain(a, 4.0);
+    g.nodes[3].params.insert("max".into(), ParamValue::Float(max));
+    g
+}
+
+#[test]
+fn a_new_engine_on_a_store_decodes_only_what_must_compute() {
+    let reg = registry();
+    let store = Arc::new(MapStore::default());
+    let e = Engine::with_store(store.clone()).run(&Graph::build(&chain_with_max(3.0, 10.0), &reg).unwrap());
+    assert_eq!(e.with_status(Status::Computed).len(), 5);
+    assert_eq!(store.loads(), 0);
+
+    // A new process: every node a hit, nothing decoded.
+    let e = Engine::with_store(store.clone()).run(&Graph::build(&chain_with_max(3.0, 10.0), &reg).unwrap());
+    assert_eq!(e.with_status(Status::Cached).len(), 5);
+    assert_eq!(store.loads(), 0, "hits downstream of hits are never decoded");
+
+    // A parameter of c: c needs s (decoded), d needs c (fresh) and b (decoded); a is not read.
+    let g = Graph::build(&chain_with_max(3.0, 5.0), &reg).unwrap();
+    let e = Engine::with_store(store.clone()).run(&g);
+    assert_eq!(e.with_status(Status::Computed), ["c", "d"]);
+    assert_eq!(e.with_status(Status::Cached), ["a", "b", "s"]);
+    assert_eq!(store.loads(), 2);
+    assert_eq!(value_of(&g, &e, "d"), 9.0);
+}
+
+#[test]
+fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
+    let reg = registry();
+    let store = Arc::new(MapStore::default());
+    let g = Graph::build(&chain_with_max(3.0, 10.0), &reg).unwrap();
+    Engine::with_store(store.clone()).run(&g);
+    // Corrupt s's value in two ways: wrong length (decoder error) and a flipped bit (the value
+    // decodes but to another fingerprint).
+    type Corruption = fn(&mut Vec<u8>);
+    let cases: [(Corruption, f64); 2] = [(|b| b.truncate(3), 5.0), (|b| b[0] ^= 1, 6.0)];
+    for (corrupt, max) in cases {
+        let s_key = {
+            let mut entries = store.entries.lock().unwrap();
+            let (key, outs) = entries
+                .iter_mut()
+                .find(|(_, outs)| decode_num(&outs[0].1).is_ok_and(|v| num(&v) == 7.0))
+                .expect("s = 7 is stored");
+            corrupt(&mut outs[0].1);
+            *key
+        };
+        let g2 = Graph::build(&chain_with_max(3.0, max), &reg).unwrap();
+        let e = Engine::with_store(store.clone()).run(&g2);
+        assert!(e.ok(), "{:?}", e.log);
+        assert_eq!(value_of(&g2, &e, "d"), max + 4.0);
+        assert!(
+            e.warnings.iter().any(|w| w.contains("`s`: cache entry unusable")),
+            "{:?}",
+            e.warnings
+        );
+        // The entry was rewritten with the right value.
+        let entries = store.entries.lock().unwrap();
+        assert_eq!(num(&decode_num(&entries[&s_key][0].1).unwrap()), 7.0);
+        drop(entries);
+        // Start the next case from the first graph's entries again.
+        Engine::with_store(store.clone()).run(&g);
+    }
+}
+
+static DRIFT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+#[test]
+fn verify_mode_reports_a_kind_whose_results_change_without_a_version_bump() {
+    let mut reg = registry();
+    reg.register(Arc::new(Toy {
+        id: "drifting",
+        inputs: vec![],
+        outputs: vec![("value", NUM)],
+        params: vec![],
+        f: |_, _| {
+            let n = DRIFT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            Ok(vec![Arc::new(Num(n as f64))])
+        },
+    }))
+    .unwrap();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("x", "drifting", &[], &[]),
+            node("a", "number", &[("value", ParamValue::Float(2.0))], &[]),
+        ],
+    };
+    let g = Graph::build(&spec, &reg).unwrap();
+    let store = Arc::new(MapStore::default());
+    Engine::with_store(store.clone()).run(&g);
+    // Without verification the stale hit passes silently...
+    let e = Engine::with_store(store.clone()).run(&g);
+    assert!(e.ok());
+    // ...with it, it is a bug report; the honest node verifies as cached.
+    let verify = RunOptions {
+        verify: true,
+        ..RunOptions::default()
+    };
+    let e = Engine::with_store(store.clone()).run_with(&g, &verify);
+    assert_eq!(e.with_status(Status::Cached), ["a"]);
+    assert_eq!(e.with_status(Status::Failed), ["x"]);
+    let msg = e.log.iter().find(|l| l.node == "x").unwrap().error.clone().unwrap();
+    assert!(msg.contains("cache verification failed"), "{msg}");
+}
+
+/// Spins, checking for cancellation, until cancelled.
+struct Spin;
+
+impl NodeKind for Spin {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "spin",
+            version: 1,
+            doc: "runs until cancelled",
+            inputs: vec![],
+            outputs: vec![PortSpec {
+                name: "value",
+                ty: NUM,
+                doc: "",
+            }],
+            params: vec![],
+        }
+    }
+    fn eval(&self, _inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        for step in 0.. {
+            ctx.check()?;
+            ctx.progress((step % 100) as f32 / 100.0);
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        unreachable!("the loop only ends by cancellation")
+    }
+}
+
+#[test]
+fn cancellation_stops_a_long_node_and_skips_its_dependants() {
+    let mut reg = registry();
+    reg.register(Arc::new(Spin)).unwrap();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("long", "spin", &[], &[]),
+            node("after", "clamp", &[], &[("x", "long")]),
+        ],
+    };
+    let g = Graph::build(&spec, &reg).unwrap();
+    let progressed = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let seen = progressed.clone();
+    let opts = RunOptions {
+        progress: Some(Arc::new(move |node: &str, _| {
+            assert_eq!(node, "long");
+            seen.store(true, std::sync::atomic::Ordering::SeqCst);
+        })),
+        ..RunOptions::default()
+    };
+    let token = opts.cancel.clone();
+    let canceller = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        token.cancel();
+    });
+    let e = Engine::new().run_with(&g, &opts);
+    canceller.join().unwrap();
+    assert!(!e.ok());
+    assert_eq!(e.with_status(Status::Cancelled), ["long", "after"]);
+    assert!(progressed.load(std::sync::atomic::Ordering::SeqCst));
+}
+
+/// One edit of the property test.
+#[derive(Clone, Debug)]
+enum Edit {
+    A(f64),
+    B(f64),
+    Max(f64),
+    /// Renames a node (by position) to one of two names.
+    Rename(usize, bool),
+    /// A new process: a fresh engine on the same store.
+    NewProcess,
+    /// Corrupts the payload of the n-th stored entry.
+    Corrupt(usize),
+}
+
+fn edit() -> impl proptest::strategy::Strategy<Value = Edit> {
+    use proptest::prelude::*;
+    let value = prop::sample::select(vec![1.0, 2.0, 3.0, 8.0, 12.0]);
+    prop_oneof![
+        value.clone().prop_map(Edit::A),
+        value.prop_map(Edit::B),
+        prop::sample::select(vec![5.0, 10.0, 20.0]).prop_map(Edit::Max),
+        (0..5usize, any::<bool>()).prop_map(|(i, b)| Edit::Rename(i, b)),
+        Just(Edit::NewProcess),
+        (0..20usize).prop_map(Edit::Corrupt),
+    ]
+}
+
+/// The chain with the edited values and names.
+fn edited(a: f64, b: f64, max: f64, names: &[String; 5]) -> GraphSpec {
+    let [na, nb, ns, nc, nd] = names.each_ref().map(String::as_str);
+    let s_inputs = [("a", na), ("b", nb)];
+    let d_inputs = [("a", nc), ("b", nb)];
+    GraphSpec {
+        nodes: vec![
+            node(na, "number", &[("value", ParamValue::Float(a))], &[]),
+            node(nb, "number", &[("value", ParamValue::Float(b))], &[]),
+            node(ns, "add", &[], &s_inputs),
+            node(nc, "clamp", &[("max", ParamValue::Float(max))], &[("x", ns)]),
+            node(nd, "add", &[], &d_inputs),
+        ],
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// Any sequence of edits, new processes and corrupted entries: the incremental result
+    /// equals a from-scratch evaluation, node by node.
+    #[test]
+    fn incremental_results_equal_from_scratch(edits in proptest::collection::vec(edit(), 1..25)) {
+        let reg = registry();
+        let store = Arc::new(MapStore::default());
+        let mut engine = Engine::with_store(store.clone());
+        let (mut a, mut b, mut max) = (3.0, 4.0, 10.0);
+        let base = ["a", "b", "s", "c", "d"];
+        let mut names: [String; 5] = base.map(String::from);
+        for e in edits {
+            match e {
+                Edit::A(v) => a = v,
+                Edit::B(v) => b = v,
+                Edit::Max(v) => max = v,
+                Edit::Rename(i, alt) => names[i] = if alt { format!("{}2", base[i]) } else { base[i].to_owned() },
+                Edit::NewProcess => engine = Engine::with_store(store.clone()),
+                Edit::Corrupt(n) => {
+                    let mut entries = store.entries.lock().unwrap();
+                    let count = entries.len();
+                    if let Some((_, outs)) = entries.iter_mut().nth(n % count.max(1)) {
+                        outs[0].1[0] ^= 0x40;
+                    }
+                }
+            }
+            let g = Graph::build(&edited(a, b, max, &names), &reg).unwrap();
+            let inc = engine.run(&g);
+            let fresh = Engine::new().run(&g);
+            proptest::prop_assert!(inc.ok(), "{:?}", inc.log);
+            for id in &names {
+                let i = g.find(id).unwrap();
+                proptest::prop_assert_eq!(inc.fingerprints(i), fresh.fingerprints(i), "node {}", id);
+            }
+            // The one value a user reads, loaded on demand, is right.
+            proptest::prop_assert_eq!(value_of(&g, &fresh, &names[4]), (a + b).min(max) + b);
+        }
+    }
 }

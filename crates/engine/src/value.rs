@@ -17,7 +17,21 @@ pub trait PortValue: Any + Send + Sync + Debug {
     fn fingerprint(&self) -> Fingerprint;
     /// For downcasting to the concrete type.
     fn as_any(&self) -> &dyn Any;
+    /// The value as bytes for a persistent cache, which a decoder registered for the port's
+    /// type (see [`crate::Registry::register_decoder`]) turns back into an equal value. `None`:
+    /// the value is not persisted (its node is recomputed in a new process).
+    fn encode(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// For values that stand for something outside the process (a written file): whether it
+    /// is still there as it was. A cached result whose value is no longer valid is recomputed.
+    fn still_valid(&self) -> bool {
+        true
+    }
 }
+
+/// Turns bytes written by [`PortValue::encode`] back into a value.
+pub type Decoder = fn(&[u8]) -> Result<Value, String>;
 
 /// A value on a port.
 pub type Value = Arc<dyn PortValue>;
@@ -27,8 +41,8 @@ pub fn downcast<T: 'static>(v: &Value) -> Option<&T> {
     v.as_any().downcast_ref::<T>()
 }
 
-/// Hashes bytes and words into a [`Fingerprint`]: two FNV-1a-style 64-bit lanes with
-/// different offsets, mixed at the end. Stable across runs and platforms (unlike std's
+/// Hashes bytes and words into a [`Fingerprint`]: two multiply-rotate 64-bit lanes over
+/// 8-byte words (bytes one at a time for the tail of a write), mixed at the end. Stable across runs and platforms (unlike std's
 /// `DefaultHasher`, whose algorithm may change), so it can key a cache on disk.
 #[derive(Clone, Debug)]
 pub struct FingerprintHasher {
@@ -61,7 +75,15 @@ impl FingerprintHasher {
 
 impl Hasher for FingerprintHasher {
     fn write(&mut self, bytes: &[u8]) {
-        for &byte in bytes {
+        let mut words = bytes.chunks_exact(8);
+        for w in &mut words {
+            let w = u64::from_le_bytes(w.try_into().expect("8 bytes"));
+            self.a = (self.a ^ w).wrapping_mul(0x9e37_79b9_7f4a_7c15).rotate_left(29);
+            self.b = (self.b ^ w.rotate_left(32))
+                .wrapping_mul(0xc2b2_ae3d_27d4_eb4f)
+                .rotate_left(31);
+        }
+        for &byte in words.remainder() {
             self.a = (self.a ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
             self.b = (self.b ^ u64::from(byte))
                 .wrapping_mul(0x0000_0100_0000_01b3)
@@ -110,7 +132,7 @@ mod tests {
     use super::*;
 
     /// `fingerprint_of(&42u64)`, as first computed.
-    const PINNED_42: u128 = 0xa624_5a5d_cf27_8758_32ac_571e_acb2_2e7a;
+    const PINNED_42: u128 = 0x6683_66a6_7ecb_e7ad_8f09_cf65_866a_f2e8;
 
     #[test]
     fn fingerprints_tell_contents_apart_and_are_stable() {

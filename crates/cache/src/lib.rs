@@ -1,0 +1,390 @@
+//! The persistent cache: node results on disk, content-addressed by the engine's cache key,
+//! so that a new process recomputes only what changed.
+//!
+//! Layout: `DIR/v1/entries/ab/<key>.entry`, one file per entry, and `DIR/v1/tmp/` for files
+//! being written. An entry file is
+//!
+//! ```text
+//! magic "SMPLCACH" | format u32 | header length u32 | header | header checksum u64 | payloads
+//! header = key u128 | kind str | outputs u32 | per output: type str, fingerprint u128,
+//!          offset u64, length u64, checksum u64
+//! ```
+//!
+//! Invariants:
+//! - An entry is written to a unique temporary file, fsynced, then renamed into place (and
+//!   the directory fsynced): a reader sees a whole entry or none, whatever kills the writer.
+//!   Several processes can share one directory: writers never write the same file, and two
+//!   writers of one key rename equal content over each other.
+//! - Nothing is trusted: a wrong magic, another format version, a bad checksum, a length that
+//!   does not match the file or a key that does not match the name make the entry a miss
+//!   (it is deleted), never a wrong value.
+//! - The size is bounded: after each write, least-recently-used entries (by modification
+//!   time, refreshed on every hit) are evicted until the total is under the limit.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::hash::Hasher;
+use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, SystemTime};
+
+use sample_engine::codec::{ByteReader, ByteWriter};
+use sample_engine::value::FingerprintHasher;
+use sample_engine::{Fingerprint, Store, StoredOutput};
+
+/// The on-disk format version: entries of another version are ignored.
+pub const FORMAT: u32 = 1;
+const MAGIC: &[u8; 8] = b"SMPLCACH";
+/// Bytes before the header: magic, format, header length.
+const PREFIX: usize = 16;
+/// Headers are small; a larger length is corruption.
+const MAX_HEADER: u32 = 1 << 20;
+/// Temporary files older than this are from a writer that died and are removed.
+const STALE_TMP: Duration = Duration::from_secs(3600);
+/// The default size bound.
+pub const DEFAULT_LIMIT: u64 = 4 << 30;
+
+/// A cache directory.
+pub struct DiskCache {
+    root: PathBuf,
+    limit: u64,
+    counter: AtomicU64,
+}
+
+/// What `sample cache stats` shows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Stats {
+    /// Readable entries.
+    pub entries: usize,
+    /// Their total size in bytes.
+    pub bytes: u64,
+    /// Entries and bytes per node kind.
+    pub by_kind: BTreeMap<String, (usize, u64)>,
+    /// Files that are not valid entries (they are removed when next looked up).
+    pub unreadable: usize,
+    /// The size bound.
+    pub limit: u64,
+}
+
+/// One output as the header records it.
+struct OutputRecord {
+    ty: String,
+    fingerprint: Fingerprint,
+    offset: u64,
+    len: u64,
+    checksum: u64,
+}
+
+struct Header {
+    key: Fingerprint,
+    kind: String,
+    outputs: Vec<OutputRecord>,
+}
+
+fn checksum(bytes: &[u8]) -> u64 {
+    let mut h = FingerprintHasher::default();
+    h.write(bytes);
+    h.finish()
+}
+
+fn io_err(path: &Path, e: io::Error) -> String {
+    format!("{}: {e}", path.display())
+}
+
+/// Reads and checks an entry's header; the file must be exactly as long as it says.
+fn read_header(path: &Path) -> Result<Header, String> {
+    let mut file = File::open(path).map_err(|e| io_err(path, e))?;
+    let len = file.metadata().map_err(|e| io_err(path, e))?.len();
+    let mut prefix = [0u8; PREFIX];
+    file.read_exact(&mut prefix)
+        .map_err(|_| "shorter than an entry's prefix".to_owned())?;
+    if &prefix[..8] != MAGIC {
+        return Err("not a cache entry".into());
+    }
+    let format = u32::from_le_bytes(prefix[8..12].try_into().expect("4 bytes"));
+    if format != FORMAT {
+        return Err(format!("format version {format}, this program reads {FORMAT}"));
+    }
+    let header_len = u32::from_le_bytes(prefix[12..16].try_into().expect("4 bytes"));
+    if header_len > MAX_HEADER || PREFIX as u64 + u64::from(header_len) + 8 > len {
+        return Err(format!("header length {header_len} does not fit the {len}-byte file"));
+    }
+    let mut header = vec![0u8; header_len as usize + 8];
+    file.read_exact(&mut header).map_err(|e| io_err(path, e))?;
+    let (body, sum) = header.split_at(header_len as usize);
+    if checksum(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
+        return Err("header checksum mismatch".into());
+    }
+    let mut r = ByteReader::new(body);
+    let key = Fingerprint(r.u128()?);
+    let kind = r.str()?;
+    let n = r.u32()?;
+    let mut outputs = Vec::new();
+    for _ in 0..n {
+        outputs.push(OutputRecord {
+            ty: r.str()?,
+            fingerprint: Fingerprint(r.u128()?),
+            offset: r.u64()?,
+            len: r.u64()?,
+            checksum: r.u64()?,
+        });
+    }
+    r.finish()?;
+    let mut at = PREFIX as u64 + u64::from(header_len) + 8;
+    for o in &outputs {
+        if o.offset != at {
+            return Err("payloads are not contiguous".into());
+        }
+        at = at.checked_add(o.len).ok_or("payload length overflows")?;
+    }
+    if at != len {
+        return Err(format!("the file has {len} bytes, its header accounts for {at}"));
+    }
+    Ok(Header { key, kind, outputs })
+}
+
+impl DiskCache {
+    /// Opens (creating) a cache directory with a size bound in bytes. Temporary files left
+    /// by writers that died long ago are removed.
+    pub fn open(dir: &Path, limit: u64) -> Result<Self, String> {
+        let root = dir.join(format!("v{FORMAT}"));
+        for d in [root.join("entries"), root.join("tmp")] {
+            fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
+        }
+        // Tell backup tools and git that this is a cache.
+        let tag = dir.join("CACHEDIR.TAG");
+        if !tag.exists() {
+            let _ = fs::write(
+                &tag,
+                "Signature: 8a477f597d28d172789f06886806bc55\n# sample's node cache: safe to delete.\n",
+            );
+        }
+        let ignore = dir.join(".gitignore");
+        if !ignore.exists() {
+            let _ = fs::write(&ignore, "*\n");
+        }
+        if let Ok(dir) = fs::read_dir(root.join("tmp")) {
+            for e in dir.flatten() {
+                let old = e
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > STALE_TMP);
+                if old {
+                    let _ = fs::remove_file(e.path());
+                }
+            }
+        }
+        Ok(Self {
+            root,
+            limit,
+            counter: AtomicU64::new(0),
+        })
+    }
+
+    fn entry_path(&self, key: Fingerprint) -> PathBuf {
+        let hex = format!("{:032x}", key.0);
+        self.root.join("entries").join(&hex[..2]).join(format!("{hex}.entry"))
+    }
+
+    /// Every entry file: (path, size, last use).
+    fn entry_files(&self) -> Vec<(PathBuf, u64, SystemTime)> {
+        let mut out = Vec::new();
+        let Ok(shards) = fs::read_dir(self.root.join("entries")) else {
+            return out;
+        };
+        for shard in shards.flatten() {
+            let Ok(files) = fs::read_dir(shard.path()) else {
+                continue;
+            };
+            for f in files.flatten() {
+                if let Ok(m) = f.metadata() {
+                    out.push((f.path(), m.len(), m.modified().unwrap_or(SystemTime::UNIX_EPOCH)));
+                }
+            }
+        }
+        out
+    }
+
+    /// Counts entries and bytes, per kind.
+    pub fn stats(&self) -> Stats {
+        let mut s = Stats {
+            limit: self.limit,
+            ..Stats::default()
+        };
+        for (path, len, _) in self.entry_files() {
+            match read_header(&path) {
+                Ok(h) => {
+                    s.entries += 1;
+                    s.bytes += len;
+                    let k = s.by_kind.entry(h.kind).or_default();
+                    k.0 += 1;
+                    k.1 += len;
+                }
+                Err(_) => s.unreadable += 1,
+            }
+        }
+        s
+    }
+
+    /// Removes every entry; returns how many files were removed.
+    pub fn clear(&self) -> Result<usize, String> {
+        let mut n = 0;
+        for (path, _, _) in self.entry_files() {
+            match fs::remove_file(&path) {
+                Ok(()) => n += 1,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(e) => return Err(io_err(&path, e)),
+            }
+        }
+        Ok(n)
+    }
+
+    /// Evicts least-recently-used entries until the total is within the limit, keeping `keep`.
+    fn evict(&self, keep: &Path) {
+        let mut files = self.entry_files();
+        let mut total: u64 = files.iter().map(|f| f.1).sum();
+        if total <= self.limit {
+            return;
+        }
+        files.sort_by_key(|f| f.2);
+        for (path, len, _) in files {
+            if total <= self.limit {
+                break;
+            }
+            if path != keep && fs::remove_file(&path).is_ok() {
+                total -= len;
+            }
+        }
+    }
+
+    fn write_entry(
+        &self,
+        key: Fingerprint,
+        kind: &str,
+        outputs: &[(StoredOutput, Vec<u8>)],
+    ) -> Result<PathBuf, String> {
+        // Header lengths do not depend on offsets (fixed width), so lay it out twice.
+        let header = |offsets: &[u64]| {
+            let mut w = ByteWriter::new();
+            w.u128(key.0).str(kind).u32(outputs.len() as u32);
+            for ((o, bytes), &offset) in outputs.iter().zip(offsets) {
+                w.str(&o.ty)
+                    .u128(o.fingerprint.0)
+                    .u64(offset)
+                    .u64(bytes.len() as u64)
+                    .u64(checksum(bytes));
+            }
+            w.finish()
+        };
+        let probe = header(&vec![0; outputs.len()]);
+        let mut offsets = Vec::with_capacity(outputs.len());
+        let mut at = (PREFIX + probe.len() + 8) as u64;
+        for (_, bytes) in outputs {
+            offsets.push(at);
+            at += bytes.len() as u64;
+        }
+        let header = header(&offsets);
+        let header_len = u32::try_from(header.len())
+            .ok()
+            .filter(|&l| l <= MAX_HEADER)
+            .ok_or("header too large")?;
+
+        let dest = self.entry_path(key);
+        let dir = dest.parent().expect("entries have a shard directory");
+        fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        let nanos = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let tmp = self.root.join("tmp").join(format!(
+            "{:032x}.{}.{}.{nanos}.tmp",
+            key.0,
+            std::process::id(),
+            self.counter.fetch_add(1, Ordering::Relaxed)
+        ));
+        let write = || -> io::Result<()> {
+            let mut f = BufWriter::new(File::create(&tmp)?);
+            f.write_all(MAGIC)?;
+            f.write_all(&FORMAT.to_le_bytes())?;
+            f.write_all(&header_len.to_le_bytes())?;
+            f.write_all(&header)?;
+            f.write_all(&checksum(&header).to_le_bytes())?;
+            for (_, bytes) in outputs {
+                f.write_all(bytes)?;
+            }
+            let f = f.into_inner().map_err(|e| e.into_error())?;
+            f.sync_all()?;
+            drop(f);
+            fs::rename(&tmp, &dest)?;
+            // Make the rename itself durable.
+            File::open(dir)?.sync_all()
+        };
+        write().map_err(|e| {
+            let _ = fs::remove_file(&tmp);
+            io_err(&dest, e)
+        })?;
+        Ok(dest)
+    }
+}
+
+impl Store for DiskCache {
+    fn lookup(&self, key: Fingerprint) -> Option<Vec<StoredOutput>> {
+        let path = self.entry_path(key);
+        if !path.exists() {
+            return None;
+        }
+        match read_header(&path) {
+            Ok(h) if h.key == key => {
+                // Refresh the last-use time for eviction; failing to is harmless.
+                if let Ok(f) = File::options().write(true).open(&path) {
+                    let _ = f.set_modified(SystemTime::now());
+                }
+                Some(
+                    h.outputs
+                        .into_iter()
+                        .map(|o| StoredOutput {
+                            ty: o.ty,
+                            fingerprint: o.fingerprint,
+                        })
+                        .collect(),
+                )
+            }
+            _ => {
+                self.forget(key);
+                None
+            }
+        }
+    }
+
+    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String> {
+        let path = self.entry_path(key);
+        let h = read_header(&path)?;
+        if h.key != key {
+            return Err("the entry's key does not match its name".into());
+        }
+        let o = h.outputs.get(output).ok_or("no such output")?;
+        let mut f = File::open(&path).map_err(|e| io_err(&path, e))?;
+        f.seek(SeekFrom::Start(o.offset)).map_err(|e| io_err(&path, e))?;
+        let mut bytes = vec![0u8; usize::try_from(o.len).map_err(|_| "payload too large")?];
+        f.read_exact(&mut bytes).map_err(|e| io_err(&path, e))?;
+        if checksum(&bytes) != o.checksum {
+            return Err("payload checksum mismatch".into());
+        }
+        Ok(bytes)
+    }
+
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
+        let written = self.write_entry(key, kind, outputs)?;
+        self.evict(&written);
+        Ok(())
+    }
+
+    fn forget(&self, key: Fingerprint) {
+        let _ = fs::remove_file(self.entry_path(key));
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,103 @@
+//! Progress bars (indicatif) for nodes that run longer than a second, drawn only when stderr
+//! is a terminal. The engine reports 0 when a node starts and 1 when it ends; long kinds
+//! report fractions in between.
+
+use std::collections::HashMap;
+use std::io::IsTerminal as _;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use sample_engine::ProgressSink;
+
+/// A bar appears once a node has run this long.
+const SHOW_AFTER: Duration = Duration::from_secs(1);
+
+#[derive(Default)]
+struct Running {
+    started: HashMap<String, (Instant, f32)>,
+    bars: HashMap<String, ProgressBar>,
+}
+
+/// Draws the bars while alive.
+pub(crate) struct Bars {
+    state: Arc<Mutex<Running>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    ticker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Bars {
+    /// Bars on stderr when it is a terminal (and `quiet` is off); otherwise nothing.
+    pub(crate) fn new(quiet: bool) -> (Self, Option<ProgressSink>) {
+        let state = Arc::new(Mutex::new(Running::default()));
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        if quiet || !std::io::stderr().is_terminal() {
+            return (
+                Self {
+                    state,
+                    stop,
+                    ticker: None,
+                },
+                None,
+            );
+        }
+        let sink_state = state.clone();
+        let sink: ProgressSink = Arc::new(move |node: &str, fraction: f32| {
+            let mut s = sink_state.lock().unwrap_or_else(|e| e.into_inner());
+            if fraction >= 1.0 {
+                s.started.remove(node);
+                if let Some(bar) = s.bars.remove(node) {
+                    bar.finish_and_clear();
+                }
+            } else {
+                let start = s.started.get(node).map_or_else(Instant::now, |x| x.0);
+                s.started.insert(node.to_owned(), (start, fraction));
+            }
+        });
+        let multi = MultiProgress::new();
+        let style = ProgressStyle::with_template("{prefix:>16} [{bar:30}] {percent:>3}% {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+        let (tick_state, tick_stop) = (state.clone(), stop.clone());
+        let ticker = std::thread::spawn(move || {
+            while !tick_stop.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                let mut s = tick_state.lock().unwrap_or_else(|e| e.into_inner());
+                let Running { started, bars } = &mut *s;
+                for (node, (start, fraction)) in started.iter() {
+                    if start.elapsed() < SHOW_AFTER {
+                        continue;
+                    }
+                    let bar = bars.entry(node.clone()).or_insert_with(|| {
+                        let b = multi.add(ProgressBar::new(1000));
+                        b.set_style(style.clone());
+                        b.set_prefix(node.clone());
+                        b
+                    });
+                    bar.set_position((fraction * 1000.0) as u64);
+                }
+            }
+        });
+        (
+            Self {
+                state,
+                stop,
+                ticker: Some(ticker),
+            },
+            Some(sink),
+        )
+    }
+}
+
+impl Drop for Bars {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.ticker.take() {
+            let _ = t.join();
+        }
+        let s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        for bar in s.bars.values() {
+            bar.finish_and_clear();
+        }
+    }
+}

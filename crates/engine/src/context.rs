@@ -1,0 +1,74 @@
+//! What a running node can ask of the engine: whether it should stop (cooperative
+//! cancellation, checked by long nodes between chunks of work) and where to report progress.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A flag shared between whoever starts an evaluation and the nodes it runs. Cancelling is
+/// sticky: make a new token for the next evaluation.
+#[derive(Clone, Debug, Default)]
+pub struct CancelToken(Arc<AtomicBool>);
+
+impl CancelToken {
+    /// A token not cancelled.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Asks every node using this token to stop as soon as it can.
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether [`cancel`](Self::cancel) was called.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// Receives progress: (node id, fraction done in 0..=1).
+pub type ProgressSink = Arc<dyn Fn(&str, f32) + Send + Sync>;
+
+/// The message of a node that stopped because it was cancelled.
+pub const CANCELLED: &str = "cancelled";
+
+/// Handed to [`crate::NodeKind::eval`].
+pub struct Context<'a> {
+    node: &'a str,
+    cancel: &'a CancelToken,
+    progress: Option<&'a ProgressSink>,
+}
+
+impl<'a> Context<'a> {
+    /// A context for one node.
+    pub fn new(node: &'a str, cancel: &'a CancelToken, progress: Option<&'a ProgressSink>) -> Self {
+        Self { node, cancel, progress }
+    }
+
+    /// Whether the node should stop now.
+    pub fn is_cancelled(&self) -> bool {
+        self.cancel.is_cancelled()
+    }
+
+    /// `Err(CANCELLED)` when the node should stop: `ctx.check()?` between chunks of work.
+    pub fn check(&self) -> Result<(), String> {
+        if self.is_cancelled() {
+            Err(CANCELLED.to_owned())
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Reports the fraction of the node's work done.
+    pub fn progress(&self, fraction: f32) {
+        if let Some(p) = self.progress {
+            p(self.node, fraction.clamp(0.0, 1.0));
+        }
+    }
+}
+
+/// A context that is never cancelled and reports nowhere (for calling kinds directly).
+pub fn detached<R>(f: impl FnOnce(&Context<'_>) -> R) -> R {
+    let token = CancelToken::new();
+    f(&Context::new("", &token, None))
+}

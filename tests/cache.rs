@@ -1,0 +1,282 @@
+//! The persistent cache end to end, one process per run as a user's shell would: which nodes
+//! re-run after each kind of edit, corrupt entries recomputed with correct results, several
+//! processes on one cache, `sample cache stats | clear`.
+
+use std::collections::BTreeMap;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::run::graphs_copy;
+use crate::support::run_sample;
+
+/// Runs `sample run GRAPH ARGS...`; returns the exit code and each node's status.
+fn run(graph: &Path, args: &[&str]) -> (Option<i32>, BTreeMap<String, String>, String) {
+    let mut all: Vec<&OsStr> = vec!["run".as_ref(), graph.as_os_str()];
+    all.extend(args.iter().map(OsStr::new));
+    let out = run_sample(&all, Duration::from_secs(300));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let statuses = stdout
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.split_whitespace();
+            let status = w.next()?.to_owned();
+            Some((w.next()?.to_owned(), status))
+        })
+        .collect();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    (out.status.code(), statuses, format!("{stdout}{stderr}"))
+}
+
+/// The nodes with a status, sorted.
+fn with(statuses: &BTreeMap<String, String>, status: &str) -> Vec<String> {
+    statuses
+        .iter()
+        .filter(|(_, s)| *s == status)
+        .map(|(n, _)| n.clone())
+        .collect()
+}
+
+const ALL: [&str; 8] = [
+    "blur",
+    "colorize",
+    "distances",
+    "heightmap",
+    "matches",
+    "mesh",
+    "similar",
+    "zernike",
+];
+
+fn outputs(graphs: &Path) -> (Vec<u8>, Vec<u8>) {
+    (
+        std::fs::read(graphs.join("out/similar_matches.json")).unwrap(),
+        std::fs::read(graphs.join("out/similar_distances.ply")).unwrap(),
+    )
+}
+
+/// A threshold that keeps the first `n` matches of the cold run.
+fn threshold_keeping(graphs: &Path, n: usize) -> f64 {
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
+    let d: Vec<f64> = m["matches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["distance"].as_f64().unwrap())
+        .collect();
+    assert!(d.len() > n && d[n] > d[n - 1], "distances {d:?}");
+    (d[n - 1] + d[n]) / 2.0
+}
+
+#[test]
+fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let (code, s, log) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ALL);
+    let cold = outputs(&graphs);
+
+    // Nothing changed: everything cached, and verification agrees.
+    let (code, s, log) = run(&graph, &["--verify-cache"]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "cached"), ALL, "{log}");
+
+    // A parameter of `similar`: it and what depends on what changed. The distance field
+    // does not depend on the threshold, so `colorize` and `distances` stay cached.
+    let tau = threshold_keeping(&graphs, 3);
+    let set = format!("similar.threshold={tau}");
+    let (code, s, log) = run(&graph, &["--set", &set]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ["matches", "similar"], "{log}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
+    assert_eq!(m["matches"].as_array().unwrap().len(), 3);
+
+    // A leaf's parameter: only that leaf.
+    let (code, s, log) = run(&graph, &["--set", "matches.path=\"out/other.json\""]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ["matches"], "{log}");
+    assert_eq!(std::fs::read(graphs.join("out/other.json")).unwrap(), cold.0);
+
+    // Back to the original threshold: its entries are hits, but the matches file now holds
+    // the threshold run's result, so that one save is redone.
+    let (code, s, log) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ["matches"], "{log}");
+    assert_eq!(outputs(&graphs), cold);
+
+    // The graph file saved with identical content, then with a node renamed: all cached.
+    let text = std::fs::read_to_string(&graph).unwrap();
+    std::fs::write(&graph, &text).unwrap();
+    let (_, s, log) = run(&graph, &[]);
+    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    let renamed = text
+        .replace("\"blur\": (kind", "\"region\": (kind")
+        .replace("\"descriptors\": \"blur\"", "\"descriptors\": \"region\"");
+    std::fs::write(&graph, &renamed).unwrap();
+    let (code, s, log) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    assert_eq!(outputs(&graphs), cold);
+
+    // A deleted output file is written again although its node's key is unchanged.
+    std::fs::remove_file(graphs.join("out/similar_distances.ply")).unwrap();
+    let (_, s, log) = run(&graph, &[]);
+    assert_eq!(with(&s, "computed"), ["distances"], "{log}");
+    assert_eq!(outputs(&graphs), cold);
+
+    // A cycle: refused with exit 2, the previous outputs untouched.
+    let cyclic = renamed.replace("inputs: {\"mesh\": \"mesh\"}", "inputs: {\"mesh\": \"colorize\"}");
+    assert_ne!(cyclic, renamed);
+    std::fs::write(&graph, &cyclic).unwrap();
+    let (code, _, log) = run(&graph, &[]);
+    assert_eq!(code, Some(2), "{log}");
+    assert!(log.contains("cycle"), "{log}");
+    assert_eq!(outputs(&graphs), cold);
+    std::fs::write(&graph, &text).unwrap();
+
+    // The root: the mesh file's content changes (one vertex moved): everything recomputes.
+    let mesh = graphs.join("meshes/dip40.obj");
+    let obj = std::fs::read_to_string(&mesh).unwrap();
+    let first_v = obj.lines().find(|l| l.starts_with("v ")).unwrap().to_owned();
+    let moved: Vec<String> = first_v
+        .split_whitespace()
+        .enumerate()
+        .map(|(i, w)| {
+            if i == 1 {
+                format!("{}", w.parse::<f64>().unwrap() + 1e-3)
+            } else {
+                w.to_owned()
+            }
+        })
+        .collect();
+    std::fs::write(&mesh, obj.replacen(&first_v, &moved.join(" "), 1)).unwrap();
+    let (code, s, log) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ALL, "{log}");
+    // The same content again, under a new modification time: by content, all cached.
+    std::fs::write(&mesh, obj.replacen(&first_v, &moved.join(" "), 1)).unwrap();
+    let (_, s, log) = run(&graph, &[]);
+    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+}
+
+fn entry_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for shard in std::fs::read_dir(dir.join("v1/entries")).unwrap().flatten() {
+        out.extend(std::fs::read_dir(shard.path()).unwrap().flatten().map(|e| e.path()));
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn corrupt_entries_are_recomputed_with_correct_results() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let cache = graphs.join(".sample-cache");
+    let tau = {
+        let (code, _, log) = run(&graph, &[]);
+        assert_eq!(code, Some(0), "{log}");
+        threshold_keeping(&graphs, 4)
+    };
+    let set = format!("similar.threshold={tau}");
+    // The reference: the edited run without any cache.
+    let (code, _, log) = run(&graph, &["--no-cache", "--set", &set]);
+    assert_eq!(code, Some(0), "{log}");
+    let reference = outputs(&graphs);
+    let (code, _, _) = run(&graph, &[]);
+    assert_eq!(code, Some(0));
+    let pristine: Vec<(PathBuf, Vec<u8>)> = entry_files(&cache)
+        .into_iter()
+        .map(|p| {
+            let b = std::fs::read(&p).unwrap();
+            (p, b)
+        })
+        .collect();
+    assert_eq!(pristine.len(), 8);
+    type Corruption = fn(&mut Vec<u8>);
+    let corruptions: [(&str, Corruption); 4] = [
+        ("truncated", |b| b.truncate(b.len() / 2)),
+        ("flipped in the payload", |b| {
+            let at = b.len() - 3;
+            b[at] ^= 0xff
+        }),
+        ("flipped in the header", |b| b[20] ^= 0x01),
+        ("another format version", |b| b[8] = b[8].wrapping_add(1)),
+    ];
+    for (what, corrupt) in corruptions {
+        for (p, bytes) in &pristine {
+            let mut b = bytes.clone();
+            corrupt(&mut b);
+            std::fs::write(p, b).unwrap();
+        }
+        // The edit makes `similar` read the upstream values, so corrupt payloads are read.
+        let (code, _, log) = run(&graph, &["--set", &set]);
+        assert_eq!(code, Some(0), "{what}: {log}");
+        assert_eq!(
+            outputs(&graphs),
+            reference,
+            "{what}: results differ from an uncached run"
+        );
+        // The cache is whole again: a verified re-run is all hits.
+        let (code, s, log) = run(&graph, &["--set", &set, "--verify-cache"]);
+        assert_eq!(code, Some(0), "{what}: {log}");
+        assert_eq!(with(&s, "cached").len(), 8, "{what}: {log}");
+        for (p, bytes) in &pristine {
+            std::fs::write(p, bytes).unwrap();
+        }
+    }
+}
+
+#[test]
+fn processes_sharing_a_cache_directory_do_not_corrupt_it() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let cache = graphs.join("shared-cache");
+    let c = cache.to_str().unwrap().to_owned();
+    std::thread::scope(|s| {
+        let runs: Vec<_> = (0..3)
+            .map(|k| {
+                let (graph, c) = (&graph, &c);
+                s.spawn(move || {
+                    let path = format!("matches.path=\"out/m{k}.json\"");
+                    run(graph, &["--cache-dir", c, "--set", &path])
+                })
+            })
+            .collect();
+        for r in runs {
+            let (code, _, log) = r.join().unwrap();
+            assert_eq!(code, Some(0), "{log}");
+        }
+    });
+    let (code, s, log) = run(&graph, &["--cache-dir", &c, "--set", "matches.path=\"out/m0.json\""]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    let out = run_sample(
+        &[
+            "cache".as_ref(),
+            "stats".as_ref(),
+            "--cache-dir".as_ref(),
+            cache.as_os_str(),
+        ],
+        Duration::from_secs(60),
+    );
+    let stats = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && !stats.contains("unreadable"), "{stats}");
+    // One save_matches entry per path, the rest shared.
+    assert!(stats.contains(": 10 entries"), "{stats}");
+    let out = run_sample(
+        &[
+            "cache".as_ref(),
+            "clear".as_ref(),
+            "--cache-dir".as_ref(),
+            cache.as_os_str(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("removed 10 entries"));
+    let (_, s, _) = run(&graph, &["--cache-dir", &c]);
+    assert_eq!(with(&s, "computed").len(), 8);
+}
