@@ -21,6 +21,8 @@ pub(crate) struct BenchArgs {
     pub vertices: usize,
     pub threads: Option<usize>,
     pub matches: usize,
+    /// Measure the persistent cache instead: this many warm runs.
+    pub warm_runs: Option<usize>,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -125,7 +127,13 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
         eprintln!("sample bench: cannot set {n} threads: {e}");
         return ExitCode::from(2);
     }
-    match run(&args) {
+    let result = match args.warm_runs {
+        Some(runs) => {
+            crate::bench_warm::warm_run(args.mesh.as_deref(), args.vertices, runs.max(1), &|line| say!("{line}"))
+        }
+        None => run(&args),
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sample bench: {e:#}");

@@ -3,6 +3,7 @@
 //! parses arguments and maps results to exit codes.
 
 mod bench;
+mod bench_warm;
 mod cache;
 mod info;
 mod progress;
@@ -65,6 +66,10 @@ enum Command {
         /// Matches to align in the query.
         #[arg(long, default_value_t = 60)]
         matches: usize,
+        /// Measure the persistent cache: a cold run of a graph in a new process, then this
+        /// many warm runs, each a new process with another `similar.threshold`.
+        #[arg(long, value_name = "RUNS", num_args = 0..=1, default_missing_value = "20")]
+        warm_run: Option<usize>,
     },
 }
 
@@ -81,11 +86,13 @@ fn main() -> ExitCode {
             vertices,
             threads,
             matches,
+            warm_run,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
             threads,
             matches,
+            warm_runs: warm_run,
         }),
     }
 }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use glam::{Vec2, Vec3};
 use sample_descriptor::Match;
-use sample_descriptor::bvh::TriangleBvh;
+use sample_descriptor::bvh::{BvhNodeParts, BvhParts, Dropped, TriangleBvh};
 use sample_descriptor::frames::{FrameKind, Frames};
 use sample_descriptor::zernike::{MOMENTS, Moments};
 use sample_engine::codec::{ByteReader, ByteWriter};
@@ -212,7 +212,7 @@ impl HeightmapField {
         }
     }
 
-    /// The BVH is not stored: it is rebuilt from the mesh (deterministically, in parallel).
+    /// The BVH is stored too: reading it is much faster than building it again.
     fn decode(bytes: &[u8]) -> Result<Value, String> {
         let mut r = ByteReader::new(bytes);
         let mesh = decode_mesh(&mut r)?;
@@ -232,6 +232,7 @@ impl HeightmapField {
             .collect::<Result<Vec<_>, _>>()?;
         let eps = r.f32()?;
         let resolution = r.u32()? as usize;
+        let bvh = decode_bvh(&mut r)?;
         r.finish()?;
         let n = mesh.vertex_count();
         if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
@@ -243,8 +244,85 @@ impl HeightmapField {
             bitangent,
             kind,
         };
-        Ok(Arc::new(Self::new(Arc::new(mesh), mesh_fp, frames, eps, resolution)))
+        Ok(Arc::new(Self {
+            mesh: Arc::new(mesh),
+            mesh_fp,
+            frames,
+            bvh,
+            eps,
+            resolution,
+        }))
     }
+}
+
+fn encode_bvh(w: &mut ByteWriter, bvh: &TriangleBvh) {
+    let p = bvh.to_parts();
+    let boxes: Vec<f32> = p
+        .nodes
+        .iter()
+        .flat_map(|n| n.min.to_array().into_iter().chain(n.max.to_array()))
+        .collect();
+    let links: Vec<u32> = p.nodes.iter().flat_map(|n| [n.prim_count, n.first_index]).collect();
+    w.f32s(&boxes).u32s(&links);
+    w.f32s(
+        &p.corners
+            .iter()
+            .flatten()
+            .flat_map(|c| c.to_array())
+            .collect::<Vec<f32>>(),
+    );
+    w.u32s(&p.face);
+    for d in [p.dropped.degenerate, p.dropped.huge, p.dropped.duplicate, p.max_depth] {
+        w.u64(d as u64);
+    }
+}
+
+fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
+    let boxes = r.f32s()?;
+    let links = r.u32s()?;
+    if boxes.len() % 6 != 0 || boxes.len() / 6 * 2 != links.len() {
+        return Err("BVH node arrays disagree".into());
+    }
+    let nodes = boxes
+        .chunks_exact(6)
+        .zip(links.chunks_exact(2))
+        .map(|(b, l)| BvhNodeParts {
+            min: Vec3::from_slice(&b[..3]),
+            max: Vec3::from_slice(&b[3..]),
+            prim_count: l[0],
+            first_index: l[1],
+        })
+        .collect();
+    let c = r.f32s()?;
+    if c.len() % 9 != 0 {
+        return Err("BVH corners are not triangles".into());
+    }
+    let corners = c
+        .chunks_exact(9)
+        .map(|t| {
+            [
+                Vec3::from_slice(&t[..3]),
+                Vec3::from_slice(&t[3..6]),
+                Vec3::from_slice(&t[6..]),
+            ]
+        })
+        .collect();
+    let face = r.u32s()?;
+    let mut counts = [0usize; 4];
+    for x in &mut counts {
+        *x = usize::try_from(r.u64()?).map_err(|_| "count too large")?;
+    }
+    TriangleBvh::from_parts(BvhParts {
+        nodes,
+        corners,
+        face,
+        dropped: Dropped {
+            degenerate: counts[0],
+            huge: counts[1],
+            duplicate: counts[2],
+        },
+        max_depth: counts[3],
+    })
 }
 
 impl PortValue for HeightmapField {
@@ -276,6 +354,7 @@ impl PortValue for HeightmapField {
             })
             .collect();
         w.bytes(&kinds).f32(self.eps).u32(self.resolution as u32);
+        encode_bvh(&mut w, &self.bvh);
         Some(w.finish())
     }
 }

@@ -111,6 +111,40 @@ fn batched_heightmaps_equal_single_queries() {
 }
 
 #[test]
+fn a_bvh_rebuilt_from_its_parts_gives_the_same_heightmaps_and_bad_parts_are_refused() {
+    let fixture = Fixture::generate(5, 4, 4, 8_000);
+    let mesh = &fixture.mesh;
+    let frames = compute_frames(mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(mesh);
+    let parts = bvh.to_parts();
+    let rebuilt = TriangleBvh::from_parts(parts.clone()).expect("a built tree's parts are valid");
+    assert_eq!(rebuilt.to_parts(), parts);
+    let grid = Grid::new(16);
+    let n = mesh.vertex_count();
+    let a = heightmap::heightmaps(&bvh, &grid, &frames, mesh.positions(), 0.9, 0..n, true);
+    let b = heightmap::heightmaps(&rebuilt, &grid, &frames, mesh.positions(), 0.9, 0..n, true);
+    assert_eq!(a, b);
+    let mut bad = parts.clone();
+    let inner = bad.nodes.iter().position(|n| n.prim_count == 0).unwrap();
+    bad.nodes[inner].first_index = 0;
+    assert!(TriangleBvh::from_parts(bad).is_err(), "the root as a child");
+    let mut bad = parts.clone();
+    let inners: Vec<usize> = (0..bad.nodes.len()).filter(|&i| bad.nodes[i].prim_count == 0).collect();
+    bad.nodes[inners[1]].first_index = bad.nodes[inners[0]].first_index;
+    assert!(
+        TriangleBvh::from_parts(bad).is_err(),
+        "a node with two parents (a loop is possible)"
+    );
+    let mut bad = parts.clone();
+    let leaf = bad.nodes.iter().position(|n| n.prim_count > 0).unwrap();
+    bad.nodes[leaf].first_index = u32::MAX;
+    assert!(TriangleBvh::from_parts(bad).is_err(), "a leaf past the triangles");
+    let mut bad = parts;
+    bad.face.pop();
+    assert!(TriangleBvh::from_parts(bad).is_err());
+}
+
+#[test]
 fn a_plane_gives_zeros_and_misses_past_its_edge() {
     let mesh = crate::frames::tests::grid_mesh(41, |_, _| 0.0);
     let bvh = TriangleBvh::build(&mesh);
