@@ -6,3 +6,4 @@ mod malformed;
 mod run;
 mod shared_data;
 mod support;
+mod watch;

@@ -1,5 +1,5 @@
-//! The `sample` command line: `info`, `run`, `check`, `nodes`, `cache`, `bench`; `watch` and
-//! `edit` come later. Each subcommand lives in its own module; this file only
+//! The `sample` command line: `info`, `run`, `watch`, `check`, `nodes`, `cache`, `bench`;
+//! `edit` comes later. Each subcommand lives in its own module; this file only
 //! parses arguments and maps results to exit codes.
 
 mod bench;
@@ -8,6 +8,7 @@ mod cache;
 mod info;
 mod progress;
 mod run;
+mod watch;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,6 +36,8 @@ enum Command {
     },
     /// Evaluates a graph file, printing one line per node (status, time).
     Run(run::RunArgs),
+    /// Evaluates a graph, then again whenever it or a file it reads changes content.
+    Watch(watch::WatchArgs),
     /// Inspects or empties a persistent cache.
     #[command(subcommand)]
     Cache(cache::CacheCommand),
@@ -78,6 +81,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Info { files, json } => info::run(&files, json),
         Command::Run(args) => run::run(&args),
+        Command::Watch(args) => watch::watch(args),
         Command::Cache(c) => cache::main(&c),
         Command::Check { graph, sets } => run::check(&graph, &sets),
         Command::Nodes { json } => run::nodes(json),

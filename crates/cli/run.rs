@@ -20,18 +20,31 @@ pub(crate) fn registry() -> Registry {
 
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
 pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
-    let mut file = sample_graph_file::read(path).map_err(|e| {
-        eprintln!("{e}");
+    let bytes = std::fs::read(path).map_err(|e| {
+        eprintln!("{}: cannot read: {e}", path.display());
         ExitCode::from(2)
     })?;
+    prepare(path, bytes, sets, registry).map_err(|errors| {
+        for e in errors {
+            eprintln!("{e}");
+        }
+        ExitCode::from(2)
+    })
+}
+
+/// Parses a graph file's bytes, applies `--set` overrides, resolves paths against the file's
+/// folder and validates; every problem is a message with `file:line:col`.
+pub(crate) fn prepare(
+    path: &Path,
+    bytes: Vec<u8>,
+    sets: &[String],
+    registry: &Registry,
+) -> Result<(GraphFile, Graph), Vec<String>> {
+    let mut file = sample_graph_file::parse_bytes(path, bytes).map_err(|e| vec![e.to_string()])?;
     for s in sets {
-        let (node, param, value) = parse_override(s).map_err(|e| {
-            eprintln!("--set {e}");
-            ExitCode::from(2)
-        })?;
+        let (node, param, value) = parse_override(s).map_err(|e| vec![format!("--set {e}")])?;
         let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
-            eprintln!("--set {s}: {}: no node `{node}`", path.display());
-            return Err(ExitCode::from(2));
+            return Err(vec![format!("--set {s}: {}: no node `{node}`", path.display())]);
         };
         n.params.insert(param, value);
     }
@@ -58,12 +71,7 @@ pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<
     }
     match Graph::build(&file.spec, registry) {
         Ok(g) => Ok((file, g)),
-        Err(errors) => {
-            for e in &errors {
-                eprintln!("{}", file.locate(e));
-            }
-            Err(ExitCode::from(2))
-        }
+        Err(errors) => Err(errors.iter().map(|e| file.locate(e).to_string()).collect()),
     }
 }
 

@@ -38,6 +38,9 @@ impl NodeKind for Load {
             }],
         }
     }
+    fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        path(params).map(|p| vec![p.into()]).unwrap_or_default()
+    }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
         let p = path(params)?;
         let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;

@@ -108,8 +108,14 @@ impl Default for DescriptorParams {
     }
 }
 
-/// Vertices per heightmap chunk in [`moments`]: bounds memory (chunk x cells x 4 bytes).
-pub const CHUNK_VERTICES: usize = 16 * 1024;
+/// Heightmap cells per chunk in [`moments`]: bounds memory (cells x 4 bytes, 16 MiB) and the
+/// time between two progress reports (and cancellation checks), whatever the resolution.
+pub const CHUNK_CELLS: usize = 16 * 1024 * 256;
+
+/// Vertices per chunk at a resolution: 16k at the default 16 x 16, fewer for finer grids.
+pub fn chunk_vertices(resolution: usize) -> usize {
+    (CHUNK_CELLS / (resolution * resolution).max(1)).max(64)
+}
 
 /// Per-vertex Zernike moments, with the eps they were computed at.
 #[derive(Clone, Debug, PartialEq)]
@@ -131,7 +137,7 @@ pub struct MomentTimings {
     pub zernike_secs: f64,
 }
 
-/// Heightmaps and their moments for every vertex, chunk by chunk: only [`CHUNK_VERTICES`]
+/// Heightmaps and their moments for every vertex, chunk by chunk: only [`chunk_vertices`]
 /// heightmaps are alive at a time.
 pub fn moments(
     mesh: &Mesh,
@@ -153,7 +159,7 @@ pub fn moments_timed(
 }
 
 /// [`moments_timed`], calling `progress` with the fraction done after each chunk of
-/// [`CHUNK_VERTICES`]; when it returns false the work stops with [`DescriptorError::Cancelled`].
+/// [`chunk_vertices`]; when it returns false the work stops with [`DescriptorError::Cancelled`].
 pub fn moments_with_progress(
     mesh: &Mesh,
     frames: &Frames,
@@ -170,8 +176,9 @@ pub fn moments_with_progress(
     let n = mesh.vertex_count();
     let mut values = Vec::with_capacity(n);
     let mut timings = MomentTimings::default();
-    for start in (0..n).step_by(CHUNK_VERTICES) {
-        let range = start..(start + CHUNK_VERTICES).min(n);
+    let chunk = chunk_vertices(params.resolution);
+    for start in (0..n).step_by(chunk) {
+        let range = start..(start + chunk).min(n);
         let t = std::time::Instant::now();
         let hm = heightmap::heightmaps(bvh, &grid, frames, mesh.positions(), eps, range.clone(), true);
         timings.heightmap_secs += t.elapsed().as_secs_f64();

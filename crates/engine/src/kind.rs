@@ -187,6 +187,11 @@ pub trait NodeKind: Send + Sync {
         Ok(None)
     }
 
+    /// The files the node reads (not those it writes): what `sample watch` watches.
+    fn reads(&self, _params: &Params) -> Vec<std::path::PathBuf> {
+        Vec::new()
+    }
+
     /// True for kinds that act outside the process (writing a file): a cached result is
     /// loaded and its values' [`crate::PortValue::still_valid`] checked before it is trusted.
     fn has_effects(&self) -> bool {

@@ -260,6 +260,11 @@ pub fn read(path: &Path) -> Result<GraphFile, FileError> {
         column: 1,
         message: format!("cannot read: {e}"),
     })?;
+    parse_bytes(path, bytes)
+}
+
+/// Parses a graph file's bytes (already read, as `sample watch` does once they settle).
+pub fn parse_bytes(path: &Path, bytes: Vec<u8>) -> Result<GraphFile, FileError> {
     let text = String::from_utf8(bytes).map_err(|e| {
         let (line, column) = line_col(
             &String::from_utf8_lossy(&e.as_bytes()[..e.utf8_error().valid_up_to()]),
