@@ -23,6 +23,8 @@ pub(crate) struct BenchArgs {
     pub matches: usize,
     /// Measure the persistent cache instead: this many warm runs.
     pub warm_runs: Option<usize>,
+    /// Measure `sample watch` instead: this many saves.
+    pub watch_saves: Option<usize>,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -127,11 +129,13 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
         eprintln!("sample bench: cannot set {n} threads: {e}");
         return ExitCode::from(2);
     }
-    let result = match args.warm_runs {
-        Some(runs) => {
-            crate::bench_warm::warm_run(args.mesh.as_deref(), args.vertices, runs.max(1), &|line| say!("{line}"))
+    let say = |line: String| say!("{line}");
+    let result = match (args.warm_runs, args.watch_saves) {
+        (Some(runs), _) => crate::bench_cache::warm_run(args.mesh.as_deref(), args.vertices, runs.max(1), &say),
+        (None, Some(saves)) => {
+            crate::bench_cache::watch_latency(args.mesh.as_deref(), args.vertices, saves.max(1), &say)
         }
-        None => run(&args),
+        (None, None) => run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,7 +3,7 @@
 //! parses arguments and maps results to exit codes.
 
 mod bench;
-mod bench_warm;
+mod bench_cache;
 mod cache;
 mod info;
 mod progress;
@@ -73,6 +73,10 @@ enum Command {
         /// many warm runs, each a new process with another `similar.threshold`.
         #[arg(long, value_name = "RUNS", num_args = 0..=1, default_missing_value = "20")]
         warm_run: Option<usize>,
+        /// Measure `sample watch`: the time from a save of `similar.threshold` to the new
+        /// matches file, over this many saves, with a warm cache.
+        #[arg(long, value_name = "SAVES", num_args = 0..=1, default_missing_value = "50")]
+        watch_latency: Option<usize>,
     },
 }
 
@@ -91,12 +95,14 @@ fn main() -> ExitCode {
             threads,
             matches,
             warm_run,
+            watch_latency,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
             threads,
             matches,
             warm_runs: warm_run,
+            watch_saves: watch_latency,
         }),
     }
 }

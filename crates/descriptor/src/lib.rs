@@ -282,17 +282,26 @@ pub fn run_query(
         vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
     let positions = mesh.positions();
     let radius2 = (CENTRE_SEARCH_RADIUS * eps).powi(2);
+    let aligner = query::Aligner::new(&grid);
     let matches = selected
         .par_iter()
         .map(|&(v, distance)| {
             // The feature-space neighbour can sit a vertex or two off its region's centre;
             // the vertex nearby whose heightmap aligns best with the query's is the centre.
+            // Nearby vertices come from the triangles the BVH finds around the match (no scan
+            // of the whole mesh); a vertex none of whose triangles is in the BVH has no frame.
             let p = positions[v as usize];
-            let mut near: Vec<(f32, u32)> = positions
-                .iter()
-                .enumerate()
-                .filter(|&(i, x)| x.distance_squared(p) <= radius2 && frames.is_valid(i))
-                .map(|(i, x)| (x.distance_squared(p), i as u32))
+            let r = Vec3::splat(CENTRE_SEARCH_RADIUS * eps);
+            let mut around = Vec::new();
+            bvh.for_each_overlapping(p - r, p + r, |t| {
+                around.extend(mesh.triangles()[bvh.mesh_face(t) as usize]);
+            });
+            around.sort_unstable();
+            around.dedup();
+            let mut near: Vec<(f32, u32)> = around
+                .into_iter()
+                .map(|i| (positions[i as usize].distance_squared(p), i))
+                .filter(|&(d2, i)| d2 <= radius2 && frames.is_valid(i as usize))
                 .collect();
             near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             near.truncate(MAX_CENTRE_CANDIDATES);
@@ -300,7 +309,7 @@ pub fn run_query(
                 .iter()
                 .filter_map(|&(_, i)| vertex_heightmap(mesh, frames, bvh, &grid, eps, i as usize))
                 .collect();
-            match query::align_refined(&grid, &query_hm, &heightmaps, q.angle_step) {
+            match aligner.refined(&query_hm, &heightmaps, q.angle_step) {
                 Some((k, a)) => {
                     let centre = near[k].1;
                     Match {

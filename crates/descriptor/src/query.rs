@@ -12,7 +12,7 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-use crate::heightmap::{Grid, sample_bilinear};
+use crate::heightmap::Grid;
 use crate::zernike::{MOMENTS, Moments};
 
 /// Euclidean distance in feature space from descriptor `q` to every descriptor. Vertices
@@ -113,25 +113,54 @@ pub struct Alignment {
 /// a mirror symmetry aligns equally well both ways, and then the direct reading is kept.
 const MIRROR_MARGIN: f32 = 0.95;
 
-/// Mean squared height difference over the disc cells between the query and the match's
-/// heightmap re-sampled (bilinearly) at `R(angle) M x`.
-fn alignment_error(
-    grid: &Grid,
-    cells: &[(usize, Vec2)],
-    query: &[f32],
-    matched: &[f32],
-    angle: f32,
-    mirror: bool,
-) -> f32 {
+/// One disc cell's bilinear sample of a rotated heightmap: the four corner indices and the
+/// weights, precomputed so that an alignment over many candidates and matches does the
+/// rotation and index arithmetic once per angle, not once per sample.
+#[derive(Clone, Copy, Debug)]
+struct Tap {
+    cell: u32,
+    corners: [u32; 4],
+    tx: f32,
+    ty: f32,
+}
+
+/// The taps of every disc cell for the match's heightmap re-sampled at `R(angle) M x`.
+fn taps(grid: &Grid, cells: &[(usize, Vec2)], angle: f32, mirror: bool) -> Vec<Tap> {
     let (s, c) = angle.sin_cos();
+    let r = grid.resolution();
+    let w = grid.cell_width();
+    cells
+        .iter()
+        .map(|&(k, x)| {
+            let x = if mirror { Vec2::new(x.x, -x.y) } else { x };
+            let p = Vec2::new(c * x.x - s * x.y, s * x.x + c * x.y);
+            // As `sample_bilinear`, with the same arithmetic so results are identical.
+            let fx = ((p.x + 1.0) / w - 0.5).clamp(0.0, (r - 1) as f32);
+            let fy = ((p.y + 1.0) / w - 0.5).clamp(0.0, (r - 1) as f32);
+            let (x0, y0) = (fx as usize, fy as usize);
+            let (x1, y1) = ((x0 + 1).min(r - 1), (y0 + 1).min(r - 1));
+            Tap {
+                cell: k as u32,
+                corners: [y0 * r + x0, y0 * r + x1, y1 * r + x0, y1 * r + x1].map(|i| i as u32),
+                tx: fx - x0 as f32,
+                ty: fy - y0 as f32,
+            }
+        })
+        .collect()
+}
+
+/// Mean squared height difference over the disc cells between the query and the match's
+/// heightmap re-sampled through `taps`.
+fn tapped_error(taps: &[Tap], query: &[f32], matched: &[f32]) -> f32 {
     let mut e = 0f32;
-    for &(k, x) in cells {
-        let x = if mirror { Vec2::new(x.x, -x.y) } else { x };
-        let r = Vec2::new(c * x.x - s * x.y, s * x.x + c * x.y);
-        let d = query[k] - sample_bilinear(grid, matched, r);
+    for t in taps {
+        let at = |i: u32| matched[i as usize];
+        let top = at(t.corners[0]) * (1.0 - t.tx) + at(t.corners[1]) * t.tx;
+        let bottom = at(t.corners[2]) * (1.0 - t.tx) + at(t.corners[3]) * t.tx;
+        let d = query[t.cell as usize] - (top * (1.0 - t.ty) + bottom * t.ty);
         e += d * d;
     }
-    e / cells.len() as f32
+    e / taps.len() as f32
 }
 
 fn disc_cells(grid: &Grid) -> Vec<(usize, Vec2)> {
@@ -139,6 +168,16 @@ fn disc_cells(grid: &Grid) -> Vec<(usize, Vec2)> {
         .filter(|&k| grid.in_disc(k))
         .map(|k| (k, grid.centre(k)))
         .collect()
+}
+
+/// The angle `start + i * step`, in `[0, 2 pi)`.
+fn nth_angle(start: f32, step: f32, i: usize) -> f32 {
+    let a = (start + i as f32 * step).rem_euclid(std::f32::consts::TAU);
+    if a >= std::f32::consts::TAU - 1e-4 {
+        0.0 // a hair below a full turn is no turn
+    } else {
+        a
+    }
 }
 
 /// The best of `count` angles `start + i * step`, for one mirror choice; ties keep the first.
@@ -152,11 +191,8 @@ fn best_angle(
 ) -> (f32, f32) {
     (0..count)
         .map(|i| {
-            let mut a = (start + i as f32 * step).rem_euclid(std::f32::consts::TAU);
-            if a >= std::f32::consts::TAU - 1e-4 {
-                a = 0.0; // a hair below a full turn is no turn
-            }
-            (alignment_error(grid, cells, query, matched, a, mirror), a)
+            let a = nth_angle(start, step, i);
+            (tapped_error(&taps(grid, cells, a, mirror), query, matched), a)
         })
         .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
 }
@@ -168,20 +204,14 @@ pub fn align(grid: &Grid, query: &[f32], matched: &[f32], step: f32) -> Alignmen
     assert!(step > 0.0, "rotation step must be positive");
     let steps = ((std::f32::consts::TAU / step).round() as usize).max(1);
     let step = std::f32::consts::TAU / steps as f32;
-    align_over(grid, &disc_cells(grid), query, matched, (0.0, step, steps))
+    let cells = disc_cells(grid);
+    let (direct, a_direct) = best_angle(grid, &cells, query, matched, (0.0, step, steps), false);
+    let (mirror, a_mirror) = best_angle(grid, &cells, query, matched, (0.0, step, steps), true);
+    choose(direct, a_direct, mirror, a_mirror)
 }
 
-/// The best rotation among `angles`, direct or mirrored; the mirror wins only by
-/// [`MIRROR_MARGIN`].
-fn align_over(
-    grid: &Grid,
-    cells: &[(usize, Vec2)],
-    query: &[f32],
-    matched: &[f32],
-    angles: (f32, f32, usize),
-) -> Alignment {
-    let (direct, a_direct) = best_angle(grid, cells, query, matched, angles, false);
-    let (mirror, a_mirror) = best_angle(grid, cells, query, matched, angles, true);
+/// The direct or the mirrored alignment; the mirror wins only by [`MIRROR_MARGIN`].
+fn choose(direct: f32, a_direct: f32, mirror: f32, a_mirror: f32) -> Alignment {
     if mirror < MIRROR_MARGIN * direct {
         Alignment {
             angle: a_mirror,
@@ -200,39 +230,80 @@ fn align_over(
 /// Coarse angle step of the centre search in [`align_refined`].
 const COARSE_STEP: f32 = 10.0 * std::f32::consts::PI / 180.0;
 
-/// Aligns the best of several candidate centres: each candidate's heightmap is aligned at
-/// coarse steps, the one with the smallest residual wins (ties: the earlier candidate), and
-/// its angle is refined in `step`s within one coarse step either side. Returns the winner's
-/// index in `candidates` with its alignment.
-pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
-    assert!(step > 0.0, "rotation step must be positive");
-    let cells = disc_cells(grid);
-    let coarse_steps = (std::f32::consts::TAU / COARSE_STEP).round() as usize;
-    let mut best: Option<(usize, Alignment)> = None;
-    for (i, hm) in candidates.iter().enumerate() {
-        let a = align_over(grid, &cells, query, hm, (0.0, COARSE_STEP, coarse_steps));
-        if best.is_none_or(|(_, b)| a.residual < b.residual) {
-            best = Some((i, a));
+/// Aligns candidate centres against one query, with the coarse rotations' taps built once
+/// and shared by every candidate of every match.
+pub struct Aligner {
+    grid: Grid,
+    cells: Vec<(usize, Vec2)>,
+    /// Coarse angles with their direct and mirrored taps.
+    coarse: Vec<(f32, Vec<Tap>, Vec<Tap>)>,
+}
+
+impl Aligner {
+    /// The coarse tables for a grid.
+    pub fn new(grid: &Grid) -> Self {
+        let cells = disc_cells(grid);
+        let steps = (std::f32::consts::TAU / COARSE_STEP).round() as usize;
+        let coarse = (0..steps)
+            .map(|i| {
+                let a = nth_angle(0.0, COARSE_STEP, i);
+                (a, taps(grid, &cells, a, false), taps(grid, &cells, a, true))
+            })
+            .collect();
+        Self {
+            grid: grid.clone(),
+            cells,
+            coarse,
         }
     }
-    let (i, coarse) = best?;
-    let fine_steps = (2.0 * COARSE_STEP / step).round() as usize + 1;
-    let (residual, angle) = best_angle(
-        grid,
-        &cells,
-        query,
-        &candidates[i],
-        (coarse.angle - COARSE_STEP, step, fine_steps),
-        coarse.mirrored,
-    );
-    Some((
-        i,
-        Alignment {
-            angle,
-            mirrored: coarse.mirrored,
-            residual,
-        },
-    ))
+
+    /// Aligns the best of several candidate centres: each candidate's heightmap is aligned at
+    /// coarse steps, the one with the smallest residual wins (ties: the earlier candidate),
+    /// and its angle is refined in `step`s within one coarse step either side. Returns the
+    /// winner's index in `candidates` with its alignment.
+    pub fn refined(&self, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
+        assert!(step > 0.0, "rotation step must be positive");
+        let mut best: Option<(usize, Alignment)> = None;
+        for (i, hm) in candidates.iter().enumerate() {
+            let pick = |mirror: bool| {
+                self.coarse
+                    .iter()
+                    .map(|(a, direct, mirrored)| {
+                        let t = if mirror { mirrored } else { direct };
+                        (tapped_error(t, query, hm), *a)
+                    })
+                    .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
+            };
+            let ((direct, a_direct), (mirror, a_mirror)) = (pick(false), pick(true));
+            let a = choose(direct, a_direct, mirror, a_mirror);
+            if best.is_none_or(|(_, b)| a.residual < b.residual) {
+                best = Some((i, a));
+            }
+        }
+        let (i, coarse) = best?;
+        let fine_steps = (2.0 * COARSE_STEP / step).round() as usize + 1;
+        let (residual, angle) = best_angle(
+            &self.grid,
+            &self.cells,
+            query,
+            &candidates[i],
+            (coarse.angle - COARSE_STEP, step, fine_steps),
+            coarse.mirrored,
+        );
+        Some((
+            i,
+            Alignment {
+                angle,
+                mirrored: coarse.mirrored,
+                residual,
+            },
+        ))
+    }
+}
+
+/// [`Aligner::refined`] with tables built for this one call.
+pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
+    Aligner::new(grid).refined(query, candidates, step)
 }
 
 #[cfg(test)]
