@@ -1,0 +1,281 @@
+//! Propagation against what it must do: patches are refused with the right reason, mean value
+//! coordinates reproduce a similarity of a planar disc (linear precision) without flips, the
+//! alpha convention round-trips, and on the planted fixture the exemplar's shape carried onto
+//! each match lands on that match's own shape (and does not when alpha is wrong).
+
+use glam::{Vec2, Vec3};
+use sample_descriptor::fixture::Fixture;
+use sample_descriptor::frames::compute_frames;
+use sample_mesh::Mesh;
+
+use crate::mvc::mean_value_uvs;
+use crate::patch::{PatchError, patch};
+use crate::transfer::{Frame, PlaneLocator, Source, Target, assign, interpolate};
+
+/// A planar disc: rings of vertices around a centre, `rings` deep, `6 k` vertices on ring k.
+fn planar_disc(rings: usize) -> Mesh {
+    let mut positions = vec![Vec3::ZERO];
+    let mut ring_start = vec![0usize];
+    for k in 1..=rings {
+        ring_start.push(positions.len());
+        let n = 6 * k;
+        for i in 0..n {
+            let t = std::f32::consts::TAU * i as f32 / n as f32 + 0.1 * k as f32;
+            positions.push(Vec3::new(t.cos(), t.sin(), 0.0) * k as f32 / rings as f32);
+        }
+    }
+    // Triangulate between consecutive rings by walking both by angle.
+    let mut triangles = Vec::new();
+    let angle = |p: Vec3| p.y.atan2(p.x).rem_euclid(std::f32::consts::TAU);
+    for k in 1..=rings {
+        let inner: Vec<u32> = if k == 1 {
+            vec![0]
+        } else {
+            (ring_start[k - 1]..ring_start[k]).map(|i| i as u32).collect()
+        };
+        let outer: Vec<u32> = (ring_start[k]..ring_start[k] + 6 * k).map(|i| i as u32).collect();
+        if inner.len() == 1 {
+            for i in 0..outer.len() {
+                triangles.push([0, outer[i], outer[(i + 1) % outer.len()]]);
+            }
+            continue;
+        }
+        let sort = |ring: &[u32]| {
+            let mut r = ring.to_vec();
+            r.sort_by(|&a, &b| angle(positions[a as usize]).total_cmp(&angle(positions[b as usize])));
+            r
+        };
+        let (inner, outer) = (sort(&inner), sort(&outer));
+        let (mut i, mut o) = (0usize, 0usize);
+        while i < inner.len() || o < outer.len() {
+            let (ci, co) = (inner[i % inner.len()], outer[o % outer.len()]);
+            let (ni, no) = (inner[(i + 1) % inner.len()], outer[(o + 1) % outer.len()]);
+            let ai = if i < inner.len() {
+                angle(positions[ni as usize])
+                    + if i + 1 == inner.len() {
+                        std::f32::consts::TAU
+                    } else {
+                        0.0
+                    }
+            } else {
+                f32::INFINITY
+            };
+            let ao = if o < outer.len() {
+                angle(positions[no as usize])
+                    + if o + 1 == outer.len() {
+                        std::f32::consts::TAU
+                    } else {
+                        0.0
+                    }
+            } else {
+                f32::INFINITY
+            };
+            if ao <= ai {
+                triangles.push([ci, co, no]);
+                o += 1;
+            } else {
+                triangles.push([ci, co, ni]);
+                i += 1;
+            }
+        }
+    }
+    // Orient every triangle counter-clockwise seen from +z.
+    for t in &mut triangles {
+        let [a, b, c] = t.map(|v| positions[v as usize]);
+        if (b - a).cross(c - a).z < 0.0 {
+            t.swap(1, 2);
+        }
+    }
+    Mesh::new(positions, triangles).unwrap()
+}
+
+#[test]
+fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
+    let mesh = planar_disc(6);
+    let adj = mesh.vertex_faces();
+    let p = patch(&mesh, &adj, 0, 2.0).unwrap();
+    assert_eq!(p.vertices.len(), mesh.vertex_count());
+    assert_eq!(p.check_disc().unwrap().len(), 36);
+    // A smaller radius: fewer rings, still a disc.
+    let small = patch(&mesh, &adj, 0, 0.34).unwrap();
+    assert!(small.vertices.len() < mesh.vertex_count());
+    small.check_disc().unwrap();
+
+    // A hole: drop the triangles around a vertex of ring 3.
+    let hole_vertex = 1 + 6 + 12 + 4;
+    let tris: Vec<[u32; 3]> = mesh
+        .triangles()
+        .iter()
+        .copied()
+        .filter(|t| !t.contains(&(hole_vertex as u32)))
+        .collect();
+    let holed = Mesh::new(mesh.positions().to_vec(), tris).unwrap();
+    let p = patch(&holed, &holed.vertex_faces(), 0, 2.0).unwrap();
+    assert_eq!(p.check_disc(), Err(PatchError::Holes(2)));
+
+    // A fin: a third triangle on an interior edge.
+    let mut positions = mesh.positions().to_vec();
+    positions.push(Vec3::new(0.05, 0.05, 0.5));
+    let mut tris = mesh.triangles().to_vec();
+    let t0 = tris[0];
+    tris.push([t0[0], t0[1], positions.len() as u32 - 1]);
+    let finned = Mesh::new(positions, tris).unwrap();
+    let p = patch(&finned, &finned.vertex_faces(), 0, 2.0).unwrap();
+    assert!(
+        matches!(p.check_disc(), Err(PatchError::NonManifoldEdge(..))),
+        "{:?}",
+        p.check_disc()
+    );
+
+    // A closed surface swallowed whole: a tetrahedron.
+    let tet = Mesh::new(
+        vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z],
+        vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+    )
+    .unwrap();
+    let p = patch(&tet, &tet.vertex_faces(), 0, 10.0).unwrap();
+    assert_eq!(p.check_disc(), Err(PatchError::Closed));
+    let err = PatchError::Holes(2).to_string();
+    assert!(err.contains("hole"), "{err}");
+}
+
+#[test]
+fn mean_value_coordinates_reproduce_a_similarity_of_a_planar_disc() {
+    // The outer ring is a regular polygon: chord-length placement is a similarity of it, and
+    // mean value coordinates reproduce affine maps, so every vertex maps by that similarity.
+    let mesh = planar_disc(5);
+    let adj = mesh.vertex_faces();
+    let p = patch(&mesh, &adj, 0, 2.0).unwrap();
+    let boundary = p.check_disc().unwrap();
+    let positions: Vec<Vec3> = p.vertices.iter().map(|&v| mesh.positions()[v as usize]).collect();
+    let uv = mean_value_uvs(&positions, &p, &boundary, Vec3::X).unwrap();
+    // The similarity from two boundary vertices.
+    let (a, b) = (boundary[0] as usize, boundary[1] as usize);
+    let (pa, pb) = (positions[a].truncate(), positions[b].truncate());
+    let (ua, ub) = (uv[a], uv[b]);
+    // z -> s z + t in complex numbers.
+    let cdiv = |x: Vec2, y: Vec2| Vec2::new(x.x * y.x + x.y * y.y, x.y * y.x - x.x * y.y) / y.length_squared();
+    let cmul = |x: Vec2, y: Vec2| Vec2::new(x.x * y.x - x.y * y.y, x.x * y.y + x.y * y.x);
+    let s = cdiv(ub - ua, pb - pa);
+    let t = ua - cmul(s, pa);
+    let worst = positions
+        .iter()
+        .zip(&uv)
+        .map(|(p, u)| (cmul(s, p.truncate()) + t).distance(*u))
+        .fold(0f32, f32::max);
+    assert!(worst < 2e-4, "largest deviation from the similarity: {worst}");
+    // No flipped triangle, all inside the unit disc.
+    for tri in &p.triangles {
+        let [a, b, c] = tri.map(|v| uv[v as usize]);
+        assert!((b - a).perp_dot(c - a) > 0.0, "flipped triangle {tri:?}");
+    }
+    assert!(uv.iter().all(|u| u.length() <= 1.0 + 1e-5));
+}
+
+fn frame(origin: Vec3, angle: f32) -> Frame {
+    let (s, c) = angle.sin_cos();
+    Frame {
+        origin,
+        tangent: Vec3::new(c, s, 0.0),
+        bitangent: Vec3::new(-s, c, 0.0),
+        normal: Vec3::Z,
+    }
+}
+
+#[test]
+fn the_alpha_convention_round_trips_points_and_vectors() {
+    for (angle, mirrored) in [(0.3f32, false), (2.5, true), (-1.0, false), (4.0, true)] {
+        let t = Target {
+            centre: 0,
+            frame: frame(Vec3::new(5.0, 1.0, 0.0), 0.7),
+            angle,
+            mirrored,
+        };
+        let x = Vec2::new(0.3, -0.2);
+        // The target point for exemplar point x is R(angle) M x.
+        let mx = if mirrored { Vec2::new(x.x, -x.y) } else { x };
+        let p = Vec2::from_angle(angle).rotate(mx);
+        assert!(t.to_exemplar_plane(p).distance(x) < 1e-6);
+        // A local vector carried over is R M applied to its plane part, along the frame.
+        let l = Vec3::new(0.3, -0.2, 0.7);
+        let w = t.carry_vector(l);
+        let back = t.frame.vector_to_local(w);
+        assert!((Vec2::new(back.x, back.y) - p).length() < 1e-6);
+        assert!((back.z - 0.7).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn the_exemplars_shape_carried_onto_each_planted_copy_lands_on_its_own_shape() {
+    let fixture = Fixture::generate(11, 6, 0, 30_000);
+    let mesh = &fixture.mesh;
+    let adj = mesh.vertex_faces();
+    let frames = compute_frames(mesh, &adj);
+    let radius = 0.9;
+    let e = fixture.centre_vertex(0);
+    let ex_frame = |v: usize| Frame {
+        origin: mesh.positions()[v],
+        tangent: frames.tangent[v],
+        bitangent: frames.bitangent[v],
+        normal: frames.normal[v],
+    };
+    let exemplar = ex_frame(e);
+    let p = patch(mesh, &adj, e as u32, radius).unwrap();
+    let positions: Vec<Vec3> = p.vertices.iter().map(|&v| mesh.positions()[v as usize]).collect();
+    let locator = PlaneLocator::new(&exemplar, &positions, &p);
+    // The field: each exemplar vertex's height in its own frame.
+    let heights: Vec<f32> = positions.iter().map(|&x| exemplar.to_local(x).z).collect();
+    // Targets at the other copies, with alpha from the planted rotations: the copy's surface
+    // at R(alpha) x (in its frame) is the exemplar's at x (in the exemplar's frame).
+    let mut errors = Vec::new();
+    for offset in [0.0f32, std::f32::consts::FRAC_PI_2] {
+        let targets: Vec<Target> = (1..fixture.features.len())
+            .map(|k| {
+                let c = fixture.centre_vertex(k);
+                let f = ex_frame(c);
+                // Both frames' tangents are principal directions: the planted angles tell the
+                // world rotation, the tangents the frame rotation.
+                let world = fixture.features[k].angle - fixture.features[0].angle;
+                let tangent_turn = |fr: &Frame| fr.tangent.y.atan2(fr.tangent.x);
+                let alpha = world + tangent_turn(&exemplar) - tangent_turn(&f);
+                Target {
+                    centre: c as u32,
+                    frame: f,
+                    angle: alpha + offset,
+                    mirrored: false,
+                }
+            })
+            .collect();
+        let assigned = assign(mesh, &adj, &locator, &targets, radius * 0.8);
+        assert!(!assigned.is_empty());
+        let mut total = 0f32;
+        let mut nearest = 0;
+        for a in &assigned {
+            let t = &targets[a.target as usize];
+            let own = t.frame.to_local(mesh.positions()[a.vertex as usize]).z;
+            let carried = interpolate(&heights, 1, &a.source)[0];
+            total += (own - carried).abs();
+            nearest += usize::from(matches!(a.source, Source::Nearest(_)));
+        }
+        let mean = total / assigned.len() as f32;
+        errors.push(mean);
+        if offset == 0.0 {
+            assert!(
+                nearest * 20 < assigned.len(),
+                "{nearest} of {} by nearest vertex",
+                assigned.len()
+            );
+        }
+    }
+    println!(
+        "mean height error: planted alpha {}, a quarter turn off {}",
+        errors[0], errors[1]
+    );
+    // The right alpha: the carried heights match (key height 0.35); a quarter turn off: not.
+    assert!(
+        errors[0] < 0.01,
+        "mean height error with the planted alpha: {}",
+        errors[0]
+    );
+    assert!(errors[1] > 5.0 * errors[0], "a wrong alpha should not fit: {errors:?}");
+}

@@ -1,0 +1,223 @@
+//! A CPU ray tracer for looking at results without leaving the terminal: one primary ray per
+//! pixel through the descriptor's triangle BVH (the same one heightmaps use), the hit shaded by
+//! a head light plus ambient, its colour from the mesh's vertex colours, or from a texture
+//! through its UVs, or a neutral grey. Rows are traced in parallel; the picture is the same
+//! whatever the thread count. No IO: callers encode the image (PNG via `image`).
+
+use glam::{Vec2, Vec3};
+use image::{Rgb, RgbImage};
+use rayon::prelude::*;
+use sample_descriptor::bvh::TriangleBvh;
+use sample_mesh::Mesh;
+
+/// Where the camera looks from, for a camera fitted to the mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    /// Along -z (looking at the xy plane).
+    Front,
+    /// Along -x.
+    Side,
+    /// From +y down.
+    Top,
+    /// From (1, 1, 1).
+    Iso,
+}
+
+impl Preset {
+    /// Parses `front`, `side`, `top`, `iso`.
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "front" => Preset::Front,
+            "side" => Preset::Side,
+            "top" => Preset::Top,
+            "iso" => Preset::Iso,
+            _ => return None,
+        })
+    }
+
+    fn direction(self) -> (Vec3, Vec3) {
+        match self {
+            Preset::Front => (Vec3::Z, Vec3::Y),
+            Preset::Side => (Vec3::X, Vec3::Y),
+            Preset::Top => (Vec3::Y, -Vec3::Z),
+            Preset::Iso => (Vec3::ONE.normalize(), Vec3::Y),
+        }
+    }
+}
+
+/// A pinhole camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// The eye.
+    pub eye: Vec3,
+    /// The point looked at.
+    pub target: Vec3,
+    /// Up, roughly.
+    pub up: Vec3,
+    /// Vertical field of view, degrees.
+    pub fov: f32,
+}
+
+impl Camera {
+    /// A camera that frames the whole mesh from a preset direction.
+    pub fn fit(mesh: &Mesh, preset: Preset, fov: f32) -> Self {
+        let (dir, up) = preset.direction();
+        let (centre, radius) = match mesh.bounding_box() {
+            Some(b) => ((b.min + b.max) / 2.0, ((b.max - b.min).length() / 2.0).max(1e-6)),
+            None => (Vec3::ZERO, 1.0),
+        };
+        let distance = radius / (fov.to_radians() / 2.0).sin() * 1.05;
+        Self {
+            eye: centre + dir * distance,
+            target: centre,
+            up,
+            fov,
+        }
+    }
+}
+
+/// What a render needs besides the mesh.
+pub struct Scene<'a> {
+    /// The mesh's BVH.
+    pub bvh: &'a TriangleBvh,
+    /// A texture sampled through the mesh's UVs, where `textured` allows.
+    pub texture: Option<&'a RgbImage>,
+    /// Per vertex: whether the texture applies there (all, when `None`).
+    pub textured: Option<&'a [f32]>,
+}
+
+/// Picture settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// The camera.
+    pub camera: Camera,
+    /// Ambient share of the light, 0..1.
+    pub ambient: f32,
+    /// Background colour.
+    pub background: [u8; 3],
+}
+
+/// The colour where nothing else says.
+const GREY: Vec3 = Vec3::new(0.78, 0.78, 0.76);
+
+/// Renders the mesh.
+pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
+    let cam = s.camera;
+    let forward = (cam.target - cam.eye).normalize_or(Vec3::NEG_Z);
+    let right = forward.cross(cam.up).normalize_or(Vec3::X);
+    let up = right.cross(forward);
+    let half_h = (cam.fov.to_radians() / 2.0).tan();
+    let half_w = half_h * s.width as f32 / s.height.max(1) as f32;
+    let far = mesh.bounding_box().map_or(1e6, |b| {
+        (b.max - b.min).length() + (cam.eye - (b.min + b.max) / 2.0).length()
+    }) * 2.0;
+    let width = s.width as usize;
+    let mut pixels = vec![0u8; width * s.height as usize * 3];
+    pixels.par_chunks_mut(width * 3).enumerate().for_each(|(y, row)| {
+        for x in 0..width {
+            let px = (2.0 * (x as f32 + 0.5) / s.width as f32 - 1.0) * half_w;
+            let py = (1.0 - 2.0 * (y as f32 + 0.5) / s.height as f32) * half_h;
+            let dir = (forward + right * px + up * py).normalize();
+            let c = shade(mesh, scene, s, cam.eye, dir, far);
+            row[x * 3..x * 3 + 3].copy_from_slice(&c);
+        }
+    });
+    RgbImage::from_raw(s.width, s.height, pixels).expect("the buffer has width x height pixels")
+}
+
+fn shade(mesh: &Mesh, scene: &Scene<'_>, s: &Settings, eye: Vec3, dir: Vec3, far: f32) -> [u8; 3] {
+    let Some((t, prim)) = scene.bvh.closest_hit(eye, dir, 0.0, far) else {
+        return s.background;
+    };
+    let face = scene.bvh.mesh_face(prim) as usize;
+    let tri = mesh.triangles()[face];
+    let [a, b, c] = *scene.bvh.corners(prim);
+    let hit = eye + dir * t;
+    let w = barycentric(hit, a, b, c);
+    let lerp3 = |v: &[Vec3]| v[tri[0] as usize] * w.x + v[tri[1] as usize] * w.y + v[tri[2] as usize] * w.z;
+    let mut n = match mesh.normals() {
+        Some(normals) => lerp3(normals).normalize_or((b - a).cross(c - a).normalize_or(Vec3::Z)),
+        None => (b - a).cross(c - a).normalize_or(Vec3::Z),
+    };
+    if n.dot(dir) > 0.0 {
+        n = -n;
+    }
+    let textured = scene
+        .textured
+        .is_none_or(|m| m[tri[0] as usize] * w.x + m[tri[1] as usize] * w.y + m[tri[2] as usize] * w.z > 0.5);
+    let base = match (scene.texture, mesh.uvs()) {
+        (Some(tex), Some(uvs)) if textured => {
+            let uv = uvs[tri[0] as usize] * w.x + uvs[tri[1] as usize] * w.y + uvs[tri[2] as usize] * w.z;
+            sample(tex, uv)
+        }
+        _ => match mesh.colors() {
+            Some(colors) => lerp3(colors),
+            None => GREY,
+        },
+    };
+    // Head light: from the eye, so every visible face is lit.
+    let diffuse = n.dot(-dir).max(0.0);
+    let lit = base * (s.ambient + (1.0 - s.ambient) * diffuse);
+    lit.to_array().map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)
+}
+
+fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
+    let (v0, v1, v2) = (b - a, c - a, p - a);
+    let (d00, d01, d11) = (v0.dot(v0), v0.dot(v1), v1.dot(v1));
+    let (d20, d21) = (v2.dot(v0), v2.dot(v1));
+    let den = d00 * d11 - d01 * d01;
+    if den == 0.0 {
+        return Vec3::new(1.0, 0.0, 0.0);
+    }
+    let v = (d11 * d20 - d01 * d21) / den;
+    let w = (d00 * d21 - d01 * d20) / den;
+    Vec3::new(1.0 - v - w, v, w)
+}
+
+/// Bilinear texture lookup with wrapping; `v` up, as OBJ and the parameterization have it.
+fn sample(tex: &RgbImage, uv: Vec2) -> Vec3 {
+    let (w, h) = (tex.width() as f32, tex.height() as f32);
+    let x = uv.x.rem_euclid(1.0) * w - 0.5;
+    let y = (1.0 - uv.y.rem_euclid(1.0)) * h - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (tx, ty) = (x - x0, y - y0);
+    let at = |xi: f32, yi: f32| {
+        let px = (xi.rem_euclid(w)) as u32;
+        let py = (yi.rem_euclid(h)) as u32;
+        let Rgb(c) = *tex.get_pixel(px.min(tex.width() - 1), py.min(tex.height() - 1));
+        Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) / 255.0
+    };
+    let top = at(x0, y0) * (1.0 - tx) + at(x0 + 1.0, y0) * tx;
+    let bottom = at(x0, y0 + 1.0) * (1.0 - tx) + at(x0 + 1.0, y0 + 1.0) * tx;
+    top * (1.0 - ty) + bottom * ty
+}
+
+/// A procedural texture for UV results when none is given: a checkerboard with a ring, so
+/// orientation and mirroring show.
+pub fn checker(size: u32) -> RgbImage {
+    RgbImage::from_fn(size, size, |x, y| {
+        let u = (x as f32 + 0.5) / size as f32;
+        let v = 1.0 - (y as f32 + 0.5) / size as f32;
+        let p = Vec2::new(u - 0.5, v - 0.5) * 2.0;
+        let checker = ((u * 8.0).floor() as i32 + (v * 8.0).floor() as i32) % 2 == 0;
+        let ring = (p.length() - 0.7).abs() < 0.06;
+        // An arrow along +u marks the orientation.
+        let arrow = p.x > 0.1 && p.x < 0.6 && p.y.abs() < 0.05 + (0.6 - p.x) * 0.15 * f32::from(p.x > 0.4);
+        if arrow {
+            Rgb([230, 40, 40])
+        } else if ring {
+            Rgb([250, 200, 30])
+        } else if checker {
+            Rgb([40, 80, 160])
+        } else {
+            Rgb([235, 235, 235])
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests;
