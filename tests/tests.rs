@@ -3,6 +3,7 @@
 mod cache;
 mod info;
 mod malformed;
+mod propagation;
 mod run;
 mod shared_data;
 mod support;

@@ -4,14 +4,23 @@
 //!
 //! Port types: `Mesh` (a mesh with its fields), `Heightmaps` (a mesh with its frames, BVH, eps
 //! and grid: heightmaps are cast chunk by chunk where they are consumed, never all stored),
-//! `Moments` (per-vertex descriptors), `Matches` (a query's result), `Written` (a saved file).
+//! `Moments` (per-vertex descriptors), `Matches` (a query's result), `Exemplar` (a disc patch
+//! with its frame), `Field` (values on the exemplar patch), `Written` (a saved file).
 
 mod colorize;
+mod displace;
+mod exemplar;
+mod fixture;
 mod heightmap;
 mod load;
+mod parameterize;
+mod propagate;
+mod propagation_values;
 mod region_blur;
+mod render;
 mod save;
 mod similar;
+mod subdivide;
 mod values;
 mod zernike;
 
@@ -19,6 +28,8 @@ use std::sync::Arc;
 
 use sample_engine::Registry;
 
+pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
+pub use sample_engine::PortValue;
 pub use values::{HeightmapField, Matches, MeshValue, MomentsValue, Written};
 
 /// Registers every kind of the catalogue.
@@ -31,6 +42,14 @@ pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(colorize::Colorize))?;
     registry.register(Arc::new(save::Save))?;
     registry.register(Arc::new(save::SaveMatches))?;
+    registry.register(Arc::new(exemplar::Exemplar))?;
+    registry.register(Arc::new(parameterize::Parameterize))?;
+    registry.register(Arc::new(displace::Displace))?;
+    registry.register(Arc::new(displace::EditDifference))?;
+    registry.register(Arc::new(propagate::Propagate))?;
+    registry.register(Arc::new(render::Render))?;
+    registry.register(Arc::new(subdivide::Subdivide))?;
+    registry.register(Arc::new(fixture::Fixture))?;
     values::register_decoders(registry)?;
     Ok(())
 }
@@ -62,6 +81,6 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 8);
+        assert_eq!(count, 16);
     }
 }

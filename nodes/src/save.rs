@@ -14,7 +14,7 @@ pub(crate) struct Save;
 pub(crate) struct SaveMatches;
 
 /// The output both save kinds have: the file they wrote.
-fn written_port() -> PortSpec {
+pub(crate) fn written_port() -> PortSpec {
     PortSpec {
         name: "file",
         ty: "Written",
@@ -31,7 +31,7 @@ fn path_param() -> ParamSpec {
     }
 }
 
-fn target(params: &Params) -> Result<std::path::PathBuf, String> {
+pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, String> {
     let p = params
         .text("path")
         .filter(|p| !p.is_empty())
@@ -48,23 +48,50 @@ impl NodeKind for Save {
         KindSpec {
             id: "save",
             version: 1,
-            doc: "Writes a mesh: .ply (every field as a float property), .obj, or .glb.",
+            doc: "Writes a mesh: .ply (every field as a float property), .obj (with MTL and texture when UV-mapped), or .glb.",
             inputs: vec![PortSpec {
                 name: "mesh",
                 ty: "Mesh",
                 doc: "what to write",
             }],
             outputs: vec![written_port()],
-            params: vec![path_param()],
+            params: vec![path_param(), crate::render::texture_param()],
         }
     }
     fn has_effects(&self) -> bool {
         true
     }
+    fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
+        match params.text("texture").filter(|t| !t.is_empty()) {
+            None => Ok(None),
+            Some(p) => {
+                let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
+                Ok(Some(sample_engine::fingerprint_of(&bytes[..])))
+            }
+        }
+    }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let path = target(params)?;
-        sample_mesh_io::save(&m.mesh, &path, &Default::default()).map_err(|e| e.to_string())?;
+        let mut options = sample_mesh_io::SaveOptions::default();
+        // A UV-mapped OBJ gets its texture beside it (the file given, or the checker), which
+        // its MTL references.
+        let is_obj = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"));
+        if is_obj && m.mesh.uvs().is_some() {
+            let image = crate::render::texture(params)?;
+            let mut png = Vec::new();
+            image
+                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .map_err(|e| e.to_string())?;
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let tex = path.with_file_name(format!("{stem}_texture.png"));
+            sample_mesh_io::write_atomically(&tex, &png).map_err(|e| e.to_string())?;
+            options.texture = Some(tex);
+        }
+        sample_mesh_io::save(&m.mesh, &path, &options).map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(Written::record(path, m.fingerprint())?)])
     }
 }

@@ -305,6 +305,48 @@ impl Mesh {
         (welded, remap)
     }
 
+    /// Midpoint subdivision: every triangle split in four at its edges' midpoints, which are
+    /// shared between the triangles of an edge. Original vertices keep their indices (new ones
+    /// follow, in edge order), so a vertex picked on the coarse mesh is the same point after.
+    /// Vertex colours and scalar fields are interpolated; normals and UVs are dropped.
+    pub fn subdivide_midpoint(&self) -> Mesh {
+        let mut positions = self.positions.clone();
+        let mut colors = self.colors.clone();
+        let mut fields = self.fields.clone();
+        let mut midpoint: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        let mut triangles = Vec::with_capacity(self.triangles.len() * 4);
+        for t in &self.triangles {
+            let mut m = [0u32; 3];
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                let key = (a.min(b), a.max(b));
+                m[k] = *midpoint.entry(key).or_insert_with(|| {
+                    let (a, b) = (a as usize, b as usize);
+                    positions.push((positions[a] + positions[b]) / 2.0);
+                    if let Some(c) = &mut colors {
+                        c.push((c[a] + c[b]) / 2.0);
+                    }
+                    for f in fields.values_mut() {
+                        f.push((f[a] + f[b]) / 2.0);
+                    }
+                    (positions.len() - 1) as u32
+                });
+            }
+            triangles.push([t[0], m[0], m[2]]);
+            triangles.push([m[0], t[1], m[1]]);
+            triangles.push([m[2], m[1], t[2]]);
+            triangles.push([m[0], m[1], m[2]]);
+        }
+        Mesh {
+            positions,
+            triangles,
+            normals: None,
+            uvs: None,
+            colors,
+            fields,
+        }
+    }
+
     /// Replaces the positions (same count), e.g. after a displacement, checking finiteness.
     pub fn with_positions(&self, positions: Vec<Vec3>) -> Result<Mesh, MeshError> {
         self.check_len("position", positions.len())?;
@@ -314,6 +356,32 @@ impl Mesh {
         out.colors = self.colors.clone();
         out.fields = self.fields.clone();
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod subdivision_tests {
+    use super::*;
+
+    #[test]
+    fn midpoint_subdivision_keeps_vertices_and_shares_midpoints() {
+        let m = Mesh::new(
+            vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::new(1.0, 1.0, 0.0)],
+            vec![[0, 1, 2], [1, 3, 2]],
+        )
+        .unwrap();
+        let s = m.subdivide_midpoint();
+        assert_eq!(s.triangle_count(), 8);
+        // 4 corners + 5 edges (the diagonal shared).
+        assert_eq!(s.vertex_count(), 9);
+        assert_eq!(&s.positions()[..4], m.positions());
+        let area = |m: &Mesh| {
+            (0..m.triangle_count())
+                .map(|f| m.face_area_normal(f).length())
+                .sum::<f32>()
+        };
+        assert!((area(&s) - area(&m)).abs() < 1e-6);
+        assert!(s.stats().boundary_edges == 8, "{:?}", s.stats());
     }
 }
 

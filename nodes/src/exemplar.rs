@@ -1,0 +1,83 @@
+//! `exemplar`: the region around the query of `similar`: the vertices within a geodesic
+//! radius (Dijkstra over the mesh's edges), the connected patch only, refused unless it is a
+//! topological disc (the message names the problem: a hole, a non-manifold edge or vertex, a
+//! handle, a closed surface).
+
+use std::sync::Arc;
+
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_propagate::patch::patch;
+use sample_propagate::transfer::Frame;
+
+use crate::{ExemplarValue, HeightmapField, Matches};
+
+pub(crate) struct Exemplar;
+
+/// The local frame of a vertex from the heightmap field's frames.
+pub(crate) fn vertex_frame(h: &HeightmapField, v: usize) -> Result<Frame, String> {
+    if !h.frames.is_valid(v) {
+        return Err(format!(
+            "vertex {v} has no frame (isolated, or only degenerate faces around it)"
+        ));
+    }
+    Ok(Frame {
+        origin: h.mesh.positions()[v],
+        tangent: h.frames.tangent[v],
+        bitangent: h.frames.bitangent[v],
+        normal: h.frames.normal[v],
+    })
+}
+
+impl NodeKind for Exemplar {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "exemplar",
+            version: 1,
+            doc: "The exemplar region around the query vertex: a geodesic disc, checked to be a topological disc.",
+            inputs: vec![
+                PortSpec {
+                    name: "heightmaps",
+                    ty: "Heightmaps",
+                    doc: "the mesh with its frames and eps",
+                },
+                PortSpec {
+                    name: "matches",
+                    ty: "Matches",
+                    doc: "from `similar`: its query is the exemplar's centre",
+                },
+            ],
+            outputs: vec![PortSpec {
+                name: "exemplar",
+                ty: "Exemplar",
+                doc: "the patch with its frame",
+            }],
+            params: vec![ParamSpec {
+                name: "radius",
+                kind: ParamKind::Float { min: 0.01, max: 100.0 },
+                default: ParamValue::Float(1.0),
+                doc: "geodesic radius, in eps",
+            }],
+        }
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
+        let centre = m.query as usize;
+        let frame = vertex_frame(h, centre)?;
+        let radius = params.float("radius").unwrap_or(1.0) as f32 * h.eps;
+        let p = patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
+            .map_err(|e| format!("exemplar at vertex {centre}: {e}"))?;
+        let boundary = p
+            .check_disc()
+            .map_err(|e| format!("exemplar at vertex {centre}, radius {radius}: {e}"))?;
+        Ok(vec![Arc::new(ExemplarValue::new(
+            h.mesh.clone(),
+            h.mesh_fp,
+            p,
+            boundary,
+            frame,
+            radius,
+            h.eps,
+        ))])
+    }
+}

@@ -1,0 +1,54 @@
+//! `subdivide`: midpoint subdivision, `levels` times: each triangle into four. Coarse CAD-like
+//! meshes (a gear's teeth, a connector's pins) get enough vertices for heightmaps and
+//! propagation; original vertices keep their indices, so a query picked on the coarse mesh
+//! stays valid.
+
+use std::sync::Arc;
+
+use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+
+use crate::MeshValue;
+
+pub(crate) struct Subdivide;
+
+impl NodeKind for Subdivide {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "subdivide",
+            version: 1,
+            doc: "Midpoint subdivision (each triangle into four), `levels` times; original vertices keep their indices.",
+            inputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "the mesh",
+            }],
+            outputs: vec![PortSpec {
+                name: "mesh",
+                ty: "Mesh",
+                doc: "the subdivided mesh (normals and UVs dropped)",
+            }],
+            params: vec![ParamSpec {
+                name: "levels",
+                kind: ParamKind::Int { min: 0, max: 6 },
+                default: ParamValue::Int(1),
+                doc: "how many times (faces grow 4x each)",
+            }],
+        }
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let levels = params.int("levels").unwrap_or(1);
+        let mut mesh = (*m.mesh).clone();
+        for _ in 0..levels {
+            ctx.check()?;
+            if mesh.triangle_count() > 16_000_000 {
+                return Err(format!(
+                    "{} triangles: subdividing further would exceed 64M",
+                    mesh.triangle_count()
+                ));
+            }
+            mesh = mesh.subdivide_midpoint();
+        }
+        Ok(vec![Arc::new(MeshValue::new(mesh))])
+    }
+}

@@ -1,0 +1,142 @@
+//! The propagation examples end to end: the texture lands on the exemplar and every match with
+//! valid UVs and an OBJ + MTL + texture and a GLB; the crater and the edited copy's edit are
+//! replicated onto every match and nowhere else; an exemplar that is not a disc is refused
+//! with the reason.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+use crate::run::graphs_copy;
+use crate::support::run_sample;
+
+fn run_graph(graph: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args: Vec<&std::ffi::OsStr> = vec!["run".as_ref(), graph.as_os_str()];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    run_sample(&args, Duration::from_secs(300))
+}
+
+/// Vertices per region id (0 = outside).
+fn regions(mesh: &sample_mesh::Mesh) -> BTreeMap<u32, usize> {
+    let mut out = BTreeMap::new();
+    for &r in mesh.field("region").expect("a region field") {
+        *out.entry(r as u32).or_default() += 1;
+    }
+    out
+}
+
+#[test]
+fn texture_scales_maps_the_texture_onto_the_exemplar_and_every_match() {
+    let (_dir, graphs) = graphs_copy();
+    let out = run_graph(&graphs.join("texture_scales.ron"), &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let glb = sample_mesh_io::load(&graphs.join("out/texture_scales.glb"))
+        .unwrap()
+        .mesh;
+    let r = regions(&glb);
+    // The exemplar (1) and the 7 matches (2..=8), each a region of many vertices.
+    assert_eq!(
+        r.keys().copied().collect::<Vec<_>>(),
+        (0..=8).collect::<Vec<u32>>(),
+        "{r:?}"
+    );
+    let sizes: Vec<usize> = (1..=8).map(|k| r[&k]).collect();
+    let (lo, hi) = (*sizes.iter().min().unwrap(), *sizes.iter().max().unwrap());
+    assert!(lo > 50 && hi < 2 * lo, "region sizes {sizes:?}");
+    let uvs = glb.uvs().expect("TEXCOORD_0");
+    let region = glb.field("region").unwrap();
+    for (uv, &k) in uvs.iter().zip(region) {
+        if k > 0.0 {
+            assert!(
+                uv.x >= -1e-4 && uv.x <= 1.0001 && uv.y >= -1e-4 && uv.y <= 1.0001,
+                "{uv}"
+            );
+        }
+    }
+    // OBJ + MTL + texture.
+    let mtl = std::fs::read_to_string(graphs.join("out/texture_scales.mtl")).unwrap();
+    assert!(mtl.contains("map_Kd texture_scales_texture.png"), "{mtl}");
+    assert!(graphs.join("out/texture_scales_texture.png").is_file());
+    let obj = sample_mesh_io::load(&graphs.join("out/texture_scales.obj"))
+        .unwrap()
+        .mesh;
+    assert_eq!(obj.vertex_count(), glb.vertex_count());
+    assert!(obj.uvs().is_some());
+    let png = std::fs::read(graphs.join("out/texture_scales.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+}
+
+#[test]
+fn a_crater_and_an_edited_copys_edit_are_replicated_onto_every_match_only() {
+    let (_dir, graphs) = graphs_copy();
+    let original = sample_mesh_io::load(&graphs.join("meshes/keys.ply")).unwrap().mesh;
+    let edited = sample_mesh_io::load(&graphs.join("meshes/keys_edited.ply"))
+        .unwrap()
+        .mesh;
+    for (graph, result) in [
+        ("detail_transfer.ron", "out/detail_transfer.ply"),
+        ("edit_transfer.ron", "out/edit_transfer.ply"),
+    ] {
+        let out = run_graph(&graphs.join(graph), &[]);
+        assert!(
+            out.status.success(),
+            "{graph}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let moved = sample_mesh_io::load(&graphs.join(result)).unwrap().mesh;
+        let region = moved.field("region").unwrap();
+        // Largest displacement per region; nothing moves outside every region.
+        let mut largest: BTreeMap<u32, f32> = BTreeMap::new();
+        for ((a, b), &k) in original.positions().iter().zip(moved.positions()).zip(region) {
+            let d = a.distance(*b);
+            if k == 0.0 {
+                assert_eq!(d, 0.0, "{graph}: a vertex outside every region moved");
+            } else {
+                let e = largest.entry(k as u32).or_default();
+                *e = e.max(d);
+            }
+        }
+        assert_eq!(largest.len(), 8, "{graph}: {largest:?}");
+        let exemplar = largest[&1];
+        for (k, d) in &largest {
+            assert!(
+                *d > 0.6 * exemplar && *d < 1.5 * exemplar,
+                "{graph}: region {k} moved at most {d}, the exemplar {exemplar}"
+            );
+        }
+        if graph == "edit_transfer.ron" {
+            // On the exemplar itself the edit is reproduced exactly.
+            let worst = moved
+                .positions()
+                .iter()
+                .zip(edited.positions())
+                .zip(region)
+                .filter(|(_, k)| **k == 1.0)
+                .map(|((m, e), _)| m.distance(*e))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-4, "the exemplar's edit reproduced within {worst}");
+        }
+    }
+}
+
+#[test]
+fn an_exemplar_that_is_not_a_disc_is_refused_with_the_reason() {
+    let (_dir, graphs) = graphs_copy();
+    // On the unwelded DIP-40 (every face its own patch) the region around a vertex is no disc.
+    let out = run_graph(
+        &graphs.join("texture_scales.ron"),
+        &[
+            "--set",
+            "mesh.path=\"meshes/dip40.obj\"",
+            "--set",
+            "heightmap.absolute=false",
+            "--set",
+            "heightmap.radius=0.025",
+            "--set",
+            "similar.query=3864",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("exemplar at vertex 3864"), "{stderr}");
+}
