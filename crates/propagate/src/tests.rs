@@ -279,3 +279,190 @@ fn the_exemplars_shape_carried_onto_each_planted_copy_lands_on_its_own_shape() {
     );
     assert!(errors[1] > 5.0 * errors[0], "a wrong alpha should not fit: {errors:?}");
 }
+
+/// The fixture with its feature space and a query from key 0, as the pipeline computes them.
+struct Pipeline {
+    fixture: Fixture,
+    frames: sample_descriptor::frames::Frames,
+    matches: Vec<sample_descriptor::Match>,
+}
+
+fn pipeline(keys: usize, vertices: usize) -> Pipeline {
+    use sample_descriptor::bvh::TriangleBvh;
+    use sample_descriptor::query::Selection;
+    use sample_descriptor::{DescriptorParams, QueryParams, Radius, blur, moments, run_query};
+    let fixture = Fixture::generate(13, keys, keys, vertices);
+    let mesh = &fixture.mesh;
+    let frames = compute_frames(mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(mesh);
+    let eps = 1.0;
+    let params = DescriptorParams {
+        radius: Radius::Absolute(eps),
+        ..DescriptorParams::default()
+    };
+    let m = moments(mesh, &frames, &bvh, &params).unwrap();
+    let d = blur::region_blur(mesh.positions(), &m.values, &m.valid, eps);
+    let q = QueryParams {
+        vertex: fixture.centre_vertex(0),
+        selection: Selection {
+            threshold: None,
+            k: Some(keys - 1),
+            separation: 2.0 * eps,
+        },
+        angle_step: 1f32.to_radians(),
+    };
+    let matches = run_query(mesh, &frames, &bvh, &d, eps, 16, &q).unwrap().matches;
+    Pipeline {
+        fixture,
+        frames,
+        matches,
+    }
+}
+
+impl Pipeline {
+    fn frame(&self, v: usize) -> Frame {
+        Frame {
+            origin: self.fixture.mesh.positions()[v],
+            tangent: self.frames.tangent[v],
+            bitangent: self.frames.bitangent[v],
+            normal: self.frames.normal[v],
+        }
+    }
+
+    fn targets(&self) -> Vec<Target> {
+        self.matches
+            .iter()
+            .map(|m| Target {
+                centre: m.vertex,
+                frame: self.frame(m.vertex as usize),
+                angle: m.angle,
+                mirrored: m.mirrored,
+            })
+            .collect()
+    }
+
+    /// The planted feature whose centre vertex a match is.
+    fn feature_of(&self, vertex: u32) -> usize {
+        let p = self.fixture.mesh.positions()[vertex as usize];
+        self.fixture
+            .feature_at(p, 0.3)
+            .expect("a match lies on a planted feature")
+    }
+}
+
+#[test]
+fn propagated_uvs_agree_with_the_exemplars_at_the_true_positions_on_each_copy() {
+    let pipe = pipeline(8, 40_000);
+    let mesh = &pipe.fixture.mesh;
+    let adj = mesh.vertex_faces();
+    let e = pipe.fixture.centre_vertex(0);
+    let exemplar = pipe.frame(e);
+    let radius = 1.0;
+    let p = patch(mesh, &adj, e as u32, radius).unwrap();
+    let boundary = p.check_disc().unwrap();
+    let positions: Vec<Vec3> = p.vertices.iter().map(|&v| mesh.positions()[v as usize]).collect();
+    let uv = mean_value_uvs(&positions, &p, &boundary, exemplar.tangent).unwrap();
+    let uv_flat: Vec<f32> = uv.iter().flat_map(|u| u.to_array()).collect();
+    let locator = PlaneLocator::new(&exemplar, &positions, &p);
+    let targets = pipe.targets();
+    assert_eq!(targets.len(), 7);
+    let assigned = assign(mesh, &adj, &locator, &targets, radius);
+    let f0 = pipe.fixture.features[0];
+    // Per target: (largest error, sum, count).
+    let mut per = vec![(0f32, 0f32, 0usize); targets.len()];
+    for a in &assigned {
+        let t = &targets[a.target as usize];
+        let k = pipe.feature_of(t.centre);
+        assert_eq!(pipe.fixture.features[k].shape, f0.shape, "a match on a distractor");
+        // The true position on the exemplar: undo the copy's planted rotation about its centre.
+        let fk = pipe.fixture.features[k];
+        let y = mesh.positions()[a.vertex as usize].truncate() - fk.centre;
+        let x = f0.centre + Vec2::from_angle(f0.angle - fk.angle).rotate(y);
+        let l = exemplar.to_local(Vec3::new(x.x, x.y, 0.0));
+        let truth = locator.locate(Vec2::new(l.x, l.y), 0.0);
+        if !matches!(truth, Source::Triangle(..)) {
+            continue; // outside the exemplar patch: no true UV to compare with
+        }
+        let got = Vec2::from_slice(&interpolate(&uv_flat, 2, &a.source));
+        let want = Vec2::from_slice(&interpolate(&uv_flat, 2, &truth));
+        let err = got.distance(want);
+        let e = &mut per[a.target as usize];
+        e.0 = e.0.max(err);
+        e.1 += err;
+        e.2 += 1;
+    }
+    let mut report = String::new();
+    for (m, e) in pipe.matches.iter().zip(&per) {
+        report.push_str(&format!(
+            "\n  match {} (alpha {:.3}): max {:.4}, mean {:.4} over {}",
+            m.vertex,
+            m.angle,
+            e.0,
+            e.1 / e.2.max(1) as f32,
+            e.2
+        ));
+    }
+    let count: usize = per.iter().map(|e| e.2).sum();
+    let worst = per.iter().map(|e| e.0).fold(0f32, f32::max);
+    let mean = per.iter().map(|e| e.1).sum::<f32>() / count as f32;
+    let mut means: Vec<f32> = per.iter().map(|e| e.1 / e.2.max(1) as f32).collect();
+    means.sort_by(f32::total_cmp);
+    let median_mean = means[means.len() / 2];
+    println!(
+        "UV error on the unit disc over {count} target vertices: max {worst:.4}, mean {mean:.4}, \
+         median of the per-match means {median_mean:.4}{report}"
+    );
+    assert!(count > 500);
+    // Floors from the measurement on this deterministic fixture (see the README and note).
+    assert!(
+        median_mean < MEDIAN_MEAN_FLOOR,
+        "median of the per-match means {median_mean}"
+    );
+    assert!(mean < MEAN_FLOOR && worst < MAX_FLOOR, "max {worst}, mean {mean}");
+}
+
+#[test]
+fn a_propagated_gaussian_bump_reproduces_the_bump_planted_by_hand_on_each_copy() {
+    use crate::edits::{Profile, procedural};
+    let pipe = pipeline(8, 40_000);
+    let mesh = &pipe.fixture.mesh;
+    let adj = mesh.vertex_faces();
+    let normals = mesh.area_weighted_normals(&adj);
+    let e = pipe.fixture.centre_vertex(0);
+    let exemplar = pipe.frame(e);
+    let radius = 1.0;
+    let p = patch(mesh, &adj, e as u32, radius).unwrap();
+    let (bump_radius, height) = (0.6, 0.25);
+    let field = procedural(&p, &normals, &exemplar, Profile::Gaussian, bump_radius, height);
+    let positions: Vec<Vec3> = p.vertices.iter().map(|&v| mesh.positions()[v as usize]).collect();
+    let locator = PlaneLocator::new(&exemplar, &positions, &p);
+    let targets = pipe.targets();
+    let assigned = assign(mesh, &adj, &locator, &targets, radius * 0.9);
+    // By hand: the same profile over each copy's own geodesic distances and normals.
+    let mut per = Vec::new();
+    for (k, t) in targets.iter().enumerate() {
+        let mut worst = 0f32;
+        let own = patch(mesh, &adj, t.centre, radius).unwrap();
+        let by_hand = procedural(&own, &normals, &t.frame, Profile::Gaussian, bump_radius, height);
+        for a in assigned.iter().filter(|a| a.target as usize == k) {
+            let Some(i) = own.vertices.iter().position(|&v| v == a.vertex) else {
+                continue;
+            };
+            let carried = t.carry_vector(Vec3::from_slice(&interpolate(&field, 3, &a.source)));
+            let planted = t.frame.vector_from_local(Vec3::from_slice(&by_hand[3 * i..3 * i + 3]));
+            worst = worst.max(carried.distance(planted));
+        }
+        per.push(worst);
+    }
+    println!("largest difference from the hand-planted bump (height {height}) per match: {per:?}");
+    let mut sorted = per.clone();
+    sorted.sort_by(f32::total_cmp);
+    // Measured: 0.049-0.058 on six matches, 0.097 on the one re-centred off its true centre.
+    assert!(sorted[sorted.len() / 2] < 0.3 * height, "{per:?}");
+    assert!(sorted[sorted.len() - 1] < 0.5 * height, "{per:?}");
+}
+
+/// Measured UV error bounds (seed 13, 8 keys, 40k vertices), with about 20% headroom.
+const MEDIAN_MEAN_FLOOR: f32 = 0.075;
+const MEAN_FLOOR: f32 = 0.17;
+const MAX_FLOOR: f32 = 1.27;
