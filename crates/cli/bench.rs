@@ -42,13 +42,15 @@ fn peak_rss_mib() -> Option<f64> {
 }
 
 fn run(args: &BenchArgs) -> Result<()> {
-    let (mesh, label): (Mesh, String) = match &args.mesh {
-        Some(path) => (sample_mesh_io::load(path)?.mesh, path.display().to_string()),
+    let (mesh, label, key): (Mesh, String, Option<usize>) = match &args.mesh {
+        Some(path) => (sample_mesh_io::load(path)?.mesh, path.display().to_string(), None),
         None => {
             let fixture = Fixture::generate(7, 60, 60, args.vertices);
+            let key = fixture.centre_vertex(0);
             (
                 fixture.mesh,
                 format!("generated fixture ({} requested vertices)", args.vertices),
+                Some(key),
             )
         }
     };
@@ -73,9 +75,14 @@ fn run(args: &BenchArgs) -> Result<()> {
     let t = Instant::now();
     let descriptors = blur::region_blur(mesh.positions(), &m.values, &m.valid, m.eps);
     time("region blur", t.elapsed().as_secs_f64());
-    let query_vertex = (0..mesh.vertex_count())
-        .find(|&v| frames.is_valid(v))
-        .context("no valid vertex")?;
+    // On the fixture, a key's centre (its matches are the other keys); else the first vertex
+    // with a frame.
+    let query_vertex = match key {
+        Some(k) => k,
+        None => (0..mesh.vertex_count())
+            .find(|&v| frames.is_valid(v))
+            .context("no valid vertex")?,
+    };
     let selection = Selection {
         threshold: None,
         k: Some(args.matches),
@@ -114,12 +121,61 @@ fn run(args: &BenchArgs) -> Result<()> {
     let result = run_query(&mesh, &frames, &bvh, &descriptors, m.eps, params.resolution, &q)?;
     let whole = t.elapsed().as_secs_f64();
     time(&format!("query with alpha ({} matches)", result.matches.len()), whole);
+    // Propagation (paper Table 2's last columns): exemplar, parameterization, transfer.
+    let t = Instant::now();
+    let propagated = propagate(&mesh, &adjacency, &frames, query_vertex, m.eps, &result.matches);
+    match propagated {
+        Ok(n) => time(&format!("propagate UVs ({n} vertices)"), t.elapsed().as_secs_f64()),
+        Err(e) => say!("  propagation skipped: {e}"),
+    }
     say!(
         "  selected {} matches; peak memory {:.0} MiB",
         selected.len(),
         peak_rss_mib().unwrap_or(f64::NAN)
     );
     Ok(())
+}
+
+/// The exemplar around the query, its mean value UVs, and their transfer onto every match
+/// (what the `exemplar`, `parameterize` and `propagate` nodes do); returns the vertices reached.
+fn propagate(
+    mesh: &Mesh,
+    adjacency: &sample_mesh::VertexFaces,
+    frames: &sample_descriptor::frames::Frames,
+    query: usize,
+    eps: f32,
+    matches: &[sample_descriptor::Match],
+) -> Result<usize> {
+    use sample_propagate::transfer::{Frame, PlaneLocator, Target, assign, interpolate};
+    let frame = |v: usize| Frame {
+        origin: mesh.positions()[v],
+        tangent: frames.tangent[v],
+        bitangent: frames.bitangent[v],
+        normal: frames.normal[v],
+    };
+    let patch = sample_propagate::patch::patch(mesh, adjacency, query as u32, eps)?;
+    let boundary = patch.check_disc()?;
+    let positions: Vec<_> = patch.vertices.iter().map(|&v| mesh.positions()[v as usize]).collect();
+    let exemplar = frame(query);
+    let uv = sample_propagate::mvc::mean_value_uvs(&positions, &patch, &boundary, exemplar.tangent)?;
+    let flat: Vec<f32> = uv.iter().flat_map(|u| u.to_array()).collect();
+    let locator = PlaneLocator::new(&exemplar, &positions, &patch);
+    let targets: Vec<Target> = matches
+        .iter()
+        .map(|m| Target {
+            centre: m.vertex,
+            frame: frame(m.vertex as usize),
+            angle: m.angle,
+            mirrored: m.mirrored,
+        })
+        .collect();
+    let assigned = assign(mesh, adjacency, &locator, &targets, eps);
+    let mut uvs = vec![glam::Vec2::ZERO; mesh.vertex_count()];
+    for a in &assigned {
+        let v = interpolate(&flat, 2, &a.source);
+        uvs[a.vertex as usize] = glam::Vec2::new(v[0], v[1]);
+    }
+    Ok(assigned.len())
 }
 
 pub(crate) fn main(args: BenchArgs) -> ExitCode {

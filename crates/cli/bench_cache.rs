@@ -15,8 +15,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use sample_descriptor::fixture::Fixture;
 
-/// Runs `sample run` in a new process; returns the wall time and the nodes it computed.
-fn run_process(graph: &Path, log: &Path, extra: &[String]) -> Result<(f64, Vec<String>)> {
+/// Runs `sample run` in a new process; returns the wall time, the nodes it computed and the
+/// seconds it spent reading cached values.
+fn run_process(graph: &Path, log: &Path, extra: &[String]) -> Result<(f64, Vec<String>, f64)> {
     let exe = std::env::current_exe().context("this program's path")?;
     let t = Instant::now();
     let out = Command::new(exe)
@@ -38,7 +39,16 @@ fn run_process(graph: &Path, log: &Path, extra: &[String]) -> Result<(f64, Vec<S
             computed.push(v["node"].as_str().unwrap_or("?").to_owned());
         }
     }
-    Ok((secs, computed))
+    let read = String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("read cached values in ")?
+                .strip_suffix(" s")?
+                .parse()
+                .ok()
+        })
+        .unwrap_or(0.0);
+    Ok((secs, computed, read))
 }
 
 /// A temporary folder with the mesh and the graph; the graph file's path and its text with
@@ -100,7 +110,7 @@ pub(crate) fn warm_run(mesh: Option<&Path>, vertices: usize, runs: usize, say: &
     let (tmp, graph, _) = setup(mesh, vertices)?;
     let dir = tmp.path();
     let log = dir.join("log.jsonl");
-    let (cold, computed) = run_process(&graph, &log, &[])?;
+    let (cold, computed, _) = run_process(&graph, &log, &[])?;
     say(format!(
         "cold run (new process, empty cache): {cold:.3} s, computed {}",
         computed.join(" ")
@@ -109,21 +119,25 @@ pub(crate) fn warm_run(mesh: Option<&Path>, vertices: usize, runs: usize, say: &
     // matches, so `similar` and `matches` recompute every time.
     let d = match_distances(dir)?;
     let mut times = Vec::new();
+    let mut reads = Vec::new();
     let mut last = Vec::new();
     for i in 0..runs {
         let k = 1 + i % (d.len() - 1);
         let tau = (d[k - 1] + d[k]) / 2.0 + i as f64 * 1e-9;
-        let (secs, computed) = run_process(&graph, &log, &["--set".into(), format!("similar.threshold={tau}")])?;
+        let (secs, computed, read) = run_process(&graph, &log, &["--set".into(), format!("similar.threshold={tau}")])?;
         times.push(secs);
+        reads.push(read);
         last = computed;
     }
     times.sort_by(f64::total_cmp);
+    reads.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     say(format!(
         "warm runs (new process each, --set similar.threshold): median {median:.3} s, max {:.3} s over {runs}; \
-         {:.1}% of cold; computed {}",
+         {:.1}% of cold; reading the cached feature space {:.3} s (median); computed {}",
         times[times.len() - 1],
         100.0 * median / cold,
+        reads[reads.len() / 2],
         last.join(" ")
     ));
     Ok(())
@@ -133,7 +147,7 @@ pub(crate) fn warm_run(mesh: Option<&Path>, vertices: usize, runs: usize, say: &
 pub(crate) fn watch_latency(mesh: Option<&Path>, vertices: usize, saves: usize, say: &dyn Fn(String)) -> Result<()> {
     let (tmp, graph, text) = setup(mesh, vertices)?;
     let dir = tmp.path();
-    let (cold, _) = run_process(&graph, &dir.join("log.jsonl"), &[])?;
+    let (cold, _, _) = run_process(&graph, &dir.join("log.jsonl"), &[])?;
     say(format!("cold run to fill the cache: {cold:.3} s"));
     let d = match_distances(dir)?;
     let exe = std::env::current_exe().context("this program's path")?;

@@ -181,6 +181,9 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
     for w in &evaluation.warnings {
         eprintln!("warning: {w}");
     }
+    if evaluation.decode_secs > 0.0 {
+        eprintln!("read cached values in {:.3} s", evaluation.decode_secs);
+    }
     if let Some(log) = &args.log_json
         && let Err(e) = write_log(log, &evaluation)
     {

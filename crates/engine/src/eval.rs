@@ -93,6 +93,8 @@ pub struct Engine {
     /// The output fingerprints each node id had last time, for cutoff.
     previous: HashMap<String, Vec<Fingerprint>>,
     store: Option<Arc<dyn Store>>,
+    /// Seconds spent reading and decoding values from the store in the current evaluation.
+    decode_secs: f64,
 }
 
 /// The outcome of one evaluation.
@@ -101,6 +103,9 @@ pub struct Evaluation {
     pub log: Vec<LogEntry>,
     /// Problems that did not fail a node (an unusable cache entry, a failed cache write).
     pub warnings: Vec<String>,
+    /// Seconds spent reading and decoding cached values from the persistent store (included
+    /// in the times of the nodes that read them).
+    pub decode_secs: f64,
     outputs: HashMap<NodeIndex, Vec<Value>>,
     fingerprints: HashMap<NodeIndex, Vec<Fingerprint>>,
 }
@@ -320,7 +325,12 @@ impl Engine {
         let (key, fps) = (slot.key, slot.fingerprints.clone());
         let entry = match self.memory.get(&key) {
             Some(e) => e.clone(),
-            None => match self.decode(graph, i, key, &fps) {
+            None => match {
+                let t = Instant::now();
+                let decoded = self.decode(graph, i, key, &fps);
+                self.decode_secs += t.elapsed().as_secs_f64();
+                decoded
+            } {
                 Ok(e) => e,
                 Err(why) => {
                     let id = &graph.node(i).id;
@@ -380,6 +390,7 @@ impl Engine {
         let mut log = Vec::new();
         let mut warnings = Vec::new();
         let mut used: HashSet<Fingerprint> = HashSet::new();
+        self.decode_secs = 0.0;
         for nodes in levels {
             let entry = |i: NodeIndex, start: Instant, status, error| {
                 let node = graph.node(i);
@@ -555,6 +566,7 @@ impl Engine {
         Evaluation {
             log,
             warnings,
+            decode_secs: self.decode_secs,
             outputs,
             fingerprints,
         }
