@@ -160,6 +160,19 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     std::fs::write(&mesh, obj.replacen(&first_v, &moved.join(" "), 1)).unwrap();
     let (_, s, log) = run(&graph, &[]);
     assert_eq!(with(&s, "cached").len(), 8, "{log}");
+
+    // A parameter next to the root: `heightmap` and everything below it re-run.
+    let (code, s, log) = run(&graph, &["--set", "heightmap.radius=0.03"]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "cached"), ["mesh"], "{log}");
+
+    // The root's parameter changed to a copy with the same content: `mesh` re-runs (its key
+    // holds the path) to an equal result, so the feature space below it stays cached; only the
+    // saves re-run, because their files hold the radius run's results.
+    std::fs::copy(&mesh, graphs.join("meshes/dip40_copy.obj")).unwrap();
+    let (code, s, log) = run(&graph, &["--set", "mesh.path=\"meshes/dip40_copy.obj\""]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "computed"), ["distances", "matches", "mesh"], "{log}");
 }
 
 fn entry_files(dir: &Path) -> Vec<PathBuf> {

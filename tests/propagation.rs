@@ -140,3 +140,41 @@ fn an_exemplar_that_is_not_a_disc_is_refused_with_the_reason() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("exemplar at vertex 3864"), "{stderr}");
 }
+
+#[test]
+fn any_scalar_field_is_carried_onto_every_match() {
+    let (_dir, graphs) = graphs_copy();
+    let text = std::fs::read_to_string(graphs.join("detail_transfer.ron")).unwrap();
+    // The planted surface's `centre` field (1 at each key's centre vertex) taken on the
+    // exemplar and carried: every match's region gets a positive value near its centre.
+    let graph = text
+        .replace(
+            "\"crater\": (kind: \"displace\", params: {\"shape\": \"crater\", \"radius\": 0.5, \"height\": 0.25}, inputs: {\"exemplar\": \"exemplar\"}),",
+            "\"crater\": (kind: \"exemplar_field\", params: {\"field\": \"centre\"}, inputs: {\"exemplar\": \"exemplar\", \"mesh\": \"mesh\"}),",
+        )
+        .replace("out/detail_transfer", "out/scalar");
+    assert_ne!(graph, text);
+    let path = graphs.join("scalar.ron");
+    std::fs::write(&path, graph).unwrap();
+    let out = run_graph(&path, &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let original = sample_mesh_io::load(&graphs.join("meshes/keys.ply")).unwrap().mesh;
+    let m = sample_mesh_io::load(&graphs.join("out/scalar.ply")).unwrap().mesh;
+    let (region, centre, before) = (
+        m.field("region").unwrap(),
+        m.field("centre").unwrap(),
+        original.field("centre").unwrap(),
+    );
+    let mut peak: BTreeMap<u32, f32> = BTreeMap::new();
+    for i in 0..m.vertex_count() {
+        if region[i] == 0.0 {
+            assert_eq!(centre[i], before[i], "outside every region the field is untouched");
+        } else {
+            let p = peak.entry(region[i] as u32).or_default();
+            *p = p.max(centre[i]);
+        }
+    }
+    assert_eq!(peak.len(), 8, "{peak:?}");
+    assert!(peak.values().all(|&p| p > 0.2), "{peak:?}");
+    assert_eq!(peak[&1], 1.0, "the exemplar keeps its own values");
+}

@@ -69,7 +69,7 @@ impl Bars {
                         continue;
                     }
                     let bar = bars.entry(node.clone()).or_insert_with(|| {
-                        let b = multi.add(ProgressBar::new(1000));
+                        let b = multi.add(ProgressBar::new(1000).with_elapsed(start.elapsed()));
                         b.set_style(style.clone());
                         b.set_prefix(node.clone());
                         b

@@ -10,6 +10,7 @@
 mod colorize;
 mod displace;
 mod exemplar;
+mod exemplar_field;
 mod fixture;
 mod heightmap;
 mod load;
@@ -50,6 +51,7 @@ pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(render::Render))?;
     registry.register(Arc::new(subdivide::Subdivide))?;
     registry.register(Arc::new(fixture::Fixture))?;
+    registry.register(Arc::new(exemplar_field::ExemplarField))?;
     values::register_decoders(registry)?;
     Ok(())
 }
@@ -81,6 +83,6 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 16);
+        assert_eq!(count, 17);
     }
 }

@@ -47,6 +47,26 @@ pub(crate) fn texture(params: &Params) -> Result<RgbImage, String> {
     }
 }
 
+/// The texture file a node reads, for `sample watch`.
+pub(crate) fn texture_reads(params: &Params) -> Vec<std::path::PathBuf> {
+    params
+        .text("texture")
+        .filter(|t| !t.is_empty())
+        .map(|t| vec![t.into()])
+        .unwrap_or_default()
+}
+
+/// The texture file's content, for the cache key of a node that reads it.
+pub(crate) fn texture_fingerprint(params: &Params) -> Result<Option<Fingerprint>, String> {
+    match params.text("texture").filter(|t| !t.is_empty()) {
+        None => Ok(None),
+        Some(p) => {
+            let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
+            Ok(Some(fingerprint_of(&bytes[..])))
+        }
+    }
+}
+
 pub(crate) fn texture_param() -> ParamSpec {
     ParamSpec {
         name: "texture",
@@ -123,14 +143,11 @@ impl NodeKind for Render {
     fn has_effects(&self) -> bool {
         true
     }
-    fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
-        match params.text("texture").filter(|t| !t.is_empty()) {
-            None => Ok(None),
-            Some(p) => {
-                let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
-                Ok(Some(fingerprint_of(&bytes[..])))
-            }
-        }
+    fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        crate::render::texture_reads(params)
+    }
+    fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
+        crate::render::texture_fingerprint(params)
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;

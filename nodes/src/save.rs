@@ -61,14 +61,11 @@ impl NodeKind for Save {
     fn has_effects(&self) -> bool {
         true
     }
+    fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        crate::render::texture_reads(params)
+    }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
-        match params.text("texture").filter(|t| !t.is_empty()) {
-            None => Ok(None),
-            Some(p) => {
-                let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
-                Ok(Some(sample_engine::fingerprint_of(&bytes[..])))
-            }
-        }
+        crate::render::texture_fingerprint(params)
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;

@@ -323,35 +323,36 @@ impl Engine {
             return Ok(());
         }
         let (key, fps) = (slot.key, slot.fingerprints.clone());
-        let entry = match self.memory.get(&key) {
-            Some(e) => e.clone(),
-            None => match {
+        let decoded = match self.memory.get(&key) {
+            Some(e) => Ok(e.clone()),
+            None => {
                 let t = Instant::now();
                 let decoded = self.decode(graph, i, key, &fps);
                 self.decode_secs += t.elapsed().as_secs_f64();
                 decoded
-            } {
-                Ok(e) => e,
-                Err(why) => {
-                    let id = &graph.node(i).id;
-                    warnings.push(format!("`{id}`: cache entry unusable ({why}); recomputed"));
-                    if let Some(store) = &self.store {
-                        store.forget(key);
-                    }
-                    for (from, _) in graph.node(i).inputs.clone() {
-                        self.materialize(graph, from, slots, opts, warnings)?;
-                    }
-                    let e = self.compute(graph, i, slots, opts)?;
-                    if e.fingerprints != fps {
-                        return Err(format!(
-                            "`{id}` recomputed to a result other than the one its cache entry records: \
-                             its kind is not deterministic or changed without a version bump (a bug)"
-                        ));
-                    }
-                    warnings.extend(self.persist(graph, i, key, &e));
-                    e
+            }
+        };
+        let entry = match decoded {
+            Ok(e) => e,
+            Err(why) => {
+                let id = &graph.node(i).id;
+                warnings.push(format!("`{id}`: cache entry unusable ({why}); recomputed"));
+                if let Some(store) = &self.store {
+                    store.forget(key);
                 }
-            },
+                for (from, _) in graph.node(i).inputs.clone() {
+                    self.materialize(graph, from, slots, opts, warnings)?;
+                }
+                let e = self.compute(graph, i, slots, opts)?;
+                if e.fingerprints != fps {
+                    return Err(format!(
+                        "`{id}` recomputed to a result other than the one its cache entry records: \
+                             its kind is not deterministic or changed without a version bump (a bug)"
+                    ));
+                }
+                warnings.extend(self.persist(graph, i, key, &e));
+                e
+            }
         };
         self.memory.insert(key, entry.clone());
         slots.get_mut(&i).expect("checked above").values = Some(entry.outputs);
