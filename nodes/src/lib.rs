@@ -35,7 +35,7 @@ pub use values::{HeightmapField, Matches, MeshValue, MomentsValue, Written};
 
 /// Registers every kind of the catalogue.
 pub fn register_all(registry: &mut Registry) -> Result<(), String> {
-    registry.register(Arc::new(load::Load))?;
+    registry.register(Arc::new(load::Load::default()))?;
     registry.register(Arc::new(heightmap::Heightmap))?;
     registry.register(Arc::new(zernike::Zernike))?;
     registry.register(Arc::new(region_blur::RegionBlur))?;

@@ -1,7 +1,10 @@
 //! `load`: reads a mesh file (OBJ, PLY, glTF/GLB, OFF, STL, `.gz`). Its cache key includes
-//! the file's content, not its path or modification time.
+//! the file's content, not its path or modification time. The bytes hashed for the key are the
+//! bytes parsed: the file is read once per evaluation, so a save landing in between (as under
+//! `sample watch`) cannot give a result that disagrees with its key.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
 use sample_engine::{
     Context, Fingerprint, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of,
@@ -9,7 +12,11 @@ use sample_engine::{
 
 use crate::MeshValue;
 
-pub(crate) struct Load;
+/// The load kind, holding the bytes last read for each path until they are parsed.
+#[derive(Default)]
+pub(crate) struct Load {
+    read: Mutex<HashMap<String, (Fingerprint, Arc<Vec<u8>>)>>,
+}
 
 fn path(params: &Params) -> Result<&str, String> {
     params
@@ -44,10 +51,21 @@ impl NodeKind for Load {
     fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
         let p = path(params)?;
         let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
-        Ok(Some(fingerprint_of(&bytes[..])))
+        let fp = fingerprint_of(&bytes[..]);
+        // Kept (one file per path, replaced on the next read) for `eval` to parse.
+        let mut read = self.read.lock().unwrap_or_else(|e| e.into_inner());
+        read.insert(p.to_owned(), (fp, Arc::new(bytes)));
+        Ok(Some(fp))
     }
     fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let loaded = sample_mesh_io::load(std::path::Path::new(path(params)?)).map_err(|e| e.to_string())?;
+        let p = path(params)?;
+        let held = self.read.lock().unwrap_or_else(|e| e.into_inner()).remove(p);
+        let path = std::path::Path::new(p);
+        let loaded = match held {
+            Some((_, bytes)) => sample_mesh_io::load_bytes(path, &bytes),
+            None => sample_mesh_io::load(path),
+        }
+        .map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(MeshValue::new(loaded.mesh))])
     }
 }
