@@ -15,7 +15,7 @@ use crate::MeshValue;
 /// The load kind, holding the bytes last read for each path until they are parsed.
 #[derive(Default)]
 pub(crate) struct Load {
-    read: Mutex<HashMap<String, (Fingerprint, Arc<Vec<u8>>)>>,
+    read: Mutex<HashMap<String, Vec<u8>>>,
 }
 
 fn path(params: &Params) -> Result<&str, String> {
@@ -54,7 +54,7 @@ impl NodeKind for Load {
         let fp = fingerprint_of(&bytes[..]);
         // Kept (one file per path, replaced on the next read) for `eval` to parse.
         let mut read = self.read.lock().unwrap_or_else(|e| e.into_inner());
-        read.insert(p.to_owned(), (fp, Arc::new(bytes)));
+        read.insert(p.to_owned(), bytes);
         Ok(Some(fp))
     }
     fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
@@ -62,7 +62,7 @@ impl NodeKind for Load {
         let held = self.read.lock().unwrap_or_else(|e| e.into_inner()).remove(p);
         let path = std::path::Path::new(p);
         let loaded = match held {
-            Some((_, bytes)) => sample_mesh_io::load_bytes(path, &bytes),
+            Some(bytes) => sample_mesh_io::load_bytes(path, &bytes),
             None => sample_mesh_io::load(path),
         }
         .map_err(|e| e.to_string())?;
