@@ -293,3 +293,51 @@ fn processes_sharing_a_cache_directory_do_not_corrupt_it() {
     let (_, s, _) = run(&graph, &["--cache-dir", &c]);
     assert_eq!(with(&s, "computed").len(), 8);
 }
+
+#[test]
+fn a_run_killed_at_any_moment_leaves_a_cache_that_reads_back_correctly() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("big.ron");
+    // Big entries (a 60k-vertex feature space), so kills land during writes as well as work.
+    std::fs::write(
+        &graph,
+        r#"(
+    format: 1,
+    nodes: {
+        "mesh": (kind: "fixture", params: {"vertices": 60000, "keys": 10, "distractors": 10}),
+        "heightmap": (kind: "heightmap", params: {"radius": 1.0, "absolute": true}, inputs: {"mesh": "mesh"}),
+        "zernike": (kind: "zernike", inputs: {"heightmaps": "heightmap"}),
+        "blur": (kind: "region_blur", inputs: {"heightmaps": "heightmap", "moments": "zernike"}),
+        "save": (kind: "save", params: {"path": "out/mesh.ply"}, inputs: {"mesh": "mesh"}),
+    },
+)"#,
+    )
+    .unwrap();
+    let exe = env!("CARGO_BIN_EXE_sample");
+    for delay_ms in [50u64, 150, 300, 500, 800, 1200] {
+        let mut child = std::process::Command::new(exe)
+            .arg("run")
+            .arg(&graph)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = child.kill(); // SIGKILL: no cleanup runs
+        let _ = child.wait();
+        let stats = run_sample(
+            &["cache".as_ref(), "stats".as_ref(), graph.as_os_str()],
+            Duration::from_secs(60),
+        );
+        let text = String::from_utf8_lossy(&stats.stdout);
+        assert!(!text.contains("unreadable"), "after a kill at {delay_ms} ms: {text}");
+    }
+    // Whatever the kills left, a verified run agrees with its hits and succeeds.
+    let (code, _, log) = run(&graph, &["--verify-cache"]);
+    assert_eq!(code, Some(0), "{log}");
+    let (code, s, log) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{log}");
+    assert_eq!(with(&s, "cached").len(), 5, "{log}");
+    let m = sample_mesh_io::load(&dir.path().join("out/mesh.ply")).unwrap();
+    assert!(m.mesh.vertex_count() > 50_000);
+}
