@@ -359,6 +359,40 @@ impl Engine {
         Ok(())
     }
 
+    /// Decodes, in parallel, the stored values the tasks' inputs need; failures are left for
+    /// [`Self::materialize`] to recompute.
+    fn prefetch(&mut self, graph: &Graph, tasks: &[Task], slots: &mut HashMap<NodeIndex, Slot>) {
+        let mut wanted: Vec<(NodeIndex, Fingerprint, Vec<Fingerprint>)> = Vec::new();
+        for t in tasks {
+            for &(from, _) in &graph.node(t.node).inputs {
+                if let Some(slot) = slots.get(&from)
+                    && slot.values.is_none()
+                    && !self.memory.contains_key(&slot.key)
+                    && !wanted.iter().any(|w| w.0 == from)
+                {
+                    wanted.push((from, slot.key, slot.fingerprints.clone()));
+                }
+            }
+        }
+        if wanted.is_empty() {
+            return;
+        }
+        let t = Instant::now();
+        let decoded: Vec<(NodeIndex, Fingerprint, Result<Entry, String>)> = wanted
+            .par_iter()
+            .map(|(i, key, fps)| (*i, *key, self.decode(graph, *i, *key, fps)))
+            .collect();
+        self.decode_secs += t.elapsed().as_secs_f64();
+        for (i, key, entry) in decoded {
+            if let Ok(e) = entry {
+                if let Some(slot) = slots.get_mut(&i) {
+                    slot.values = Some(e.outputs.clone());
+                }
+                self.memory.insert(key, e);
+            }
+        }
+    }
+
     /// Evaluates every node of the graph.
     pub fn run(&mut self, graph: &Graph) -> Evaluation {
         self.run_with(graph, &RunOptions::default())
@@ -469,7 +503,10 @@ impl Engine {
                     level_log.insert(i, entry(i, start, Status::Cached, None));
                 }
             }
-            // Load what the nodes to evaluate read.
+            // Load what the nodes to evaluate read: first every stored input in parallel (a
+            // feature space is several large values), then whatever is left one by one (an
+            // unusable entry is recomputed there).
+            self.prefetch(graph, &tasks, &mut slots);
             let mut ready = Vec::new();
             for t in tasks {
                 let inputs = graph.node(t.node).inputs.clone();
