@@ -217,18 +217,24 @@ fn saves_of_every_kind_reevaluate_only_what_changed() {
     assert!(no_temporary_files(&graphs.join("out")).is_empty());
 }
 
-#[test]
-fn an_edit_during_a_long_evaluation_cancels_it_and_starts_over() {
-    let (_dir, graphs) = graphs_copy();
+/// A copy of `graphs/` whose `similar.ron` has a fine grid, which makes `zernike` take many
+/// seconds; returns the folder, `graphs/`, the graph and its original text.
+fn slow_graph() -> (tempfile::TempDir, PathBuf, PathBuf, String) {
+    let (dir, graphs) = graphs_copy();
     let graph = graphs.join("similar.ron");
     let text = std::fs::read_to_string(&graph).unwrap();
-    // A fine grid makes `zernike` take many seconds on this mesh.
     let slow = text.replace(
         "params: {\"radius\": 0.025}",
         "params: {\"radius\": 0.025, \"resolution\": 128}",
     );
     assert_ne!(slow, text);
     std::fs::write(&graph, &slow).unwrap();
+    (dir, graphs, graph, text)
+}
+
+#[test]
+fn an_edit_during_a_long_evaluation_cancels_it_and_starts_over() {
+    let (_dir, graphs, graph, text) = slow_graph();
     let w = Watcher::start(&graph);
     std::thread::sleep(Duration::from_secs(2));
     assert_eq!(
@@ -250,14 +256,7 @@ fn an_edit_during_a_long_evaluation_cancels_it_and_starts_over() {
 
 #[test]
 fn ctrl_c_during_an_evaluation_stops_cleanly() {
-    let (_dir, graphs) = graphs_copy();
-    let graph = graphs.join("similar.ron");
-    let text = std::fs::read_to_string(&graph).unwrap();
-    let slow = text.replace(
-        "params: {\"radius\": 0.025}",
-        "params: {\"radius\": 0.025, \"resolution\": 128}",
-    );
-    std::fs::write(&graph, &slow).unwrap();
+    let (_dir, graphs, graph, _) = slow_graph();
     let w = Watcher::start(&graph);
     std::thread::sleep(Duration::from_secs(1));
     w.interrupt();

@@ -240,7 +240,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
                 Err(e) => Err(vec![format!("{}: cannot read: {e}", graph_path.display())]),
                 Ok(bytes) => {
                     w.files.insert(graph_path.clone(), Some(fingerprint_of(&bytes[..])));
-                    prepare(&graph_path, bytes, &w.run_sets(), &registry)
+                    prepare(&graph_path, bytes, &w.args.run.sets, &registry)
                 }
             };
             match outcome {
@@ -341,10 +341,4 @@ fn reads(graph: &Graph) -> Vec<PathBuf> {
             n.kind.reads(&n.params)
         })
         .collect()
-}
-
-impl Watch {
-    fn run_sets(&self) -> Vec<String> {
-        self.args.run.sets.clone()
-    }
 }

@@ -47,6 +47,15 @@ pub(crate) fn texture(params: &Params) -> Result<RgbImage, String> {
     }
 }
 
+/// An image as PNG bytes.
+pub(crate) fn png(image: &RgbImage) -> Result<Vec<u8>, String> {
+    let mut bytes = Vec::new();
+    image
+        .write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(bytes)
+}
+
 /// The texture file a node reads, for `sample watch`.
 pub(crate) fn texture_reads(params: &Params) -> Vec<std::path::PathBuf> {
     params
@@ -186,15 +195,12 @@ impl NodeKind for Render {
             ambient: params.float("ambient").unwrap_or(0.25) as f32,
             background: [255, 255, 255],
         };
-        let img = render(&m.mesh, &scene, &settings);
-        let mut png = Vec::new();
-        img.write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
-            .map_err(|e| e.to_string())?;
+        let png = png(&render(&m.mesh, &scene, &settings))?;
         let path = target(params)?;
         sample_mesh_io::write_atomically(&path, &png).map_err(|e| e.to_string())?;
         let mut content = sample_engine::value::FingerprintHasher::default();
         std::hash::Hash::hash(&m.fingerprint(), &mut content);
         std::hash::Hash::hash(&png, &mut content);
-        Ok(vec![Arc::new(Written::record(path, content.finish128())?)])
+        Ok(vec![Arc::new(Written::of_bytes(path, content.finish128(), &png))])
     }
 }

@@ -75,11 +75,7 @@ impl NodeKind for Save {
         // its MTL references.
         let is_obj = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"));
         if is_obj && m.mesh.uvs().is_some() {
-            let image = crate::render::texture(params)?;
-            let mut png = Vec::new();
-            image
-                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-                .map_err(|e| e.to_string())?;
+            let png = crate::render::png(&crate::render::texture(params)?)?;
             let stem = path
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
@@ -127,6 +123,10 @@ impl NodeKind for SaveMatches {
         });
         let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
         sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
-        Ok(vec![Arc::new(Written::record(path, m.fingerprint())?)])
+        Ok(vec![Arc::new(Written::of_bytes(
+            path,
+            m.fingerprint(),
+            text.as_bytes(),
+        ))])
     }
 }

@@ -481,14 +481,19 @@ pub struct Written {
 }
 
 impl Written {
-    /// Records a file just written, with its bytes' fingerprint.
+    /// Records a file just written by someone else, reading back its bytes' fingerprint.
     pub fn record(path: PathBuf, content: Fingerprint) -> Result<Self, String> {
         let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(Self {
+        Ok(Self::of_bytes(path, content, &bytes))
+    }
+
+    /// Records a file just written with these bytes (no read back).
+    pub fn of_bytes(path: PathBuf, content: Fingerprint, bytes: &[u8]) -> Self {
+        Self {
             path,
             content,
-            file: sample_engine::fingerprint_of(&bytes[..]),
-        })
+            file: sample_engine::fingerprint_of(bytes),
+        }
     }
 
     fn decode(bytes: &[u8]) -> Result<Value, String> {

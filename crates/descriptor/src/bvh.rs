@@ -32,6 +32,18 @@ pub struct Dropped {
     pub duplicate: usize,
 }
 
+/// Triangles in obvhs's aligned layout.
+fn simd_triangles(corners: &[[Vec3; 3]]) -> Vec<Triangle> {
+    corners
+        .iter()
+        .map(|c| Triangle {
+            v0: Vec3A::from(c[0]),
+            v1: Vec3A::from(c[1]),
+            v2: Vec3A::from(c[2]),
+        })
+        .collect()
+}
+
 /// One BVH node as plain data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BvhNodeParts {
@@ -117,14 +129,7 @@ impl TriangleBvh {
                 }
             }
         }
-        let triangles: Vec<Triangle> = corners
-            .iter()
-            .map(|c| Triangle {
-                v0: Vec3A::from(c[0]),
-                v1: Vec3A::from(c[1]),
-                v2: Vec3A::from(c[2]),
-            })
-            .collect();
+        let triangles = simd_triangles(&corners);
         let mut bvh = if triangles.is_empty() {
             Bvh2::default()
         } else {
@@ -237,14 +242,7 @@ impl TriangleBvh {
             ..Bvh2::default()
         };
         bvh.children_are_ordered_after_parents = true;
-        let simd: Vec<Triangle> = corners
-            .iter()
-            .map(|c| Triangle {
-                v0: Vec3A::from(c[0]),
-                v1: Vec3A::from(c[1]),
-                v2: Vec3A::from(c[2]),
-            })
-            .collect();
+        let simd = simd_triangles(&corners);
         let bounds = simd.iter().map(|t| t.aabb()).collect();
         Ok(Self {
             bvh,
