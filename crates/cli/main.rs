@@ -1,10 +1,11 @@
-//! The `sample` command line: `info`, `run`, `watch`, `check`, `nodes`, `cache`, `bench`;
-//! `edit` comes later. Each subcommand lives in its own module; this file only
-//! parses arguments and maps results to exit codes.
+//! The `sample` command line: `info`, `run`, `watch`, `edit`, `check`, `nodes`, `cache`,
+//! `bench`. Each subcommand lives in its own module; this file only parses arguments and
+//! maps results to exit codes.
 
 mod bench;
 mod bench_cache;
 mod cache;
+mod edit;
 mod info;
 mod progress;
 mod run;
@@ -38,6 +39,8 @@ enum Command {
     Run(run::RunArgs),
     /// Evaluates a graph, then again whenever it or a file it reads changes content.
     Watch(watch::WatchArgs),
+    /// Opens the visual node editor on a graph, evaluated live, with a 3D view.
+    Edit(edit::EditArgs),
     /// Inspects or empties a persistent cache.
     #[command(subcommand)]
     Cache(cache::CacheCommand),
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         Command::Info { files, json } => info::run(&files, json),
         Command::Run(args) => run::run(&args),
         Command::Watch(args) => watch::watch(args),
+        Command::Edit(args) => edit::edit(&args),
         Command::Cache(c) => cache::main(&c),
         Command::Check { graph, sets } => run::check(&graph, &sets),
         Command::Nodes { json } => run::nodes(json),

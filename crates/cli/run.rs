@@ -5,18 +5,14 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use sample_engine::{Engine, Evaluation, Graph, ParamKind, ParamValue, Registry, RunOptions};
-use sample_graph_file::{GraphFile, parse_override};
+use sample_engine::{Engine, Evaluation, Graph, Registry, RunOptions};
+use sample_graph_file::GraphFile;
 use serde_json::json;
 
 use crate::cache::CacheArgs;
 use crate::progress::Bars;
 
-pub(crate) fn registry() -> Registry {
-    let mut r = Registry::new();
-    sample_nodes::register_all(&mut r).expect("the catalogue registers each kind once");
-    r
-}
+pub(crate) use sample_nodes::registry;
 
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
 pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
@@ -32,48 +28,7 @@ pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<
     })
 }
 
-/// Parses a graph file's bytes, applies `--set` overrides, resolves paths against the file's
-/// folder and validates; every problem is a message with `file:line:col`.
-pub(crate) fn prepare(
-    path: &Path,
-    bytes: Vec<u8>,
-    sets: &[String],
-    registry: &Registry,
-) -> Result<(GraphFile, Graph), Vec<String>> {
-    let mut file = sample_graph_file::parse_bytes(path, bytes).map_err(|e| vec![e.to_string()])?;
-    for s in sets {
-        let (node, param, value) = parse_override(s).map_err(|e| vec![format!("--set {e}")])?;
-        let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
-            return Err(vec![format!("--set {s}: {}: no node `{node}`", path.display())]);
-        };
-        n.params.insert(param, value);
-    }
-    // Paths are relative to the graph file.
-    let base = file.base_dir().to_owned();
-    for n in &mut file.spec.nodes {
-        let Some(kind) = registry.get(&n.kind) else { continue };
-        for p in kind.params() {
-            if p.kind != ParamKind::Path {
-                continue;
-            }
-            if let Some(ParamValue::Text(s) | ParamValue::Path(s)) = n.params.get(p.name) {
-                let resolved: PathBuf = if Path::new(s).is_absolute() {
-                    PathBuf::from(s)
-                } else {
-                    base.join(s)
-                };
-                n.params.insert(
-                    p.name.to_owned(),
-                    ParamValue::Path(resolved.to_string_lossy().into_owned()),
-                );
-            }
-        }
-    }
-    match Graph::build(&file.spec, registry) {
-        Ok(g) => Ok((file, g)),
-        Err(errors) => Err(errors.iter().map(|e| file.locate(e).to_string()).collect()),
-    }
-}
+pub(crate) use sample_graph_file::prepare;
 
 pub(crate) fn check(path: &Path, sets: &[String]) -> ExitCode {
     match load(path, sets, &registry()) {

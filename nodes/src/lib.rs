@@ -33,6 +33,13 @@ pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
 pub use values::{HeightmapField, Matches, MeshValue, MomentsValue, Written};
 
+/// A registry holding the whole catalogue.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    register_all(&mut r).expect("the catalogue registers each kind once");
+    r
+}
+
 /// Registers every kind of the catalogue.
 pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(load::Load::default()))?;

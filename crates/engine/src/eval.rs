@@ -83,6 +83,9 @@ pub struct RunOptions {
     /// Recompute every cache hit and compare fingerprints: a mismatch fails the node with a
     /// bug report (a kind whose results changed without a version bump, or nondeterminism).
     pub verify: bool,
+    /// Node ids whose values the caller reads from [`Evaluation::outputs`]: decoded from the
+    /// store on a hit (other hits are only decoded when a node that computes needs them).
+    pub want: Vec<String>,
 }
 
 /// Holds results between evaluations: in memory (the entries the last evaluation used) and,
@@ -486,6 +489,14 @@ impl Engine {
                 let valid = !graph.node(i).kind.has_effects()
                     || (self.materialize(graph, i, &mut slots, opts, &mut warnings).is_ok()
                         && slots[&i].values.iter().flatten().all(|v| v.still_valid()));
+                if valid
+                    && opts.want.contains(&graph.node(i).id)
+                    && let Err(e) = self.materialize(graph, i, &mut slots, opts, &mut warnings)
+                {
+                    slots.remove(&i);
+                    level_log.insert(i, entry(i, start, Status::Failed, Some(e)));
+                    continue;
+                }
                 if !valid {
                     slots.remove(&i);
                     tasks.push(Task {

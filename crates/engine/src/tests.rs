@@ -432,6 +432,23 @@ fn a_new_engine_on_a_store_decodes_only_what_must_compute() {
 }
 
 #[test]
+fn wanted_hits_are_decoded_for_the_caller_and_others_are_not() {
+    let reg = registry();
+    let store = Arc::new(MapStore::default());
+    let g = Graph::build(&chain_with_max(3.0, 10.0), &reg).unwrap();
+    Engine::with_store(store.clone()).run(&g);
+    let opts = RunOptions {
+        want: vec!["s".into()],
+        ..RunOptions::default()
+    };
+    let e = Engine::with_store(store.clone()).run_with(&g, &opts);
+    assert_eq!(e.with_status(Status::Cached).len(), 5);
+    assert_eq!(store.loads(), 1, "only the wanted node is decoded");
+    assert_eq!(value_of(&g, &e, "s"), 7.0);
+    assert!(e.outputs(g.find("d").unwrap()).is_none());
+}
+
+#[test]
 fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
     let reg = registry();
     let store = Arc::new(MapStore::default());

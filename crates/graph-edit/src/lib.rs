@@ -112,6 +112,9 @@ pub struct Document {
     /// Every edit since the file was read, in order (empty: the file's own state).
     undo: Vec<Edit>,
     redo: Vec<Edit>,
+    /// The undo depth at which the document is the text on disk (`None`: that state is no
+    /// longer reachable by undo and redo).
+    saved: Option<usize>,
 }
 
 fn port_ref_text(r: &PortRef) -> String {
@@ -132,6 +135,7 @@ impl Document {
             layout: file.layout,
             undo: Vec::new(),
             redo: Vec::new(),
+            saved: Some(0),
         }
     }
 
@@ -145,6 +149,7 @@ impl Document {
             layout: BTreeMap::new(),
             undo: Vec::new(),
             redo: Vec::new(),
+            saved: Some(0),
         }
     }
 
@@ -156,6 +161,45 @@ impl Document {
     /// A node's position (nodes without one sit at the origin).
     pub fn position(&self, id: &str) -> (f32, f32) {
         self.layout.get(id).copied().unwrap_or((0.0, 0.0))
+    }
+
+    /// Places the nodes the layout has no position for, in columns by depth (a node one
+    /// column right of its deepest input), in file order down each column. Not an edit: the
+    /// file keeps its text until something else changes.
+    pub fn place_unplaced(&mut self) {
+        let mut depth: BTreeMap<&str, usize> = BTreeMap::new();
+        // Inputs may come later in file order: relax until stable (the graph is acyclic when
+        // valid; a bound keeps an invalid one finite).
+        for _ in 0..=self.nodes.len() {
+            let mut changed = false;
+            for n in &self.nodes {
+                let d = n
+                    .inputs
+                    .values()
+                    .filter_map(|r| depth.get(r.node.as_str()).map(|d| d + 1))
+                    .max()
+                    .unwrap_or(0)
+                    .min(self.nodes.len());
+                if depth.get(n.id.as_str()) != Some(&d) {
+                    depth.insert(&n.id, d);
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        let mut rows: BTreeMap<usize, usize> = BTreeMap::new();
+        let mut placed = Vec::new();
+        for n in &self.nodes {
+            let d = depth.get(n.id.as_str()).copied().unwrap_or(0);
+            let row = rows.entry(d).or_insert(0);
+            if !self.layout.contains_key(&n.id) {
+                placed.push((n.id.clone(), (d as f32 * 360.0, *row as f32 * 260.0)));
+            }
+            *row += 1;
+        }
+        self.layout.extend(placed);
     }
 
     /// Where the file goes.
@@ -173,6 +217,9 @@ impl Document {
     /// Applies an edit and records it for undo (clearing redo).
     pub fn apply(&mut self, edit: Edit) -> Result<(), String> {
         self.perform(&edit)?;
+        if self.saved.is_some_and(|s| self.undo.len() < s) {
+            self.saved = None;
+        }
         self.undo.push(edit);
         self.redo.clear();
         Ok(())
@@ -376,11 +423,57 @@ impl Document {
             .ok_or_else(|| format!("`{}` has no parameter `{name}`", n.kind))?;
         let value = spec.check(&value).map_err(|e| format!("`{node}.{name}`: {e}"))?;
         let old = n.params.get(name).cloned();
+        if old.as_ref() == Some(&value) {
+            return Ok(());
+        }
         self.apply(Edit::Param {
             node: node.to_owned(),
             name: name.to_owned(),
             old,
             new: Some(value),
+        })
+    }
+
+    /// Sets a parameter as part of a gesture still going on (a slider being dragged, text
+    /// being typed): when the last edit set the same parameter, it is extended instead of a
+    /// new undo step being added.
+    pub fn set_param_continuing(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), String> {
+        let before = self.undo.len();
+        let last = self.undo.last().cloned();
+        self.set_param(node, name, value)?;
+        if self.undo.len() == before + 1
+            && let Some(Edit::Param {
+                node: n, name: p, old, ..
+            }) = last
+            && n == node
+            && p == name
+            && let Some(Edit::Param { new, .. }) = self.undo.pop()
+        {
+            self.undo.pop();
+            self.undo.push(Edit::Param {
+                node: n,
+                name: p,
+                old,
+                new,
+            });
+            if self.saved == Some(self.undo.len()) {
+                self.saved = None;
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes the wire into `node`'s input `port`.
+    pub fn disconnect(&mut self, node: &str, port: &str) -> Result<(), String> {
+        let n = &self.nodes[self.index(node)?];
+        let Some(old) = n.inputs.get(port).cloned() else {
+            return Err(format!("`{node}.{port}` has no wire"));
+        };
+        self.apply(Edit::Wire {
+            node: node.to_owned(),
+            port: port.to_owned(),
+            old: Some(old),
+            new: None,
         })
     }
 
@@ -447,14 +540,41 @@ impl Document {
 
     /// Whether the document differs from the file it was read from.
     pub fn is_modified(&self) -> bool {
-        !self.undo.is_empty() || self.original.is_none()
+        self.saved != Some(self.undo.len()) || self.original.is_none()
+    }
+
+    /// Records that [`Self::text`] was just written to the file: it becomes the text an
+    /// unmodified document saves.
+    pub fn mark_saved(&mut self) {
+        self.original = Some(self.text());
+        self.saved = Some(self.undo.len());
+    }
+
+    /// Whether there is an edit to undo / to redo.
+    pub fn can_undo(&self) -> bool {
+        !self.undo.is_empty()
+    }
+
+    /// See [`Self::can_undo`].
+    pub fn can_redo(&self) -> bool {
+        !self.redo.is_empty()
+    }
+
+    /// The registry the document checks against.
+    pub fn registry(&self) -> &Registry {
+        &self.registry
+    }
+
+    /// A node by id.
+    pub fn node(&self, id: &str) -> Option<&NodeSpec> {
+        self.nodes.iter().find(|n| n.id == id)
     }
 
     /// The file's text: its own text, byte for byte, when nothing changed; otherwise the graph
     /// written out (with the layout).
     pub fn text(&self) -> String {
         match &self.original {
-            Some(t) if self.undo.is_empty() => t.clone(),
+            Some(t) if self.saved == Some(self.undo.len()) => t.clone(),
             _ => sample_graph_file::write(
                 &sample_engine::GraphSpec {
                     nodes: self.nodes.clone(),

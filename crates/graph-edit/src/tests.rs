@@ -93,3 +93,48 @@ fn removing_copying_and_pasting_are_single_undo_steps() {
     assert!(doc.undo() && doc.undo());
     assert_eq!(doc.text(), text);
 }
+
+#[test]
+fn a_drag_is_one_undo_step_and_a_save_becomes_the_clean_state() {
+    let (mut doc, text) = similar();
+    for k in [5, 6, 7] {
+        doc.set_param_continuing("similar", "k", ParamValue::Int(k)).unwrap();
+    }
+    assert_eq!(doc.node("similar").unwrap().params["k"], ParamValue::Int(7));
+    assert!(doc.undo() && !doc.can_undo(), "three drag steps undo as one");
+    assert_eq!(doc.text(), text);
+    // Setting a parameter to its current value records nothing.
+    doc.set_param("similar", "k", ParamValue::Int(39)).unwrap();
+    assert!(!doc.can_undo());
+    // Disconnecting removes exactly one wire and undoes.
+    doc.disconnect("colorize", "mesh").unwrap();
+    assert!(doc.node("colorize").unwrap().inputs.is_empty());
+    assert!(doc.disconnect("colorize", "mesh").is_err());
+    let edited = doc.text();
+    doc.mark_saved();
+    assert!(!doc.is_modified());
+    assert_eq!(doc.text(), edited);
+    // Back past the save and forward again: clean again; a new edit below it: never clean.
+    assert!(doc.undo() && doc.is_modified());
+    assert!(doc.redo() && !doc.is_modified());
+    assert!(doc.undo());
+    doc.set_param("similar", "k", ParamValue::Int(3)).unwrap();
+    assert!(doc.is_modified());
+}
+
+#[test]
+fn unplaced_nodes_get_columns_by_depth_without_an_edit() {
+    let (mut doc, text) = similar();
+    doc.place_unplaced();
+    assert_eq!(doc.position("mesh").0, 0.0);
+    assert!(doc.position("heightmap").0 > doc.position("mesh").0);
+    assert!(doc.position("blur").0 > doc.position("zernike").0);
+    assert!(doc.position("similar").0 > doc.position("blur").0);
+    assert_ne!(
+        doc.position("distances"),
+        doc.position("matches"),
+        "no two nodes on one spot"
+    );
+    assert!(!doc.is_modified());
+    assert_eq!(doc.text(), text, "placing is not an edit");
+}

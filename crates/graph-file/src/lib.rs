@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use sample_engine::{GraphError, GraphSpec, NodeSpec, ParamValue, PortRef};
+use sample_engine::{Graph, GraphError, GraphSpec, NodeSpec, ParamKind, ParamValue, PortRef, Registry};
 use serde::Deserialize;
 use serde::de::{self, MapAccess, Visitor};
 
@@ -360,6 +360,49 @@ pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), String> {
     let v: ron::Value = ron::from_str(value)
         .map_err(|e| format!("`{s}`: `{value}` is not a RON literal ({}); quote strings", e.code))?;
     Ok((node.to_owned(), param.to_owned(), param_value(&v)?))
+}
+
+/// Parses a graph file's bytes, applies `--set` overrides, resolves paths against the file's
+/// folder and validates; every problem is a message with `file:line:col`.
+pub fn prepare(
+    path: &Path,
+    bytes: Vec<u8>,
+    sets: &[String],
+    registry: &Registry,
+) -> Result<(GraphFile, Graph), Vec<String>> {
+    let mut file = parse_bytes(path, bytes).map_err(|e| vec![e.to_string()])?;
+    for s in sets {
+        let (node, param, value) = parse_override(s).map_err(|e| vec![format!("--set {e}")])?;
+        let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
+            return Err(vec![format!("--set {s}: {}: no node `{node}`", path.display())]);
+        };
+        n.params.insert(param, value);
+    }
+    // Paths are relative to the graph file.
+    let base = file.base_dir().to_owned();
+    for n in &mut file.spec.nodes {
+        let Some(kind) = registry.get(&n.kind) else { continue };
+        for p in kind.params() {
+            if p.kind != ParamKind::Path {
+                continue;
+            }
+            if let Some(ParamValue::Text(s) | ParamValue::Path(s)) = n.params.get(p.name) {
+                let resolved: PathBuf = if Path::new(s).is_absolute() {
+                    PathBuf::from(s)
+                } else {
+                    base.join(s)
+                };
+                n.params.insert(
+                    p.name.to_owned(),
+                    ParamValue::Path(resolved.to_string_lossy().into_owned()),
+                );
+            }
+        }
+    }
+    match Graph::build(&file.spec, registry) {
+        Ok(g) => Ok((file, g)),
+        Err(errors) => Err(errors.iter().map(|e| file.locate(e).to_string()).collect()),
+    }
 }
 
 #[cfg(test)]

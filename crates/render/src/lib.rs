@@ -76,6 +76,45 @@ impl Camera {
     }
 }
 
+impl Camera {
+    /// The camera's orthonormal basis: forward, right, up.
+    fn basis(&self) -> (Vec3, Vec3, Vec3) {
+        let forward = (self.target - self.eye).normalize_or(Vec3::NEG_Z);
+        let right = forward.cross(self.up).normalize_or(Vec3::X);
+        (forward, right, right.cross(forward))
+    }
+
+    /// The unit direction of the ray through a point of a `width` x `height` picture, in
+    /// pixels from its top-left corner (pixel centres at +0.5).
+    pub fn ray(&self, x: f32, y: f32, width: u32, height: u32) -> Vec3 {
+        let (forward, right, up) = self.basis();
+        let half_h = (self.fov.to_radians() / 2.0).tan();
+        let half_w = half_h * width as f32 / height.max(1) as f32;
+        let px = (2.0 * x / width.max(1) as f32 - 1.0) * half_w;
+        let py = (1.0 - 2.0 * y / height.max(1) as f32) * half_h;
+        (forward + right * px + up * py).normalize()
+    }
+
+    /// Where a point lands in a `width` x `height` picture (pixels from the top-left), or
+    /// `None` when it is behind the eye: the inverse of [`Self::ray`].
+    pub fn project(&self, p: Vec3, width: u32, height: u32) -> Option<Vec2> {
+        let (forward, right, up) = self.basis();
+        let d = p - self.eye;
+        let depth = d.dot(forward);
+        if depth <= 0.0 {
+            return None;
+        }
+        let half_h = (self.fov.to_radians() / 2.0).tan();
+        let half_w = half_h * width as f32 / height.max(1) as f32;
+        let px = d.dot(right) / depth / half_w;
+        let py = d.dot(up) / depth / half_h;
+        Some(Vec2::new(
+            (px + 1.0) / 2.0 * width as f32,
+            (1.0 - py) / 2.0 * height as f32,
+        ))
+    }
+}
+
 /// What a render needs besides the mesh.
 pub struct Scene<'a> {
     /// The mesh's BVH.
@@ -107,11 +146,6 @@ const GREY: Vec3 = Vec3::new(0.78, 0.78, 0.76);
 /// Renders the mesh.
 pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
     let cam = s.camera;
-    let forward = (cam.target - cam.eye).normalize_or(Vec3::NEG_Z);
-    let right = forward.cross(cam.up).normalize_or(Vec3::X);
-    let up = right.cross(forward);
-    let half_h = (cam.fov.to_radians() / 2.0).tan();
-    let half_w = half_h * s.width as f32 / s.height.max(1) as f32;
     let far = mesh.bounding_box().map_or(1e6, |b| {
         (b.max - b.min).length() + (cam.eye - (b.min + b.max) / 2.0).length()
     }) * 2.0;
@@ -119,9 +153,7 @@ pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
     let mut pixels = vec![0u8; width * s.height as usize * 3];
     pixels.par_chunks_mut(width * 3).enumerate().for_each(|(y, row)| {
         for x in 0..width {
-            let px = (2.0 * (x as f32 + 0.5) / s.width as f32 - 1.0) * half_w;
-            let py = (1.0 - 2.0 * (y as f32 + 0.5) / s.height as f32) * half_h;
-            let dir = (forward + right * px + up * py).normalize();
+            let dir = cam.ray(x as f32 + 0.5, y as f32 + 0.5, s.width, s.height);
             let c = shade(mesh, scene, s, cam.eye, dir, far);
             row[x * 3..x * 3 + 3].copy_from_slice(&c);
         }

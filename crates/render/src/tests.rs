@@ -104,3 +104,22 @@ fn a_texture_comes_through_the_uvs_and_threads_do_not_change_the_picture() {
     let g = render(&mesh, &plain, &s).get_pixel(64, 64).0;
     assert_eq!(g[0], g[1]);
 }
+
+#[test]
+fn projecting_a_point_on_a_pixel_ray_gives_that_pixel() {
+    let cam = Camera {
+        eye: Vec3::new(1.0, 2.0, 5.0),
+        target: Vec3::new(0.2, -0.1, 0.0),
+        up: Vec3::Y,
+        fov: 40.0,
+    };
+    for (x, y) in [(0.5, 0.5), (320.0, 120.0), (639.5, 479.5), (17.25, 400.0)] {
+        let p = cam.eye + cam.ray(x, y, 640, 480) * 3.7;
+        let back = cam.project(p, 640, 480).unwrap();
+        assert!((back - Vec2::new(x, y)).length() < 1e-2, "{x},{y} -> {back}");
+    }
+    assert!(
+        cam.project(cam.eye - (cam.target - cam.eye), 640, 480).is_none(),
+        "behind the eye"
+    );
+}

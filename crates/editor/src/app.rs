@@ -1,0 +1,939 @@
+//! The editor's window: a menu bar (save, undo, redo, copy, paste, delete, add), the node
+//! canvas in the middle, the 3D view and the inspector on the right, a status bar below.
+//! The document is evaluated whenever its text (or a value being dragged) changes; the
+//! worker and the render thread do the heavy work, so a frame only draws.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use egui::emath::TSTransform;
+use egui::{Color32, Id, Pos2, RichText, Sense, Stroke, Vec2};
+use egui_snarl::Snarl;
+use egui_snarl::ui::{SnarlStyle, SnarlWidget};
+use sample_engine::{ParamValue, Status, Value, downcast};
+use sample_graph_edit::{Clipboard, Document};
+use sample_mesh::Mesh;
+use sample_nodes::{HeightmapField, Matches, MeshValue, MomentsValue};
+
+use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
+use crate::inspector::{self, Histogram};
+use crate::view3d::{self, Coloring, Orbit, Renderer};
+use crate::worker::{Outcome, Request, Worker};
+
+/// How the editor starts.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// The graph file (created on the first save when it does not exist).
+    pub graph: PathBuf,
+    /// The disk cache (`None`: in memory only).
+    pub cache_dir: Option<PathBuf>,
+    /// Recompute and compare every cache hit.
+    pub verify: bool,
+}
+
+/// The canvas widget's id (selection lives in egui memory under it).
+pub const CANVAS: &str = "sample-canvas";
+
+/// What the 3D view shows and how.
+struct View {
+    /// The node and output index shown.
+    source: Option<(String, usize)>,
+    coloring: Option<Coloring>,
+    orbit: Option<Orbit>,
+    /// The source mesh's fingerprint the orbit was fitted to.
+    fitted: Option<u64>,
+    texture: Option<egui::TextureHandle>,
+    shown: u64,
+    requested: Option<(u64, Coloring, [u32; 2], [i64; 8])>,
+    last_motion: Option<Instant>,
+    render_secs: f64,
+}
+
+/// The editor, as a state the window (or a test harness) draws every frame.
+pub struct Editor {
+    /// The document edited.
+    pub doc: Document,
+    snarl: Snarl<NodeView>,
+    worker: Worker,
+    renderer: Renderer,
+    submitted: Option<(String, Vec<String>)>,
+    /// Each node's status.
+    pub status: BTreeMap<String, NodeStatus>,
+    /// The last refusal, error or notice, for the status bar.
+    pub message: Option<String>,
+    search: String,
+    add_open: bool,
+    clipboard: Option<Clipboard>,
+    transform: TSTransform,
+    /// Where each pin was drawn in the last frame (canvas coordinates).
+    pub pins: PinRects,
+    view: View,
+    /// A threshold being dragged in the histogram, evaluated but not yet in the document.
+    tau_preview: Option<f32>,
+    inspected: Option<(u32, u128, egui::TextureHandle)>,
+    histogram: Option<(u128, Histogram)>,
+    outcome: Option<Arc<Outcome>>,
+    frame_secs: VecDeque<f32>,
+}
+
+impl Editor {
+    /// Opens a graph file (or starts an empty one where none exists yet).
+    pub fn open(options: &Options, ctx: &egui::Context) -> Result<Self, String> {
+        let registry = sample_nodes::registry();
+        let doc = if options.graph.exists() {
+            let file = sample_graph_file::read(&options.graph).map_err(|e| e.to_string())?;
+            Document::from_file(file, registry.clone())
+        } else {
+            Document::new(&options.graph, registry.clone())
+        };
+        let repaint: Arc<dyn Fn() + Send + Sync> = {
+            let ctx = ctx.clone();
+            Arc::new(move || ctx.request_repaint())
+        };
+        let worker = Worker::start(registry, options.cache_dir.as_deref(), options.verify, repaint.clone());
+        let mut doc = doc;
+        doc.place_unplaced();
+        let snarl = canvas::rebuild(&doc);
+        Ok(Self {
+            doc,
+            snarl,
+            worker,
+            renderer: Renderer::start(repaint),
+            submitted: None,
+            status: BTreeMap::new(),
+            message: None,
+            search: String::new(),
+            add_open: false,
+            clipboard: None,
+            transform: TSTransform::IDENTITY,
+            pins: Arc::new(Mutex::new(Default::default())),
+            view: View {
+                source: None,
+                coloring: None,
+                orbit: None,
+                fitted: None,
+                texture: None,
+                shown: 0,
+                requested: None,
+                last_motion: None,
+                render_secs: 0.0,
+            },
+            tau_preview: None,
+            inspected: None,
+            histogram: None,
+            outcome: None,
+            frame_secs: VecDeque::new(),
+        })
+    }
+
+    /// The canvas-to-screen transform of the last frame.
+    pub fn transform(&self) -> TSTransform {
+        self.transform
+    }
+
+    /// Whether the latest edit has been evaluated.
+    pub fn is_idle(&self) -> bool {
+        self.submitted.is_some() && self.worker.is_idle()
+    }
+
+    /// The latest finished evaluation.
+    pub fn outcome(&self) -> Option<&Arc<Outcome>> {
+        self.outcome.as_ref()
+    }
+
+    /// Whether the 3D view shows a full-size picture of the current scene.
+    pub fn view_settled(&self) -> bool {
+        self.view.texture.is_some() && self.view.last_motion.is_none() && self.view.shown >= self.view_requested_id()
+    }
+
+    fn view_requested_id(&self) -> u64 {
+        self.view.requested.as_ref().map_or(0, |_| self.view.shown.max(1))
+    }
+
+    /// Median seconds the last frames took to build.
+    pub fn frame_secs(&self) -> Option<f32> {
+        let mut v: Vec<f32> = self.frame_secs.iter().copied().collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f32::total_cmp);
+        Some(v[v.len() / 2])
+    }
+
+    /// Writes the document through a temporary file renamed into place.
+    pub fn save(&mut self) -> Result<(), String> {
+        let text = self.doc.text();
+        sample_mesh_io::write_atomically(self.doc.path(), text.as_bytes())
+            .map_err(|e| format!("{}: cannot save: {e}", self.doc.path().display()))?;
+        self.doc.mark_saved();
+        self.message = Some(format!("saved {}", self.doc.path().display()));
+        Ok(())
+    }
+
+    fn edited(&mut self) {
+        self.snarl = canvas::rebuild(&self.doc);
+    }
+
+    /// Undoes the last edit.
+    pub fn undo(&mut self) {
+        if self.doc.undo() {
+            self.edited();
+        }
+    }
+
+    /// Redoes the last undone edit.
+    pub fn redo(&mut self) {
+        if self.doc.redo() {
+            self.edited();
+        }
+    }
+
+    fn selected(&self, ctx: &egui::Context) -> Vec<String> {
+        egui_snarl::ui::get_selected_nodes(Id::new(CANVAS), ctx)
+            .into_iter()
+            .filter_map(|n| self.snarl.get_node(n).map(|v| v.id.clone()))
+            .collect()
+    }
+
+    /// Copies the selected nodes.
+    pub fn copy(&mut self, ctx: &egui::Context) {
+        let ids = self.selected(ctx);
+        if ids.is_empty() {
+            return;
+        }
+        let refs: Vec<&str> = ids.iter().map(String::as_str).collect();
+        self.clipboard = Some(self.doc.copy(&refs));
+        self.message = Some(format!("copied {}", ids.join(", ")));
+    }
+
+    /// Pastes what was copied, beside the originals.
+    pub fn paste(&mut self) {
+        let Some(clip) = self.clipboard.clone() else { return };
+        match self.doc.paste(&clip, (40.0, 40.0)) {
+            Ok(ids) => {
+                self.message = Some(format!("pasted {}", ids.join(", ")));
+                self.edited();
+            }
+            Err(e) => self.message = Some(e),
+        }
+    }
+
+    fn delete_selected(&mut self, ctx: &egui::Context) {
+        let ids = self.selected(ctx);
+        for id in &ids {
+            if let Err(e) = self.doc.remove_node(id) {
+                self.message = Some(e);
+            }
+        }
+        if !ids.is_empty() {
+            self.edited();
+        }
+    }
+
+    /// Adds a node of a kind at a canvas position; returns its id.
+    pub fn add(&mut self, kind: &str, at: Pos2) -> Result<String, String> {
+        let id = self.doc.add_node(kind, (at.x, at.y))?;
+        self.edited();
+        Ok(id)
+    }
+
+    /// The first `similar` node: the one the 3D view, the picking and the inspector drive.
+    pub fn similar_node(&self) -> Option<String> {
+        self.doc
+            .nodes()
+            .iter()
+            .find(|n| n.kind == "similar")
+            .map(|n| n.id.clone())
+    }
+
+    fn value(&self, node: &str, output: usize) -> Option<&Value> {
+        self.outcome.as_ref()?.values.get(node)?.get(output)
+    }
+
+    fn input_value(&self, node: &str, port: &str) -> Option<&Value> {
+        let r = self.doc.node(node)?.inputs.get(port)?;
+        let source = self.doc.node(&r.node)?;
+        let kind = self.doc.registry().get(&source.kind)?;
+        let k = match &r.port {
+            Some(p) => kind.outputs().iter().position(|o| o.name == p)?,
+            None => 0,
+        };
+        self.value(&r.node, k)
+    }
+
+    fn param(&self, node: &str, name: &str) -> Option<ParamValue> {
+        let n = self.doc.node(node)?;
+        n.params.get(name).cloned().or_else(|| {
+            let kind = self.doc.registry().get(&n.kind)?;
+            kind.params().into_iter().find(|p| p.name == name).map(|p| p.default)
+        })
+    }
+
+    /// Sends the document for evaluation when it (or a dragged value) changed.
+    fn evaluate_if_changed(&mut self) {
+        let mut sets = Vec::new();
+        if let (Some(tau), Some(similar)) = (self.tau_preview, self.similar_node()) {
+            sets.push(format!("{similar}.threshold={tau:e}"));
+        }
+        let text = self.doc.text();
+        let request = (text, sets);
+        if self.submitted.as_ref() != Some(&request) {
+            self.worker.submit(Request {
+                path: self.doc.path().to_owned(),
+                text: request.0.clone(),
+                sets: request.1.clone(),
+            });
+            self.submitted = Some(request);
+        }
+    }
+
+    /// Reads the worker's state into the node statuses.
+    fn poll(&mut self) {
+        let (outcome, running, progress) = {
+            let s = self.worker.shared();
+            (s.outcome.clone(), s.running, s.progress.clone())
+        };
+        if let Some(o) = outcome
+            && self.outcome.as_ref().is_none_or(|old| old.generation != o.generation)
+        {
+            self.status.clear();
+            for e in &o.log {
+                let st = match e.status {
+                    Status::Failed => NodeStatus::Failed(e.error.clone().unwrap_or_default()),
+                    Status::Cancelled => NodeStatus::Cancelled,
+                    other => NodeStatus::Done(other.name(), e.secs),
+                };
+                self.status.insert(e.node.clone(), st);
+            }
+            if let Some(e) = o.errors.first() {
+                self.message = Some(e.clone());
+            }
+            self.outcome = Some(o);
+        }
+        if running.is_some() {
+            for (node, (f, start)) in progress {
+                if f < 1.0 {
+                    self.status
+                        .insert(node, NodeStatus::Computing(f, start.elapsed().as_secs_f64()));
+                }
+            }
+        }
+    }
+
+    /// Draws one frame.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let start = Instant::now();
+        let ctx = ui.ctx().clone();
+        let ctx = &ctx;
+        self.poll();
+        self.shortcuts(ctx);
+        self.menu_bar(ui);
+        self.status_bar(ui);
+        egui::Panel::right("view-panel")
+            .resizable(true)
+            .default_size(420.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    self.view_ui(ui);
+                    ui.separator();
+                    self.inspector_ui(ui);
+                });
+            });
+        egui::CentralPanel::default()
+            .frame(egui::Frame::NONE)
+            .show(ui, |ui| self.canvas_ui(ui));
+        self.evaluate_if_changed();
+        self.frame_secs.push_back(start.elapsed().as_secs_f32());
+        if self.frame_secs.len() > 120 {
+            self.frame_secs.pop_front();
+        }
+        if self.worker.shared().running.is_some() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+    }
+
+    fn shortcuts(&mut self, ctx: &egui::Context) {
+        use egui::{Key, KeyboardShortcut, Modifiers};
+        let typing = ctx.egui_wants_keyboard_input();
+        let (undo, redo, redo2, save, delete) = ctx.input_mut(|i| {
+            (
+                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::Z)),
+                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z)),
+                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::Y)),
+                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::S)),
+                !typing && i.key_pressed(Key::Delete),
+            )
+        });
+        let (copy, paste) = ctx.input(|i| {
+            let copy = i
+                .events
+                .iter()
+                .any(|e| matches!(e, egui::Event::Copy | egui::Event::Cut));
+            let paste = i.events.iter().any(|e| matches!(e, egui::Event::Paste(_)));
+            (copy, paste)
+        });
+        if save && let Err(e) = self.save() {
+            self.message = Some(e);
+        }
+        if typing {
+            return;
+        }
+        if redo || redo2 {
+            self.redo();
+        } else if undo {
+            self.undo();
+        }
+        if copy {
+            self.copy(ctx);
+        }
+        if paste {
+            self.paste();
+        }
+        if delete {
+            self.delete_selected(ctx);
+        }
+    }
+
+    fn menu_bar(&mut self, ui: &mut egui::Ui) {
+        egui::Panel::top("menu").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                if ui.button("Save").on_hover_text("Ctrl+S").clicked()
+                    && let Err(e) = self.save()
+                {
+                    self.message = Some(e);
+                }
+                if ui.add_enabled(self.doc.can_undo(), egui::Button::new("Undo")).clicked() {
+                    self.undo();
+                }
+                if ui.add_enabled(self.doc.can_redo(), egui::Button::new("Redo")).clicked() {
+                    self.redo();
+                }
+                if ui.button("Copy").clicked() {
+                    self.copy(ui.ctx());
+                }
+                if ui
+                    .add_enabled(self.clipboard.is_some(), egui::Button::new("Paste"))
+                    .clicked()
+                {
+                    self.paste();
+                }
+                if ui.button("Delete").clicked() {
+                    self.delete_selected(ui.ctx());
+                }
+                let add = ui.button("Add node");
+                if add.clicked() {
+                    self.add_open = !self.add_open;
+                }
+                ui.separator();
+                let name = self.doc.path().display().to_string();
+                let modified = if self.doc.is_modified() { " (modified)" } else { "" };
+                ui.label(RichText::new(format!("{name}{modified}")).weak());
+                if self.add_open {
+                    let mut open = true;
+                    egui::Window::new("Add a node")
+                        .open(&mut open)
+                        .default_pos(add.rect.left_bottom())
+                        .collapsible(false)
+                        .show(ui.ctx(), |ui| {
+                            if let Some(kind) = canvas::add_menu(ui, &self.doc, &mut self.search) {
+                                let at = self.transform.inverse() * Pos2::new(120.0, 120.0);
+                                match self.add(kind, at) {
+                                    Ok(id) => self.message = Some(format!("added `{id}`")),
+                                    Err(e) => self.message = Some(e),
+                                }
+                                self.search.clear();
+                                self.add_open = false;
+                            }
+                        });
+                    self.add_open &= open;
+                }
+            });
+        });
+    }
+
+    fn status_bar(&mut self, ui: &mut egui::Ui) {
+        egui::Panel::bottom("status").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                let running = self.worker.shared().running.is_some();
+                if running {
+                    ui.spinner();
+                    ui.label("evaluating");
+                } else if let Some(o) = &self.outcome {
+                    let failed = o.log.iter().filter(|e| e.status == Status::Failed).count();
+                    let text = if !o.errors.is_empty() {
+                        RichText::new(format!("graph invalid ({} problems)", o.errors.len())).color(Color32::LIGHT_RED)
+                    } else if failed > 0 {
+                        RichText::new(format!("{failed} nodes failed")).color(Color32::LIGHT_RED)
+                    } else {
+                        RichText::new(format!("evaluated in {:.3} s", o.secs))
+                    };
+                    ui.label(text);
+                    if !o.warnings.is_empty() {
+                        ui.label(RichText::new(format!("{} warnings", o.warnings.len())).color(Color32::YELLOW))
+                            .on_hover_text(o.warnings.join("\n"));
+                    }
+                }
+                ui.separator();
+                if let Some(m) = &self.message {
+                    ui.label(m);
+                }
+                if let Some(s) = self.frame_secs() {
+                    ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                        ui.label(RichText::new(format!("frame {:.1} ms", s * 1000.0)).weak());
+                    });
+                }
+            });
+        });
+    }
+
+    fn canvas_ui(&mut self, ui: &mut egui::Ui) {
+        let mut search = std::mem::take(&mut self.search);
+        let mut transform = self.transform;
+        let status = std::mem::take(&mut self.status);
+        let mut viewer = Viewer {
+            doc: &mut self.doc,
+            status: &status,
+            changed: false,
+            message: None,
+            pins: self.pins.clone(),
+            transform: &mut transform,
+            search: &mut search,
+            view_request: None,
+        };
+        let style = SnarlStyle {
+            pin_placement: Some(egui_snarl::ui::PinPlacement::Edge),
+            collapsible: Some(true),
+            ..SnarlStyle::new()
+        };
+        SnarlWidget::new()
+            .id(Id::new(CANVAS))
+            .style(style)
+            .show(&mut self.snarl, &mut viewer, ui);
+        let (changed, message, view_request) = (viewer.changed, viewer.message, viewer.view_request);
+        self.status = status;
+        self.search = search;
+        self.transform = transform;
+        if let Some(m) = message {
+            self.message = Some(m);
+        }
+        if let Some(id) = view_request {
+            self.view.source = Some((id.clone(), self.mesh_output(&id).unwrap_or(0)));
+            self.view.coloring = None;
+        }
+        // Moves are recorded once the drag ends.
+        let dragging = ui.input(|i| i.pointer.any_down());
+        if !dragging && !changed {
+            let moved: Vec<(String, (f32, f32))> = self
+                .snarl
+                .nodes_info()
+                .filter(|n| {
+                    let (x, y) = self.doc.position(&n.value.id);
+                    (n.pos.x - x).abs() > 0.01 || (n.pos.y - y).abs() > 0.01
+                })
+                .map(|n| (n.value.id.clone(), (n.pos.x, n.pos.y)))
+                .collect();
+            for (id, at) in moved {
+                let _ = self.doc.move_node(&id, at);
+            }
+        }
+        if changed {
+            self.edited();
+        }
+    }
+
+    fn mesh_output(&self, node: &str) -> Option<usize> {
+        let n = self.doc.node(node)?;
+        let kind = self.doc.registry().get(&n.kind)?;
+        let outputs = kind.outputs();
+        // A similar node's mesh output is its distance field.
+        outputs.iter().position(|o| o.ty == "Mesh")
+    }
+
+    /// The mesh outputs a 3D view can show: (node, output index, label).
+    fn mesh_sources(&self) -> Vec<(String, usize, String)> {
+        let mut out = Vec::new();
+        for n in self.doc.nodes() {
+            let Some(kind) = self.doc.registry().get(&n.kind) else {
+                continue;
+            };
+            for (k, o) in kind.outputs().iter().enumerate() {
+                if o.ty == "Mesh" {
+                    out.push((n.id.clone(), k, format!("{}.{}", n.id, o.name)));
+                }
+            }
+        }
+        out
+    }
+
+    fn default_source(&self) -> Option<(String, usize)> {
+        if let Some(s) = self.similar_node()
+            && let Some(k) = self.mesh_output(&s)
+        {
+            return Some((s, k));
+        }
+        self.mesh_sources().last().map(|(n, k, _)| (n.clone(), *k))
+    }
+
+    fn view_ui(&mut self, ui: &mut egui::Ui) {
+        let sources = self.mesh_sources();
+        if self
+            .view
+            .source
+            .as_ref()
+            .is_none_or(|(n, _)| self.doc.node(n).is_none())
+        {
+            self.view.source = self.default_source();
+        }
+        ui.horizontal(|ui| {
+            ui.label("3D view of");
+            let current = self
+                .view
+                .source
+                .as_ref()
+                .and_then(|(n, k)| sources.iter().find(|s| &s.0 == n && s.1 == *k))
+                .map_or("nothing".to_owned(), |s| s.2.clone());
+            egui::ComboBox::from_id_salt("view-source")
+                .selected_text(current)
+                .show_ui(ui, |ui| {
+                    for (n, k, label) in &sources {
+                        if ui.selectable_label(false, label).clicked() {
+                            self.view.source = Some((n.clone(), *k));
+                            self.view.coloring = None;
+                        }
+                    }
+                });
+        });
+        let mesh: Option<Arc<sample_mesh::Mesh>> = self
+            .view
+            .source
+            .as_ref()
+            .and_then(|(n, k)| self.value(n, *k))
+            .and_then(|v| downcast::<MeshValue>(v))
+            .map(|m| m.mesh.clone());
+        let Some(mesh) = mesh else {
+            ui.label(RichText::new("no mesh evaluated yet").weak());
+            return;
+        };
+        let fp = {
+            let (n, k) = self.view.source.clone().expect("a mesh was found for it");
+            let f = self.value(&n, k).expect("found above").fingerprint().0;
+            (f as u64) ^ ((f >> 64) as u64)
+        };
+        let coloring = self.coloring_ui(ui, &mesh);
+        if self.view.fitted != Some(fp) && self.view.orbit.is_none() {
+            self.view.orbit = Some(Orbit::fit(&mesh));
+        }
+        self.view.fitted = Some(fp);
+        let width = ui.available_width().max(120.0);
+        let size = Vec2::new(width, (width * 0.75).min(520.0));
+        let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
+        let orbit = self.view.orbit.get_or_insert_with(|| Orbit::fit(&mesh));
+        let mut moved = false;
+        if response.dragged_by(egui::PointerButton::Primary) && !ui.input(|i| i.modifiers.shift) {
+            let d = response.drag_delta();
+            orbit.rotate(d.x, d.y);
+            moved = true;
+        } else if response.dragged_by(egui::PointerButton::Secondary)
+            || response.dragged_by(egui::PointerButton::Middle)
+            || (response.dragged_by(egui::PointerButton::Primary) && ui.input(|i| i.modifiers.shift))
+        {
+            let d = response.drag_delta();
+            orbit.pan(d.x, d.y, rect.height());
+            moved = true;
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                orbit.zoom((-scroll * 0.002).exp());
+                moved = true;
+            }
+        }
+        if response.double_clicked() {
+            *orbit = Orbit::fit(&mesh);
+            moved = true;
+        }
+        let orbit = *orbit;
+        let camera = orbit.camera();
+        if moved {
+            self.view.last_motion = Some(Instant::now());
+        }
+        let resting = self.view.last_motion.is_none_or(|t| t.elapsed().as_secs_f32() > 0.25);
+        if resting {
+            self.view.last_motion = None;
+        } else {
+            ui.ctx().request_repaint_after(std::time::Duration::from_millis(60));
+        }
+        // Coarse pictures while the camera moves; full size (up to 1024 wide) at rest.
+        let ppp = ui.ctx().pixels_per_point();
+        let full = (rect.size() * ppp).min(Vec2::new(1024.0, 768.0));
+        let px = if resting { full } else { full / 3.0 };
+        let px = [px.x.max(1.0) as u32, px.y.max(1.0) as u32];
+        let cam_key = [
+            camera.eye.x,
+            camera.eye.y,
+            camera.eye.z,
+            camera.target.x,
+            camera.target.y,
+            camera.target.z,
+            camera.fov,
+            0.0,
+        ]
+        .map(|v| (v * 1e5) as i64);
+        let wanted = (fp, coloring.clone(), px, cam_key);
+        if self.view.requested.as_ref() != Some(&wanted) {
+            self.renderer
+                .request(mesh.clone(), (fp, coloring.clone()), camera, px[0], px[1]);
+            self.view.requested = Some(wanted);
+        }
+        // Show the newest picture.
+        let (prepared, picture) = {
+            let mut p = self.renderer.published();
+            let picture = p.picture.take();
+            (p.prepared.clone(), picture)
+        };
+        if let Some(pic) = picture {
+            let image = egui::ColorImage::from_rgb([pic.width as usize, pic.height as usize], &pic.rgb);
+            match &mut self.view.texture {
+                Some(t) => t.set(image, egui::TextureOptions::LINEAR),
+                None => {
+                    self.view.texture = Some(ui.ctx().load_texture("view3d", image, egui::TextureOptions::LINEAR));
+                }
+            }
+            self.view.shown = pic.id;
+            self.view.render_secs = pic.secs;
+        }
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_rgb(38, 40, 46));
+        if let Some(t) = &self.view.texture {
+            painter.image(
+                t.id(),
+                rect,
+                egui::Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                Color32::WHITE,
+            );
+        }
+        let prepared = prepared.filter(|p| p.key == (fp, coloring.clone()));
+        // Matches and the query, marked where they are (hollow when hidden behind the mesh).
+        if let (Some(p), Some(similar)) = (&prepared, self.similar_node()) {
+            let to_screen = |v: u32| {
+                let pos = *p.mesh.positions().get(v as usize)?;
+                let s = camera.project(pos, rect.width() as u32, rect.height() as u32)?;
+                Some((rect.min + Vec2::new(s.x, s.y), view3d::visible(p, &camera, pos)))
+            };
+            if let Some(m) = self.value(&similar, 0).and_then(|v| downcast::<Matches>(v)) {
+                for (rank, mm) in m.matches.iter().enumerate() {
+                    if let Some((s, seen)) = to_screen(mm.vertex) {
+                        let c = Color32::from_rgb(255, 230, 60);
+                        if seen {
+                            painter.circle_filled(s, 4.0, c);
+                        } else {
+                            painter.circle_stroke(s, 4.0, Stroke::new(1.0, c));
+                        }
+                        painter.text(
+                            s + Vec2::new(5.0, -5.0),
+                            egui::Align2::LEFT_BOTTOM,
+                            format!("{}", rank + 1),
+                            egui::FontId::proportional(10.0),
+                            c,
+                        );
+                    }
+                }
+            }
+            if let Some(ParamValue::Int(q)) = self.param(&similar, "query")
+                && let Some((s, _)) = to_screen(q as u32)
+            {
+                painter.circle_stroke(s, 7.0, Stroke::new(2.5, Color32::from_rgb(255, 60, 200)));
+            }
+        }
+        // A click (not a drag) picks the vertex and makes it the query.
+        if response.clicked()
+            && let (Some(p), Some(pos)) = (&prepared, response.interact_pointer_pos())
+        {
+            let local = pos - rect.min;
+            match view3d::pick(p, &camera, local.x, local.y, rect.width() as u32, rect.height() as u32) {
+                Some(v) => self.pick(v),
+                None => self.message = Some("nothing under the pointer".into()),
+            }
+        }
+        ui.horizontal(|ui| {
+            ui.label(
+                RichText::new(format!(
+                    "{} vertices, {} faces · picture {:.0} ms · drag: orbit, shift/right-drag: pan, scroll: zoom, click: pick, double-click: fit",
+                    mesh.vertex_count(),
+                    mesh.triangle_count(),
+                    self.view.render_secs * 1000.0
+                ))
+                .small()
+                .weak(),
+            );
+        });
+        if let Some((lo, hi)) = prepared.and_then(|p| p.range) {
+            ui.label(RichText::new(format!("blue {lo:.3} … red {hi:.3}")).small());
+        }
+    }
+
+    fn coloring_ui(&mut self, ui: &mut egui::Ui, mesh: &Mesh) -> Coloring {
+        let mut options = vec![Coloring::Plain];
+        if mesh.colors().is_some() {
+            options.push(Coloring::VertexColors);
+        }
+        options.extend(mesh.fields().keys().map(|k| Coloring::Field(k.clone())));
+        let default = options
+            .iter()
+            .find(|c| matches!(c, Coloring::Field(f) if f == "distance"))
+            .or_else(|| options.iter().find(|c| **c == Coloring::VertexColors))
+            .or_else(|| options.iter().find(|c| matches!(c, Coloring::Field(_))))
+            .unwrap_or(&Coloring::Plain)
+            .clone();
+        let mut current = self
+            .view
+            .coloring
+            .clone()
+            .filter(|c| options.contains(c))
+            .unwrap_or(default);
+        ui.horizontal(|ui| {
+            ui.label("coloured by");
+            egui::ComboBox::from_id_salt("view-coloring")
+                .selected_text(current.label())
+                .show_ui(ui, |ui| {
+                    for c in &options {
+                        ui.selectable_value(&mut current, c.clone(), c.label());
+                    }
+                });
+        });
+        self.view.coloring = Some(current.clone());
+        current
+    }
+
+    /// Makes a vertex the `similar` node's query.
+    pub fn pick(&mut self, v: u32) {
+        let Some(similar) = self.similar_node() else {
+            self.message = Some(format!("picked vertex {v}: no `similar` node to query"));
+            return;
+        };
+        match self.doc.set_param(&similar, "query", ParamValue::Int(v as i64)) {
+            Ok(()) => {
+                self.message = Some(format!("query = vertex {v}"));
+                self.edited();
+            }
+            Err(e) => self.message = Some(e),
+        }
+    }
+
+    fn inspector_ui(&mut self, ui: &mut egui::Ui) {
+        let Some(similar) = self.similar_node() else {
+            ui.label(RichText::new("add a `similar` node to inspect queries").weak());
+            return;
+        };
+        let query = match self.param(&similar, "query") {
+            Some(ParamValue::Int(q)) => q.max(0) as u32,
+            _ => 0,
+        };
+        ui.label(RichText::new(format!("`{similar}`: query vertex {query}")).strong());
+        ui.horizontal_top(|ui| {
+            // The heightmap of the query vertex.
+            ui.vertical(|ui| {
+                ui.label("heightmap");
+                let field = self
+                    .input_value(&similar, "heightmaps")
+                    .and_then(|v| Some((downcast::<HeightmapField>(v)?, v.fingerprint().0)));
+                match field {
+                    Some((field, fp)) => {
+                        if self.inspected.as_ref().is_none_or(|(q, f, _)| *q != query || *f != fp) {
+                            self.inspected = inspector::vertex_heightmap(field, query as usize).map(|(grid, h)| {
+                                let image = inspector::heightmap_image(&grid, &h);
+                                let t = ui.ctx().load_texture("heightmap", image, egui::TextureOptions::NEAREST);
+                                (query, fp, t)
+                            });
+                        }
+                        match &self.inspected {
+                            Some((_, _, t)) => {
+                                ui.image((t.id(), Vec2::splat(128.0)));
+                            }
+                            None => {
+                                ui.label("no frame at this vertex");
+                            }
+                        }
+                    }
+                    None => {
+                        ui.label(RichText::new("not evaluated").weak());
+                    }
+                }
+            });
+            ui.vertical(|ui| {
+                ui.label("region descriptor (25 Zernike magnitudes)");
+                let moments = self
+                    .input_value(&similar, "descriptors")
+                    .and_then(|v| downcast::<MomentsValue>(v))
+                    .and_then(|m| m.values.get(query as usize).copied());
+                match moments {
+                    Some(m) => inspector::moment_bars(ui, &m),
+                    None => {
+                        ui.label(RichText::new("not evaluated").weak());
+                    }
+                }
+            });
+        });
+        // Distances and tau.
+        ui.label("feature distance to the query (log counts); drag to set tau");
+        let distances = self
+            .value(&similar, 1)
+            .and_then(|v| Some((downcast::<MeshValue>(v)?.mesh.clone(), v.fingerprint().0)));
+        let Some((mesh, fp)) = distances else {
+            ui.label(RichText::new("not evaluated").weak());
+            return;
+        };
+        let Some(d) = mesh.field("distance") else { return };
+        if self.histogram.as_ref().is_none_or(|(f, _)| *f != fp) {
+            self.histogram = Some((fp, Histogram::new(d, 80)));
+        }
+        let tau = match self.param(&similar, "threshold") {
+            Some(ParamValue::Float(t)) => t as f32,
+            _ => f32::INFINITY,
+        };
+        let shown_tau = self.tau_preview.unwrap_or(tau);
+        let (hist, max) = {
+            let (_, h) = self.histogram.as_ref().expect("set above");
+            (h, h.max)
+        };
+        let (dragged, ended) = hist.show(ui, shown_tau);
+        if let Some(t) = dragged {
+            self.tau_preview = Some(t);
+        }
+        if ended && let Some(t) = self.tau_preview.take() {
+            match self.doc.set_param(&similar, "threshold", ParamValue::Float(t as f64)) {
+                Ok(()) => self.edited(),
+                Err(e) => self.message = Some(e),
+            }
+        }
+        let matches = self
+            .value(&similar, 0)
+            .and_then(|v| downcast::<Matches>(v))
+            .map(|m| m.matches.len());
+        let below = d.iter().filter(|&&x| x <= shown_tau).count();
+        let k = match self.param(&similar, "k") {
+            Some(ParamValue::Int(k)) => k,
+            _ => 0,
+        };
+        ui.label(format!(
+            "tau = {}  ·  {} matches (k = {k})  ·  {below} vertices within tau  ·  axis 0 … {max:.3}",
+            if shown_tau > 1e29 {
+                "∞".to_owned()
+            } else {
+                format!("{shown_tau:.4}")
+            },
+            matches.map_or("…".to_owned(), |m| m.to_string()),
+        ));
+    }
+}
+
+/// The path a graph's default cache lives at: `.sample-cache` beside it.
+pub fn default_cache_dir(graph: &Path) -> PathBuf {
+    graph
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+        .join(".sample-cache")
+}

@@ -1,0 +1,1 @@
+//! The editor driven headless by egui_kittest.
