@@ -70,6 +70,10 @@ pub struct Editor {
     /// Where each pin was drawn in the last frame (canvas coordinates).
     pub pins: PinRects,
     view: View,
+    /// Fit the graph into the canvas on the next frame.
+    fit_view: bool,
+    /// The node last clicked: what copy and delete act on when nothing is selected.
+    clicked: Option<String>,
     /// A threshold being dragged in the histogram, evaluated but not yet in the document.
     tau_preview: Option<f32>,
     inspected: Option<(u32, u128, egui::TextureHandle)>,
@@ -120,6 +124,8 @@ impl Editor {
                 last_motion: None,
                 render_secs: 0.0,
             },
+            fit_view: true,
+            clicked: None,
             tau_preview: None,
             inspected: None,
             histogram: None,
@@ -190,11 +196,22 @@ impl Editor {
         }
     }
 
+    /// The nodes selected on the canvas (shift-click, shift-drag), or else the one last
+    /// clicked.
     fn selected(&self, ctx: &egui::Context) -> Vec<String> {
-        egui_snarl::ui::get_selected_nodes(Id::new(CANVAS), ctx)
+        let selected: Vec<String> = egui_snarl::ui::get_selected_nodes(Id::new(CANVAS), ctx)
             .into_iter()
             .filter_map(|n| self.snarl.get_node(n).map(|v| v.id.clone()))
-            .collect()
+            .collect();
+        if selected.is_empty() {
+            self.clicked
+                .iter()
+                .filter(|id| self.doc.node(id).is_some())
+                .cloned()
+                .collect()
+        } else {
+            selected
+        }
     }
 
     /// Copies the selected nodes.
@@ -357,10 +374,11 @@ impl Editor {
     fn shortcuts(&mut self, ctx: &egui::Context) {
         use egui::{Key, KeyboardShortcut, Modifiers};
         let typing = ctx.egui_wants_keyboard_input();
-        let (undo, redo, redo2, save, delete) = ctx.input_mut(|i| {
+        let (redo, undo, redo2, save, delete) = ctx.input_mut(|i| {
+            // Redo first: Ctrl+Z also matches Ctrl+Shift+Z.
             (
-                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::Z)),
                 i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z)),
+                i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::Z)),
                 i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::Y)),
                 i.consume_shortcut(&KeyboardShortcut::new(Modifiers::COMMAND, Key::S)),
                 !typing && i.key_pressed(Key::Delete),
@@ -421,6 +439,9 @@ impl Editor {
                 }
                 if ui.button("Delete").clicked() {
                     self.delete_selected(ui.ctx());
+                }
+                if ui.button("Fit").on_hover_text("show the whole graph").clicked() {
+                    self.fit_view = true;
                 }
                 let add = ui.button("Add node");
                 if add.clicked() {
@@ -489,9 +510,12 @@ impl Editor {
     }
 
     fn canvas_ui(&mut self, ui: &mut egui::Ui) {
+        // Labels on nodes must not take the clicks and drags that select and move nodes.
+        ui.style_mut().interaction.selectable_labels = false;
         let mut search = std::mem::take(&mut self.search);
         let mut transform = self.transform;
         let status = std::mem::take(&mut self.status);
+        let reset_view = self.fit_view.then(|| canvas::fit(&self.doc, ui.max_rect()));
         let mut viewer = Viewer {
             doc: &mut self.doc,
             status: &status,
@@ -501,7 +525,10 @@ impl Editor {
             transform: &mut transform,
             search: &mut search,
             view_request: None,
+            reset_view,
+            clicked: None,
         };
+        self.fit_view = false;
         let style = SnarlStyle {
             pin_placement: Some(egui_snarl::ui::PinPlacement::Edge),
             collapsible: Some(true),
@@ -512,6 +539,9 @@ impl Editor {
             .style(style)
             .show(&mut self.snarl, &mut viewer, ui);
         let (changed, message, view_request) = (viewer.changed, viewer.message, viewer.view_request);
+        if let Some(id) = viewer.clicked {
+            self.clicked = Some(id);
+        }
         self.status = status;
         self.search = search;
         self.transform = transform;

@@ -175,6 +175,10 @@ pub struct Viewer<'a> {
     pub search: &'a mut String,
     /// A node whose 3D view was asked for from its menu.
     pub view_request: Option<String>,
+    /// A transform to impose this frame (fitting the graph into view).
+    pub reset_view: Option<TSTransform>,
+    /// The node clicked this frame (what copy acts on when nothing is selected).
+    pub clicked: Option<String>,
 }
 
 impl Viewer<'_> {
@@ -499,7 +503,19 @@ impl SnarlViewer<NodeView> for Viewer<'_> {
         }
     }
 
+    fn final_node_rect(&mut self, node: NodeId, rect: Rect, ui: &mut Ui, snarl: &mut Snarl<NodeView>) {
+        let on_screen = *self.transform * rect;
+        let clicked = ui
+            .input(|i| i.pointer.primary_released() && i.pointer.interact_pos().is_some_and(|p| on_screen.contains(p)));
+        if clicked {
+            self.clicked = Some(snarl[node].id.clone());
+        }
+    }
+
     fn current_transform(&mut self, to_global: &mut TSTransform, _snarl: &mut Snarl<NodeView>) {
+        if let Some(t) = self.reset_view.take() {
+            *to_global = t;
+        }
         *self.transform = *to_global;
     }
 }
@@ -511,4 +527,24 @@ fn short(s: &str, n: usize) -> String {
     } else {
         format!("{}…", line.chars().take(n).collect::<String>())
     }
+}
+
+/// The transform that shows every node (positions plus a typical node's size) inside `view`,
+/// at most at scale 1 and at least at 0.3.
+pub fn fit(doc: &Document, view: Rect) -> TSTransform {
+    let node = egui::vec2(340.0, 200.0);
+    let mut bounds = Rect::NOTHING;
+    for n in doc.nodes() {
+        let (x, y) = doc.position(&n.id);
+        bounds = bounds.union(Rect::from_min_size(Pos2::new(x, y), node));
+    }
+    if !bounds.is_positive() {
+        return TSTransform::from_translation(view.min.to_vec2() + egui::vec2(40.0, 40.0));
+    }
+    let margin = 30.0;
+    let scale = ((view.width() - 2.0 * margin) / bounds.width())
+        .min((view.height() - 2.0 * margin) / bounds.height())
+        .clamp(0.3, 1.0);
+    let translation = view.min.to_vec2() + egui::vec2(margin, margin) - bounds.min.to_vec2() * scale;
+    TSTransform::new(translation, scale)
 }
