@@ -23,6 +23,9 @@ pub(crate) struct EditArgs {
     /// Pan the canvas for this many frames once evaluated, print the frame rate, close.
     #[arg(long, value_name = "FRAMES")]
     pub measure_pan: Option<u32>,
+    /// With --measure-pan: also orbit the 3D view every frame.
+    #[arg(long, requires = "measure_pan")]
+    pub measure_orbit: bool,
     #[command(flatten)]
     pub cache: CacheArgs,
 }
@@ -43,6 +46,7 @@ pub(crate) fn edit(args: &EditArgs) -> ExitCode {
         screenshot: args.screenshot.clone(),
         exit_after: args.exit_after.map(Duration::from_secs_f64),
         measure_pan: args.measure_pan,
+        measure_orbit: args.measure_orbit,
     };
     match sample_editor::run(options, run) {
         Ok(()) => ExitCode::SUCCESS,

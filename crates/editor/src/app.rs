@@ -49,6 +49,8 @@ struct View {
     requested: Option<(u64, Coloring, [u32; 2], [i64; 8])>,
     last_motion: Option<Instant>,
     render_secs: f64,
+    /// Every picture shown: (width in pixels, seconds to trace).
+    pictures: Vec<(u32, f64)>,
 }
 
 /// The editor, as a state the window (or a test harness) draws every frame.
@@ -123,6 +125,7 @@ impl Editor {
                 requested: None,
                 last_motion: None,
                 render_secs: 0.0,
+                pictures: Vec::new(),
             },
             fit_view: true,
             clicked: None,
@@ -156,6 +159,26 @@ impl Editor {
 
     fn view_requested_id(&self) -> u64 {
         self.view.requested.as_ref().map_or(0, |_| self.view.shown.max(1))
+    }
+
+    /// Turns the 3D view's camera a little, as a drag would (for measuring).
+    pub fn nudge_view(&mut self) {
+        if let Some(o) = &mut self.view.orbit {
+            o.rotate(3.0, 0.0);
+            self.view.last_motion = Some(Instant::now());
+        }
+    }
+
+    /// The pictures the 3D view showed: (width in pixels, seconds to trace).
+    pub fn pictures(&self) -> &[(u32, f64)] {
+        &self.view.pictures
+    }
+
+    /// The mesh the 3D view shows: (vertices, faces).
+    pub fn viewed_size(&self) -> Option<(usize, usize)> {
+        let (n, k) = self.view.source.as_ref()?;
+        let m = downcast::<MeshValue>(self.value(n, *k)?)?;
+        Some((m.mesh.vertex_count(), m.mesh.triangle_count()))
     }
 
     /// Median seconds the last frames took to build.
@@ -529,9 +552,12 @@ impl Editor {
             clicked: None,
         };
         self.fit_view = false;
+        // Node frames without the window shadow: a blurred shadow per node is most of the
+        // fill work of a frame on a software rasterizer.
         let style = SnarlStyle {
             pin_placement: Some(egui_snarl::ui::PinPlacement::Edge),
             collapsible: Some(true),
+            node_frame: Some(egui::Frame::window(ui.style()).shadow(egui::Shadow::NONE)),
             ..SnarlStyle::new()
         };
         SnarlWidget::new()
@@ -733,6 +759,7 @@ impl Editor {
             }
             self.view.shown = pic.id;
             self.view.render_secs = pic.secs;
+            self.view.pictures.push((pic.width, pic.secs));
         }
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 0.0, Color32::from_rgb(38, 40, 46));

@@ -30,6 +30,8 @@ pub struct Run {
     pub exit_after: Option<Duration>,
     /// Pan the canvas every frame for this many frames, then print the frame rate and close.
     pub measure_pan: Option<u32>,
+    /// While measuring, also turn the 3D view every frame (coarse pictures all along).
+    pub measure_orbit: bool,
 }
 
 struct Window {
@@ -45,10 +47,11 @@ impl eframe::App for Window {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = &ui.ctx().clone();
         self.editor.ui(ui);
-        if let Some(limit) = self.run.exit_after
-            && self.started.elapsed() >= limit
-        {
-            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        if let Some(limit) = self.run.exit_after {
+            match limit.checked_sub(self.started.elapsed()) {
+                Some(left) => ctx.request_repaint_after(left),
+                None => ctx.send_viewport_cmd(egui::ViewportCommand::Close),
+            }
         }
         if let Some(path) = self.run.screenshot.clone() {
             self.screenshot(ctx, &path);
@@ -132,7 +135,10 @@ impl Window {
         }
         *last = now;
         *done += 1;
-        if *done > frames {
+        if self.run.measure_orbit {
+            self.editor.nudge_view();
+        }
+        if *done == frames + 1 {
             let secs = start.elapsed().as_secs_f32();
             gaps.sort_by(f32::total_cmp);
             let p = |q: f32| gaps[((gaps.len() - 1) as f32 * q) as usize] * 1000.0;
@@ -144,6 +150,25 @@ impl Window {
                 p(0.9),
                 p(1.0),
                 self.editor.frame_secs().unwrap_or(0.0) * 1000.0
+            );
+            let (coarse, full): (Vec<f64>, Vec<f64>) = {
+                let pics = self.editor.pictures();
+                let widest = pics.iter().map(|p| p.0).max().unwrap_or(0);
+                let pick = |full: bool| {
+                    let mut v: Vec<f64> = pics.iter().filter(|p| (p.0 == widest) == full).map(|p| p.1).collect();
+                    v.sort_by(f64::total_cmp);
+                    v
+                };
+                (pick(false), pick(true))
+            };
+            let median = |v: &[f64]| v.get(v.len() / 2).map_or(0.0, |s| s * 1000.0);
+            let (verts, faces) = self.editor.viewed_size().unwrap_or((0, 0));
+            println!(
+                "3D view ({verts} vertices, {faces} faces), orbiting meanwhile: {} coarse pictures, median {:.1} ms; {} full-size pictures, median {:.1} ms",
+                coarse.len(),
+                median(&coarse),
+                full.len(),
+                median(&full)
             );
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
