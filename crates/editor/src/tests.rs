@@ -313,3 +313,48 @@ fn copy_and_paste_duplicate_the_selected_nodes() {
         status(&h, "blur_copy")
     );
 }
+
+#[test]
+fn an_edit_during_an_evaluation_cancels_it_and_the_newest_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("graph.ron");
+    let mut worker = worker::Worker::start(sample_nodes::registry(), None, false, std::sync::Arc::new(|| {}));
+    // Long: the heightmaps of a 300k-vertex surface take seconds.
+    let long = GRAPH.replace(r#""vertices": 3000"#, r#""vertices": 300000"#);
+    worker.submit(worker::Request {
+        path: path.clone(),
+        text: long,
+        sets: Vec::new(),
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let second = worker.submit(worker::Request {
+        path,
+        text: GRAPH.to_owned(),
+        sets: Vec::new(),
+    });
+    let start = Instant::now();
+    let mut first_cancelled = false;
+    while !worker.is_idle() {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the newest request never finished"
+        );
+        if let Some(o) = &worker.shared().outcome
+            && o.generation == 1
+        {
+            first_cancelled = o.log.iter().any(|e| e.status == sample_engine::Status::Cancelled);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let o = worker.shared().outcome.clone().unwrap();
+    assert_eq!(o.generation, second);
+    assert!(
+        o.log.iter().all(|e| e.status == sample_engine::Status::Computed),
+        "{:?}",
+        o.log
+    );
+    assert!(
+        first_cancelled || start.elapsed() < Duration::from_secs(3),
+        "the long evaluation ran to its end"
+    );
+}
