@@ -273,6 +273,22 @@ impl Viewer<'_> {
         }
     }
 
+    /// A port's label (its type and doc on hover) and its coloured pin.
+    fn port(&self, view: &NodeView, index: usize, side: Side, ui: &mut Ui) -> RecordedPin {
+        let kind = self.kind_of(view);
+        let port = kind.as_ref().and_then(|k| match side {
+            Side::Input => k.inputs.get(index).cloned(),
+            Side::Output => k.outputs.get(index).cloned(),
+        });
+        match port {
+            Some(p) => {
+                ui.label(p.name).on_hover_text(format!("{}: {}", p.ty, p.doc));
+                self.pin(view, p.name, p.ty, side)
+            }
+            None => self.pin(view, "?", "?", side),
+        }
+    }
+
     fn ports(&self, from: &OutPin, to: &InPin, snarl: &Snarl<NodeView>) -> Option<(String, String, String)> {
         let src = &snarl[from.id.node];
         let dst = &snarl[to.id.node];
@@ -370,29 +386,11 @@ impl SnarlViewer<NodeView> for Viewer<'_> {
     }
 
     fn show_input(&mut self, pin: &InPin, ui: &mut Ui, snarl: &mut Snarl<NodeView>) -> impl SnarlPin + 'static {
-        let view = snarl[pin.id.node].clone();
-        let kind = self.kind_of(&view);
-        let port = kind.as_ref().and_then(|k| k.inputs.get(pin.id.input).cloned());
-        match port {
-            Some(p) => {
-                ui.label(p.name).on_hover_text(format!("{}: {}", p.ty, p.doc));
-                self.pin(&view, p.name, p.ty, Side::Input)
-            }
-            None => self.pin(&view, "?", "?", Side::Input),
-        }
+        self.port(&snarl[pin.id.node].clone(), pin.id.input, Side::Input, ui)
     }
 
     fn show_output(&mut self, pin: &OutPin, ui: &mut Ui, snarl: &mut Snarl<NodeView>) -> impl SnarlPin + 'static {
-        let view = snarl[pin.id.node].clone();
-        let kind = self.kind_of(&view);
-        let port = kind.as_ref().and_then(|k| k.outputs.get(pin.id.output).cloned());
-        match port {
-            Some(p) => {
-                ui.label(p.name).on_hover_text(format!("{}: {}", p.ty, p.doc));
-                self.pin(&view, p.name, p.ty, Side::Output)
-            }
-            None => self.pin(&view, "?", "?", Side::Output),
-        }
+        self.port(&snarl[pin.id.node].clone(), pin.id.output, Side::Output, ui)
     }
 
     fn has_body(&mut self, node: &NodeView) -> bool {
