@@ -124,7 +124,13 @@ fn a_drag_is_one_undo_step_and_a_save_becomes_the_clean_state() {
 
 #[test]
 fn unplaced_nodes_get_columns_by_depth_without_an_edit() {
-    let (mut doc, text) = similar();
+    // similar.ron without its layout section.
+    let (doc, _) = similar();
+    let text = doc.text();
+    let text = format!("{}\n)\n", &text[..text.find("    // Node positions").expect("similar.ron has a layout")]);
+    let file = sample_graph_file::parse(doc.path(), &text).unwrap();
+    assert!(file.layout.is_empty());
+    let mut doc = Document::from_file(file, registry());
     doc.place_unplaced();
     assert_eq!(doc.position("mesh").0, 0.0);
     assert!(doc.position("heightmap").0 > doc.position("mesh").0);
