@@ -127,7 +127,10 @@ fn unplaced_nodes_get_columns_by_depth_without_an_edit() {
     // similar.ron without its layout section.
     let (doc, _) = similar();
     let text = doc.text();
-    let text = format!("{}\n)\n", &text[..text.find("    // Node positions").expect("similar.ron has a layout")]);
+    let text = format!(
+        "{}\n)\n",
+        &text[..text.find("    // Node positions").expect("similar.ron has a layout")]
+    );
     let file = sample_graph_file::parse(doc.path(), &text).unwrap();
     assert!(file.layout.is_empty());
     let mut doc = Document::from_file(file, registry());
