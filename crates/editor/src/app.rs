@@ -506,14 +506,22 @@ impl Editor {
                     ui.label("evaluating");
                 } else if let Some(o) = &self.outcome {
                     let failed = o.log.iter().filter(|e| e.status == Status::Failed).count();
-                    let text = if !o.errors.is_empty() {
-                        RichText::new(format!("graph invalid ({} problems)", o.errors.len())).color(Color32::LIGHT_RED)
+                    if !o.errors.is_empty() {
+                        let text = RichText::new(format!("graph invalid ({} problems)", o.errors.len()));
+                        ui.label(text.color(Color32::LIGHT_RED))
+                            .on_hover_text(o.errors.join("\n"));
                     } else if failed > 0 {
-                        RichText::new(format!("{failed} nodes failed")).color(Color32::LIGHT_RED)
+                        let failures: Vec<String> = o
+                            .log
+                            .iter()
+                            .filter_map(|e| Some(format!("{}: {}", e.node, e.error.as_ref()?)))
+                            .collect();
+                        let text = RichText::new(format!("{failed} nodes failed"));
+                        ui.label(text.color(Color32::LIGHT_RED))
+                            .on_hover_text(failures.join("\n"));
                     } else {
-                        RichText::new(format!("evaluated in {:.3} s", o.secs))
-                    };
-                    ui.label(text);
+                        ui.label(format!("evaluated in {:.3} s", o.secs));
+                    }
                     if !o.warnings.is_empty() {
                         ui.label(RichText::new(format!("{} warnings", o.warnings.len())).color(Color32::YELLOW))
                             .on_hover_text(o.warnings.join("\n"));
