@@ -16,6 +16,7 @@ use sample_engine::{ParamValue, Status, Value, downcast};
 use sample_graph_edit::{Clipboard, Document};
 use sample_mesh::Mesh;
 use sample_nodes::{HeightmapField, Matches, MeshValue, MomentsValue};
+use sample_render::Camera;
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
 use crate::inspector::{self, Histogram};
@@ -42,15 +43,24 @@ struct View {
     source: Option<(String, usize)>,
     coloring: Option<Coloring>,
     orbit: Option<Orbit>,
-    /// The source mesh's fingerprint the orbit was fitted to.
-    fitted: Option<u64>,
     texture: Option<egui::TextureHandle>,
+    /// The id of the picture shown.
     shown: u64,
-    requested: Option<(u64, Coloring, [u32; 2], [i64; 8])>,
+    /// The last picture asked for: its id, then what it shows.
+    requested: Option<(u64, Shot)>,
     last_motion: Option<Instant>,
-    render_secs: f64,
     /// Every picture shown: (width in pixels, seconds to trace).
     pictures: Vec<(u32, f64)>,
+}
+
+/// What a picture of the 3D view shows: the mesh (by fingerprint), its colouring, the size in
+/// pixels and the camera.
+#[derive(Clone, PartialEq)]
+struct Shot {
+    mesh: u64,
+    coloring: Coloring,
+    size: [u32; 2],
+    camera: Camera,
 }
 
 /// The editor, as a state the window (or a test harness) draws every frame.
@@ -60,7 +70,8 @@ pub struct Editor {
     snarl: Snarl<NodeView>,
     worker: Worker,
     renderer: Renderer,
-    submitted: Option<(String, Vec<String>)>,
+    /// The graph (nodes) and overrides last sent for evaluation.
+    submitted: Option<(Vec<sample_engine::NodeSpec>, Vec<String>)>,
     /// Each node's status.
     pub status: BTreeMap<String, NodeStatus>,
     /// The last refusal, error or notice, for the status bar.
@@ -88,7 +99,7 @@ impl Editor {
     /// Opens a graph file (or starts an empty one where none exists yet).
     pub fn open(options: &Options, ctx: &egui::Context) -> Result<Self, String> {
         let registry = sample_nodes::registry();
-        let doc = if options.graph.exists() {
+        let mut doc = if options.graph.exists() {
             let file = sample_graph_file::read(&options.graph).map_err(|e| e.to_string())?;
             Document::from_file(file, registry.clone())
         } else {
@@ -99,7 +110,6 @@ impl Editor {
             Arc::new(move || ctx.request_repaint())
         };
         let worker = Worker::start(registry, options.cache_dir.as_deref(), options.verify, repaint.clone());
-        let mut doc = doc;
         doc.place_unplaced();
         let snarl = canvas::rebuild(&doc);
         Ok(Self {
@@ -119,12 +129,10 @@ impl Editor {
                 source: None,
                 coloring: None,
                 orbit: None,
-                fitted: None,
                 texture: None,
                 shown: 0,
                 requested: None,
                 last_motion: None,
-                render_secs: 0.0,
                 pictures: Vec::new(),
             },
             fit_view: true,
@@ -154,11 +162,13 @@ impl Editor {
 
     /// Whether the 3D view shows a full-size picture of the current scene.
     pub fn view_settled(&self) -> bool {
-        self.view.texture.is_some() && self.view.last_motion.is_none() && self.view.shown >= self.view_requested_id()
-    }
-
-    fn view_requested_id(&self) -> u64 {
-        self.view.requested.as_ref().map_or(0, |_| self.view.shown.max(1))
+        self.view.texture.is_some()
+            && self.view.last_motion.is_none()
+            && self
+                .view
+                .requested
+                .as_ref()
+                .is_some_and(|(id, _)| self.view.shown == *id)
     }
 
     /// Turns the 3D view's camera a little, as a drag would (for measuring).
@@ -294,13 +304,7 @@ impl Editor {
 
     fn input_value(&self, node: &str, port: &str) -> Option<&Value> {
         let r = self.doc.node(node)?.inputs.get(port)?;
-        let source = self.doc.node(&r.node)?;
-        let kind = self.doc.registry().get(&source.kind)?;
-        let k = match &r.port {
-            Some(p) => kind.outputs().iter().position(|o| o.name == p)?,
-            None => 0,
-        };
-        self.value(&r.node, k)
+        self.value(&r.node, self.doc.source_output(r)?)
     }
 
     fn param(&self, node: &str, name: &str) -> Option<ParamValue> {
@@ -311,21 +315,24 @@ impl Editor {
         })
     }
 
-    /// Sends the document for evaluation when it (or a dragged value) changed.
+    /// Sends the document for evaluation when its graph (or a dragged value) changed; moving
+    /// nodes changes neither.
     fn evaluate_if_changed(&mut self) {
         let mut sets = Vec::new();
         if let (Some(tau), Some(similar)) = (self.tau_preview, self.similar_node()) {
             sets.push(format!("{similar}.threshold={tau:e}"));
         }
-        let text = self.doc.text();
-        let request = (text, sets);
-        if self.submitted.as_ref() != Some(&request) {
+        let unchanged = self
+            .submitted
+            .as_ref()
+            .is_some_and(|(nodes, s)| nodes.as_slice() == self.doc.nodes() && *s == sets);
+        if !unchanged {
             self.worker.submit(Request {
                 path: self.doc.path().to_owned(),
-                text: request.0.clone(),
-                sets: request.1.clone(),
+                text: self.doc.text(),
+                sets: sets.clone(),
             });
-            self.submitted = Some(request);
+            self.submitted = Some((self.doc.nodes().to_vec(), sets));
         }
     }
 
@@ -669,27 +676,16 @@ impl Editor {
                     }
                 });
         });
-        let mesh: Option<Arc<sample_mesh::Mesh>> = self
-            .view
-            .source
-            .as_ref()
-            .and_then(|(n, k)| self.value(n, *k))
-            .and_then(|v| downcast::<MeshValue>(v))
-            .map(|m| m.mesh.clone());
-        let Some(mesh) = mesh else {
+        let shown = self.view.source.as_ref().and_then(|(n, k)| {
+            let v = self.value(n, *k)?;
+            let f = v.fingerprint().0;
+            Some((downcast::<MeshValue>(v)?.mesh.clone(), (f as u64) ^ ((f >> 64) as u64)))
+        });
+        let Some((mesh, fp)) = shown else {
             ui.label(RichText::new("no mesh evaluated yet").weak());
             return;
         };
-        let fp = {
-            let (n, k) = self.view.source.clone().expect("a mesh was found for it");
-            let f = self.value(&n, k).expect("found above").fingerprint().0;
-            (f as u64) ^ ((f >> 64) as u64)
-        };
         let coloring = self.coloring_ui(ui, &mesh);
-        if self.view.fitted != Some(fp) && self.view.orbit.is_none() {
-            self.view.orbit = Some(Orbit::fit(&mesh));
-        }
-        self.view.fitted = Some(fp);
         let width = ui.available_width().max(120.0);
         let size = Vec2::new(width, (width * 0.75).min(520.0));
         let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
@@ -734,22 +730,17 @@ impl Editor {
         let full = (rect.size() * ppp).min(Vec2::new(1024.0, 768.0));
         let px = if resting { full } else { full / 3.0 };
         let px = [px.x.max(1.0) as u32, px.y.max(1.0) as u32];
-        let cam_key = [
-            camera.eye.x,
-            camera.eye.y,
-            camera.eye.z,
-            camera.target.x,
-            camera.target.y,
-            camera.target.z,
-            camera.fov,
-            0.0,
-        ]
-        .map(|v| (v * 1e5) as i64);
-        let wanted = (fp, coloring.clone(), px, cam_key);
-        if self.view.requested.as_ref() != Some(&wanted) {
-            self.renderer
+        let wanted = Shot {
+            mesh: fp,
+            coloring: coloring.clone(),
+            size: px,
+            camera,
+        };
+        if self.view.requested.as_ref().is_none_or(|(_, w)| *w != wanted) {
+            let id = self
+                .renderer
                 .request(mesh.clone(), (fp, coloring.clone()), camera, px[0], px[1]);
-            self.view.requested = Some(wanted);
+            self.view.requested = Some((id, wanted));
         }
         // Show the newest picture.
         let (prepared, picture) = {
@@ -766,7 +757,6 @@ impl Editor {
                 }
             }
             self.view.shown = pic.id;
-            self.view.render_secs = pic.secs;
             self.view.pictures.push((pic.width, pic.secs));
         }
         let painter = ui.painter_at(rect);
@@ -828,7 +818,7 @@ impl Editor {
                     "{} vertices, {} faces · picture {:.0} ms · drag: orbit, shift/right-drag: pan, scroll: zoom, click: pick, double-click: fit",
                     mesh.vertex_count(),
                     mesh.triangle_count(),
-                    self.view.render_secs * 1000.0
+                    self.view.pictures.last().map_or(0.0, |p| p.1 * 1000.0)
                 ))
                 .small()
                 .weak(),

@@ -129,18 +129,7 @@ pub fn rebuild(doc: &Document) -> Snarl<NodeView> {
         let Some(kind) = registry.get(&n.kind) else { continue };
         for (k, input) in kind.inputs().iter().enumerate() {
             let Some(r) = n.inputs.get(input.name) else { continue };
-            let (Some(&from), Some(source)) = (ids.get(r.node.as_str()), doc.node(&r.node)) else {
-                continue;
-            };
-            let Some(src_kind) = registry.get(&source.kind) else {
-                continue;
-            };
-            let outputs = src_kind.outputs();
-            let out = match &r.port {
-                Some(p) => outputs.iter().position(|o| o.name == p),
-                None => (outputs.len() == 1).then_some(0),
-            };
-            if let Some(out) = out {
+            if let (Some(&from), Some(out)) = (ids.get(r.node.as_str()), doc.source_output(r)) {
                 snarl.connect(
                     OutPinId {
                         node: from,
@@ -195,8 +184,7 @@ impl Viewer<'_> {
     }
 
     fn param_widget(&mut self, ui: &mut Ui, node: &str, p: &ParamSpec, current: ParamValue) {
-        let label = ui.label(p.name).on_hover_text(p.doc);
-        let _ = label;
+        ui.label(p.name).on_hover_text(p.doc);
         let mut result = None;
         let mut continuing = false;
         match (&p.kind, current) {

@@ -41,6 +41,8 @@ struct Window {
     screenshot_asked: bool,
     settled_frames: u32,
     pan: Option<(u32, Instant, Vec<f32>, Instant)>,
+    /// When the pan measurement ended (the 3D view's is reported once it rests).
+    panned: Option<Instant>,
 }
 
 impl eframe::App for Window {
@@ -128,7 +130,32 @@ impl Window {
     }
 
     fn measure_pan(&mut self, ctx: &egui::Context, frames: u32) {
+        ctx.request_repaint();
         let now = Instant::now();
+        if let Some(since) = self.panned {
+            // Then the 3D view's pictures, once the one of the resting camera is shown.
+            if self.editor.view_settled() || since.elapsed() > Duration::from_secs(30) {
+                let mut by_width: std::collections::BTreeMap<u32, Vec<f64>> = Default::default();
+                for &(w, secs) in self.editor.pictures() {
+                    by_width.entry(w).or_default().push(secs);
+                }
+                let (verts, faces) = self.editor.viewed_size().unwrap_or((0, 0));
+                let groups: Vec<String> = by_width
+                    .into_iter()
+                    .map(|(w, mut v)| {
+                        v.sort_by(f64::total_cmp);
+                        format!("{} at {w} px wide, median {:.1} ms", v.len(), v[v.len() / 2] * 1000.0)
+                    })
+                    .collect();
+                println!(
+                    "3D view ({verts} vertices, {faces} faces) pictures: {}",
+                    groups.join("; ")
+                );
+                self.run.measure_pan = None;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+            return;
+        }
         let (done, start, gaps, last) = self.pan.get_or_insert((0, now, Vec::new(), now));
         if *done > 0 {
             gaps.push(now.duration_since(*last).as_secs_f32());
@@ -151,28 +178,8 @@ impl Window {
                 p(1.0),
                 self.editor.frame_secs().unwrap_or(0.0) * 1000.0
             );
-            let (coarse, full): (Vec<f64>, Vec<f64>) = {
-                let pics = self.editor.pictures();
-                let widest = pics.iter().map(|p| p.0).max().unwrap_or(0);
-                let pick = |full: bool| {
-                    let mut v: Vec<f64> = pics.iter().filter(|p| (p.0 == widest) == full).map(|p| p.1).collect();
-                    v.sort_by(f64::total_cmp);
-                    v
-                };
-                (pick(false), pick(true))
-            };
-            let median = |v: &[f64]| v.get(v.len() / 2).map_or(0.0, |s| s * 1000.0);
-            let (verts, faces) = self.editor.viewed_size().unwrap_or((0, 0));
-            println!(
-                "3D view ({verts} vertices, {faces} faces), orbiting meanwhile: {} coarse pictures, median {:.1} ms; {} full-size pictures, median {:.1} ms",
-                coarse.len(),
-                median(&coarse),
-                full.len(),
-                median(&full)
-            );
-            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            self.panned = Some(now);
         }
-        ctx.request_repaint();
     }
 }
 
@@ -186,8 +193,7 @@ pub fn run(options: Options, run: Run) -> Result<(), String> {
         renderer: eframe::Renderer::Glow,
         ..Default::default()
     };
-    let mut failure = None;
-    let result = eframe::run_native(
+    eframe::run_native(
         "sample edit",
         native,
         Box::new(|cc| {
@@ -199,13 +205,11 @@ pub fn run(options: Options, run: Run) -> Result<(), String> {
                 screenshot_asked: false,
                 settled_frames: 0,
                 pan: None,
+                panned: None,
             }))
         }),
-    );
-    if let Err(e) = result {
-        failure = Some(format!("cannot open the editor's window: {e}"));
-    }
-    failure.map_or(Ok(()), Err)
+    )
+    .map_err(|e| format!("cannot open the editor's window: {e}"))
 }
 
 #[cfg(test)]

@@ -108,8 +108,6 @@ pub struct Prepared {
     pub bvh: Arc<TriangleBvh>,
     /// The field's range shown, for the legend.
     pub range: Option<(f32, f32)>,
-    /// Seconds spent colouring and building the BVH.
-    pub secs: f64,
 }
 
 /// A finished picture.
@@ -211,7 +209,7 @@ fn serve(jobs: Receiver<Job>, published: Arc<Mutex<Published>>, repaint: Arc<dyn
             job = newer;
         }
         if prepared.as_ref().is_none_or(|p| p.key != job.key) {
-            let p = Arc::new(prepare(&job.source, job.key.clone()));
+            let p = Arc::new(prepare(&job.source, job.key.clone(), prepared.as_deref()));
             lock().prepared = Some(p.clone());
             prepared = Some(p);
         }
@@ -243,9 +241,9 @@ fn serve(jobs: Receiver<Job>, published: Arc<Mutex<Published>>, repaint: Arc<dyn
     }
 }
 
-/// Colours the mesh and builds its BVH.
-pub fn prepare(source: &Mesh, key: (u64, Coloring)) -> Prepared {
-    let t = Instant::now();
+/// Colours the mesh and builds its BVH, or takes the BVH of `previous` when that has the same
+/// geometry (a new distance field or another colouring of the same surface: the usual case).
+pub fn prepare(source: &Mesh, key: (u64, Coloring), previous: Option<&Prepared>) -> Prepared {
     let mut mesh = source.clone();
     let mut range = None;
     match &key.1 {
@@ -265,13 +263,15 @@ pub fn prepare(source: &Mesh, key: (u64, Coloring)) -> Prepared {
             }
         }
     }
-    let bvh = TriangleBvh::build(&mesh);
+    let bvh = match previous {
+        Some(p) if p.mesh.positions() == mesh.positions() && p.mesh.triangles() == mesh.triangles() => p.bvh.clone(),
+        _ => Arc::new(TriangleBvh::build(&mesh)),
+    };
     Prepared {
         key,
         mesh: Arc::new(mesh),
-        bvh: Arc::new(bvh),
+        bvh,
         range,
-        secs: t.elapsed().as_secs_f64(),
     }
 }
 

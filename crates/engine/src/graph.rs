@@ -9,7 +9,7 @@ use std::sync::Arc;
 use petgraph::algo::toposort;
 use petgraph::stable_graph::{NodeIndex, StableDiGraph};
 
-use crate::kind::{NodeKind, ParamValue, Params, PortSpec, Registry, can_connect, suggest};
+use crate::kind::{NodeKind, ParamValue, Params, PortSpec, Registry, can_connect, output_index, suggest};
 
 /// A reference to an output: `"node"` (its only output) or `"node.port"`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -329,25 +329,24 @@ fn resolve(
     };
     let source = &graph[from];
     let outputs = source.kind.outputs();
-    let index = match &r.port {
-        None if outputs.len() == 1 => 0,
-        None => {
+    let index = match (output_index(&outputs, r.port.as_deref()), &r.port) {
+        (Some(i), _) => i,
+        (None, None) => {
             return Err(GraphError::AmbiguousOutput {
                 node: node.to_owned(),
                 port: port.name.to_owned(),
                 target: r.node.clone(),
             });
         }
-        Some(p) => outputs
-            .iter()
-            .position(|o| o.name == p)
-            .ok_or_else(|| GraphError::UnknownPort {
+        (None, Some(p)) => {
+            return Err(GraphError::UnknownPort {
                 node: r.node.clone(),
                 kind: source.kind.id().to_owned(),
                 direction: "output",
                 port: p.clone(),
                 suggestion: suggest(p, outputs.iter().map(|o| o.name)).map(str::to_owned),
-            })?,
+            });
+        }
     };
     let out = &outputs[index];
     if !can_connect(out, port) {

@@ -26,6 +26,15 @@ pub fn can_connect(from: &PortSpec, to: &PortSpec) -> bool {
     from.ty == to.ty
 }
 
+/// Which of a node's outputs a reference names: the named one, or with no name the only one
+/// (`None` for an unknown name or an ambiguous reference). Validation and the editor share it.
+pub fn output_index(outputs: &[PortSpec], port: Option<&str>) -> Option<usize> {
+    match port {
+        Some(p) => outputs.iter().position(|o| o.name == p),
+        None => (outputs.len() == 1).then_some(0),
+    }
+}
+
 /// What values a parameter takes.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ParamKind {

@@ -17,7 +17,9 @@ pub mod value;
 pub use context::{CancelToken, Context, ProgressSink};
 pub use eval::{Engine, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
-pub use kind::{KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect};
+pub use kind::{
+    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect, output_index,
+};
 pub use store::{Store, StoredOutput};
 pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};
 

@@ -9,7 +9,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use sample_engine::{NodeSpec, ParamValue, PortRef, Registry, can_connect};
+use sample_engine::{NodeSpec, ParamValue, PortRef, Registry, can_connect, output_index};
 use sample_graph_file::GraphFile;
 
 /// One invertible change.
@@ -359,12 +359,11 @@ impl Document {
             .get(&target.kind)
             .ok_or_else(|| format!("unknown kind `{}`", target.kind))?;
         let outputs = out_kind.outputs();
-        let out = match &r.port {
-            Some(p) => outputs.iter().find(|o| o.name == p),
-            None if outputs.len() == 1 => outputs.first(),
-            None => return Err(format!("`{}` has several outputs: name one", r.node)),
-        }
-        .ok_or_else(|| format!("`{}` has no output `{}`", r.node, r.port.clone().unwrap_or_default()))?;
+        let out = match (output_index(&outputs, r.port.as_deref()), &r.port) {
+            (Some(i), _) => &outputs[i],
+            (None, None) => return Err(format!("`{}` has several outputs: name one", r.node)),
+            (None, Some(p)) => return Err(format!("`{}` has no output `{p}`", r.node)),
+        };
         let inputs = in_kind.inputs();
         let input = inputs
             .iter()
@@ -438,29 +437,27 @@ impl Document {
     /// being typed): when the last edit set the same parameter, it is extended instead of a
     /// new undo step being added.
     pub fn set_param_continuing(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), String> {
+        let extends = matches!(self.undo.last(), Some(Edit::Param { node: n, name: p, .. }) if n == node && p == name);
         let before = self.undo.len();
-        let last = self.undo.last().cloned();
         self.set_param(node, name, value)?;
-        if self.undo.len() == before + 1
-            && let Some(Edit::Param {
-                node: n, name: p, old, ..
-            }) = last
-            && n == node
-            && p == name
+        if extends
+            && self.undo.len() == before + 1
             && let Some(Edit::Param { new, .. }) = self.undo.pop()
+            && let Some(Edit::Param { new: last, .. }) = self.undo.last_mut()
         {
-            self.undo.pop();
-            self.undo.push(Edit::Param {
-                node: n,
-                name: p,
-                old,
-                new,
-            });
+            *last = new;
+            // The step the save was at now ends elsewhere.
             if self.saved == Some(self.undo.len()) {
                 self.saved = None;
             }
         }
         Ok(())
+    }
+
+    /// Which output of its source node a reference names (see [`output_index`]).
+    pub fn source_output(&self, r: &PortRef) -> Option<usize> {
+        let kind = self.registry.get(&self.node(&r.node)?.kind)?;
+        output_index(&kind.outputs(), r.port.as_deref())
     }
 
     /// Removes the wire into `node`'s input `port`.

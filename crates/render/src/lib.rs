@@ -74,44 +74,65 @@ impl Camera {
             fov,
         }
     }
-}
-
-impl Camera {
-    /// The camera's orthonormal basis: forward, right, up.
-    fn basis(&self) -> (Vec3, Vec3, Vec3) {
-        let forward = (self.target - self.eye).normalize_or(Vec3::NEG_Z);
-        let right = forward.cross(self.up).normalize_or(Vec3::X);
-        (forward, right, right.cross(forward))
-    }
 
     /// The unit direction of the ray through a point of a `width` x `height` picture, in
     /// pixels from its top-left corner (pixel centres at +0.5).
     pub fn ray(&self, x: f32, y: f32, width: u32, height: u32) -> Vec3 {
-        let (forward, right, up) = self.basis();
-        let half_h = (self.fov.to_radians() / 2.0).tan();
-        let half_w = half_h * width as f32 / height.max(1) as f32;
-        let px = (2.0 * x / width.max(1) as f32 - 1.0) * half_w;
-        let py = (1.0 - 2.0 * y / height.max(1) as f32) * half_h;
-        (forward + right * px + up * py).normalize()
+        Rays::new(self, width, height).direction(x, y)
     }
 
     /// Where a point lands in a `width` x `height` picture (pixels from the top-left), or
     /// `None` when it is behind the eye: the inverse of [`Self::ray`].
     pub fn project(&self, p: Vec3, width: u32, height: u32) -> Option<Vec2> {
-        let (forward, right, up) = self.basis();
+        Rays::new(self, width, height).project(p)
+    }
+}
+
+/// A camera set up for a `width` x `height` picture: its basis and half extents, computed once
+/// for all the picture's rays.
+struct Rays {
+    eye: Vec3,
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    half_w: f32,
+    half_h: f32,
+    width: f32,
+    height: f32,
+}
+
+impl Rays {
+    fn new(cam: &Camera, width: u32, height: u32) -> Self {
+        let forward = (cam.target - cam.eye).normalize_or(Vec3::NEG_Z);
+        let right = forward.cross(cam.up).normalize_or(Vec3::X);
+        let half_h = (cam.fov.to_radians() / 2.0).tan();
+        Self {
+            eye: cam.eye,
+            forward,
+            right,
+            up: right.cross(forward),
+            half_w: half_h * width as f32 / height.max(1) as f32,
+            half_h,
+            width: width.max(1) as f32,
+            height: height.max(1) as f32,
+        }
+    }
+
+    fn direction(&self, x: f32, y: f32) -> Vec3 {
+        let px = (2.0 * x / self.width - 1.0) * self.half_w;
+        let py = (1.0 - 2.0 * y / self.height) * self.half_h;
+        (self.forward + self.right * px + self.up * py).normalize()
+    }
+
+    fn project(&self, p: Vec3) -> Option<Vec2> {
         let d = p - self.eye;
-        let depth = d.dot(forward);
+        let depth = d.dot(self.forward);
         if depth <= 0.0 {
             return None;
         }
-        let half_h = (self.fov.to_radians() / 2.0).tan();
-        let half_w = half_h * width as f32 / height.max(1) as f32;
-        let px = d.dot(right) / depth / half_w;
-        let py = d.dot(up) / depth / half_h;
-        Some(Vec2::new(
-            (px + 1.0) / 2.0 * width as f32,
-            (1.0 - py) / 2.0 * height as f32,
-        ))
+        let px = d.dot(self.right) / depth / self.half_w;
+        let py = d.dot(self.up) / depth / self.half_h;
+        Some(Vec2::new((px + 1.0) / 2.0 * self.width, (1.0 - py) / 2.0 * self.height))
     }
 }
 
@@ -150,10 +171,11 @@ pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
         (b.max - b.min).length() + (cam.eye - (b.min + b.max) / 2.0).length()
     }) * 2.0;
     let width = s.width as usize;
+    let rays = Rays::new(&cam, s.width, s.height);
     let mut pixels = vec![0u8; width * s.height as usize * 3];
     pixels.par_chunks_mut(width * 3).enumerate().for_each(|(y, row)| {
         for x in 0..width {
-            let dir = cam.ray(x as f32 + 0.5, y as f32 + 0.5, s.width, s.height);
+            let dir = rays.direction(x as f32 + 0.5, y as f32 + 0.5);
             let c = shade(mesh, scene, s, cam.eye, dir, far);
             row[x * 3..x * 3 + 3].copy_from_slice(&c);
         }
