@@ -15,7 +15,7 @@
 
 use std::ops::Range;
 
-use glam::{Mat3A, Vec2, Vec3, Vec3A};
+use glam::{Mat3A, Vec2, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 
 use crate::bvh::TriangleBvh;
@@ -276,7 +276,7 @@ pub fn heightmap_ray_cast(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, ou
 }
 
 /// Vertices per batch in [`heightmaps`]: neighbours in space share one BVH query.
-const BATCH: usize = 32;
+const BATCH: usize = 8;
 
 /// Heightmaps of a range of vertices, `grid.cells()` values each, in parallel. Vertices
 /// without a frame read [`MISS`] everywhere.
@@ -284,8 +284,14 @@ const BATCH: usize = 32;
 /// Neighbouring vertices need nearly the same triangles, so the range is ordered along a
 /// Morton curve and cut into batches of [`BATCH`]: each batch asks the BVH once for the
 /// triangles under the union of its vertices' query boxes and copies them into a compact local
-/// list, which each vertex then filters by its own box. A vertex's heightmap depends only on
-/// the triangles its own box overlaps, so it is the same as [`heightmap`] gives it alone.
+/// list, coordinates by axis, which each vertex rasterizes four triangles at a time. A
+/// triangle outside a vertex's own box writes nothing in its heightmap (it lies beyond the
+/// square or beyond 1.5 eps of the plane), so the result is the same, to the bit, as
+/// [`heightmap`] gives the vertex alone (tested at several scales and cell sizes).
+///
+/// Measured on the dense 100k-vertex fixture (2 cores): batches of 4 and 8 vertices both took
+/// 2.5-2.9 s, 16 took 2.8-3.1 s and 32 3.2-4.0 s; the union of a small batch's boxes holds
+/// fewer triangles each vertex has to look at, and the BVH queries stay cheap.
 pub fn heightmaps(
     bvh: &TriangleBvh,
     grid: &Grid,
@@ -304,52 +310,162 @@ pub fn heightmaps(
     let order = morton_order(&positions[vertices.clone()]);
     let batches: Vec<Vec<(usize, Vec<f32>)>> = order
         .par_chunks(BATCH)
-        .map_init(
-            || (Vec::<[Vec3A; 3]>::new(), Vec::<(Vec3A, Vec3A)>::new()),
-            |(local, bounds), batch| {
-                let boxes: Vec<Option<(Vec3, Vec3)>> = batch
-                    .iter()
-                    .map(|&i| frames_of[i as usize].map(|f| f.query_box(disc_only)))
-                    .collect();
-                let union = boxes
-                    .iter()
-                    .flatten()
-                    .fold(None, |acc: Option<(Vec3, Vec3)>, &(lo, hi)| {
-                        Some(acc.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))))
-                    });
-                local.clear();
-                bounds.clear();
-                if let Some((lo, hi)) = union {
-                    bvh.for_each_overlapping(lo, hi, |t| {
-                        local.push(bvh.corners_simd(t));
-                        bounds.push(bvh.bounds_simd(t));
-                    });
-                }
-                batch
-                    .iter()
-                    .zip(&boxes)
-                    .map(|(&i, b)| {
-                        let mut hm = vec![MISS; cells];
-                        if let (Some(frame), Some((lo, hi))) = (frames_of[i as usize], b) {
-                            let project = frame.projector();
-                            let (lo, hi) = (Vec3A::from(*lo), Vec3A::from(*hi));
-                            for (tri, (tmin, tmax)) in local.iter().zip(bounds.iter()) {
-                                if tmin.cmple(hi).all() && tmax.cmpge(lo).all() {
-                                    rasterize(grid, tri.map(|p| project.apply(p)), disc_only, &mut hm);
-                                }
-                            }
-                        }
-                        (i as usize, hm)
-                    })
-                    .collect()
-            },
-        )
+        .map_init(BatchTriangles::default, |local, batch| {
+            let union = batch
+                .iter()
+                .filter_map(|&i| frames_of[i as usize].map(|f| f.query_box(disc_only)))
+                .fold(None, |acc: Option<(Vec3, Vec3)>, (lo, hi)| {
+                    Some(acc.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))))
+                });
+            local.clear();
+            if let Some((lo, hi)) = union {
+                bvh.for_each_overlapping(lo, hi, |t| local.push(bvh.corners_simd(t)));
+            }
+            local.finish();
+            batch
+                .iter()
+                .map(|&i| {
+                    let mut hm = vec![MISS; cells];
+                    if let Some(frame) = frames_of[i as usize] {
+                        local.rasterize(grid, &frame, disc_only, &mut hm);
+                    }
+                    (i as usize, hm)
+                })
+                .collect()
+        })
         .collect();
     let mut out = vec![MISS; vertices.len() * cells];
     for (i, hm) in batches.into_iter().flatten() {
         out[i * cells..(i + 1) * cells].copy_from_slice(&hm);
     }
     out
+}
+
+/// The triangles a batch of vertices may need, one coordinate array per corner and axis.
+#[derive(Default)]
+struct BatchTriangles {
+    /// Triangles held (the arrays are padded beyond).
+    len: usize,
+    /// `soa[3 * k + axis][t]`: corner `k`'s coordinate `axis` of triangle `t`, padded with NaN
+    /// to a multiple of 4 triangles (NaN fails every test).
+    soa: [Vec<f32>; 9],
+}
+
+impl BatchTriangles {
+    fn clear(&mut self) {
+        self.len = 0;
+        self.soa.iter_mut().for_each(Vec::clear);
+    }
+
+    fn push(&mut self, corners: [Vec3A; 3]) {
+        self.len += 1;
+        for (k, c) in corners.iter().enumerate() {
+            for axis in 0..3 {
+                self.soa[3 * k + axis].push(c[axis]);
+            }
+        }
+    }
+
+    /// Pads the arrays to whole groups of four.
+    fn finish(&mut self) {
+        let padded = self.len.next_multiple_of(4);
+        self.soa.iter_mut().for_each(|a| a.resize(padded, f32::NAN));
+    }
+
+    /// [`rasterize`] of every triangle, four at a time: the same arithmetic in the same order
+    /// on four lanes, so the heights are the same bit for bit. On a dense mesh most triangles
+    /// are smaller than a cell and cover no cell centre or one; those are settled here without
+    /// a branch per triangle, and the few that span more than one cell on an axis go through
+    /// the scalar [`rasterize`] with their projected corners.
+    fn rasterize(&self, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
+        let inv = 1.0 / frame.eps;
+        let (t, b, n) = (frame.tangent * inv, frame.bitangent * inv, frame.normal * inv);
+        let (tx, ty, tz) = (Vec4::splat(t.x), Vec4::splat(t.y), Vec4::splat(t.z));
+        let (bx, by, bz) = (Vec4::splat(b.x), Vec4::splat(b.y), Vec4::splat(b.z));
+        let (nx, ny, nz) = (Vec4::splat(n.x), Vec4::splat(n.y), Vec4::splat(n.z));
+        let (ox, oy, oz) = (
+            Vec4::splat(frame.origin.x),
+            Vec4::splat(frame.origin.y),
+            Vec4::splat(frame.origin.z),
+        );
+        let r = grid.resolution;
+        let inv_w = Vec4::splat(grid.inv_cell_width);
+        let w = Vec4::splat(grid.cell_width());
+        let (one, half, miss) = (Vec4::ONE, Vec4::splat(0.5), Vec4::splat(MISS));
+        let last = Vec4::splat((r - 1) as f32);
+        let rows = [[tx, ty, tz], [bx, by, bz], [nx, ny, nz]];
+        let origin = [ox, oy, oz];
+        for group in (0..self.len).step_by(4) {
+            let (ua, va, ha) = project_four(&self.soa[0..3], group, &rows, &origin);
+            let (ub, vb, hb) = project_four(&self.soa[3..6], group, &rows, &origin);
+            let (uc, vc, hc) = project_four(&self.soa[6..9], group, &rows, &origin);
+            let area2 = (ub - ua) * (vc - va) - (vb - va) * (uc - ua);
+            // Seen edge-on, or wholly above or below the slab: nothing (NaN padding fails here).
+            let live = area2.cmpne(Vec4::ZERO) & ha.min(hb).min(hc).cmple(miss) & ha.max(hb).max(hc).cmpge(-miss);
+            // The cells whose centres lie in the projected bounding rectangle.
+            let i0 = (((ua.min(ub).min(uc) + one) * inv_w - half).ceil()).max(Vec4::ZERO);
+            let i1 = (((ua.max(ub).max(uc) + one) * inv_w - half).floor()).min(last);
+            let j0 = (((va.min(vb).min(vc) + one) * inv_w - half).ceil()).max(Vec4::ZERO);
+            let j1 = (((va.max(vb).max(vc) + one) * inv_w - half).floor()).min(last);
+            let some = live & i0.cmple(i1) & j0.cmple(j1);
+            if !some.any() {
+                continue;
+            }
+            let single = some & i0.cmpeq(i1) & j0.cmpeq(j1);
+            // One candidate cell: its centre as `Grid::new` places it, then the edge functions.
+            let (cx, cy) = (-one + (i0 + half) * w, -one + (j0 + half) * w);
+            let wa = (ub - cx) * (vc - cy) - (vb - cy) * (uc - cx);
+            let wb = (uc - cx) * (va - cy) - (vc - cy) * (ua - cx);
+            let wc = (ua - cx) * (vb - cy) - (va - cy) * (ub - cx);
+            let zero = Vec4::ZERO;
+            let positive = wa.cmpge(zero) & wb.cmpge(zero) & wc.cmpge(zero);
+            let negative = wa.cmple(zero) & wb.cmple(zero) & wc.cmple(zero);
+            let up = area2.cmpgt(zero);
+            let inside = (up & positive) | (!up & negative);
+            let sum = wa + wb + wc;
+            let h = (wa * ha + wb * hb + wc * hc) / sum;
+            let mut hit = single & inside & sum.cmpne(zero) & h.abs().cmple(miss);
+            if disc_only {
+                hit &= (cx * cx + cy * cy).cmple(one);
+            }
+            let mut mask = hit.bitmask();
+            if mask != 0 {
+                let (h, i0, j0) = (h.to_array(), i0.to_array(), j0.to_array());
+                while mask != 0 {
+                    let l = mask.trailing_zeros() as usize;
+                    let k = j0[l] as usize * r + i0[l] as usize;
+                    if closer(h[l], out[k]) {
+                        out[k] = h[l];
+                    }
+                    mask &= mask - 1;
+                }
+            }
+            let mut wide = some.bitmask() & !single.bitmask();
+            if wide != 0 {
+                let corners =
+                    [(ua, va, ha), (ub, vb, hb), (uc, vc, hc)].map(|(u, v, h)| [u, v, h].map(|x| x.to_array()));
+                while wide != 0 {
+                    let l = wide.trailing_zeros() as usize;
+                    let local = corners.map(|[u, v, h]| Vec3A::new(u[l], v[l], h[l]));
+                    rasterize(grid, local, disc_only, out);
+                    wide &= wide - 1;
+                }
+            }
+        }
+    }
+}
+
+/// Local (u, v, h) of one corner of four triangles starting at `group` (`xyz`: that corner's
+/// coordinate arrays), computed as [`LocalFrame::projector`] does, to the bit:
+/// `(row.x * dx + row.y * dy) + row.z * dz`.
+#[inline(always)]
+fn project_four(xyz: &[Vec<f32>], group: usize, rows: &[[Vec4; 3]; 3], origin: &[Vec4; 3]) -> (Vec4, Vec4, Vec4) {
+    let load = |a: &[f32]| Vec4::new(a[group], a[group + 1], a[group + 2], a[group + 3]);
+    let dx = load(&xyz[0]) - origin[0];
+    let dy = load(&xyz[1]) - origin[1];
+    let dz = load(&xyz[2]) - origin[2];
+    let [u, v, h] = rows.map(|[x, y, z]| x * dx + y * dy + z * dz);
+    (u, v, h)
 }
 
 /// Indices of `points` sorted along a Morton (Z-order) curve over their bounding box; ties

@@ -86,27 +86,37 @@ fn zbuffer_equals_ray_casting() {
     assert!(differing * 10_000 <= cells, "{differing} of {cells} cells differ");
 }
 
-/// The batched path (vertices grouped in space, one BVH query per group) gives every vertex
-/// the same heightmap as querying alone.
+/// The batched path (vertices grouped in space, one BVH query per group, triangles rasterized
+/// four at a time) gives every vertex the same heightmap to the bit as querying alone, with
+/// cells much smaller than the triangles, about as large and much larger (where most
+/// triangles cover one cell centre or none), in the disc and in the whole square, at
+/// diagonals around 1e-2, 10 and 1e4 and away from the origin.
 #[test]
 fn batched_heightmaps_equal_single_queries() {
     let fixture = Fixture::generate(3, 4, 4, 8_000);
-    let mesh = &fixture.mesh;
-    let frames = compute_frames(mesh, &mesh.vertex_faces());
-    let bvh = TriangleBvh::build(mesh);
     let grid = Grid::new(16);
-    let eps = 0.9;
-    let n = mesh.vertex_count();
-    let batched = heightmap::heightmaps(&bvh, &grid, &frames, mesh.positions(), eps, 100..n, true);
-    let mut single = vec![0.0; grid.cells()];
-    for v in 100..n {
-        let f = LocalFrame::of_vertex(&frames, mesh.positions(), v, eps).unwrap();
-        heightmap::heightmap(&bvh, &grid, &f, true, &mut single);
-        assert_eq!(
-            &batched[(v - 100) * grid.cells()..(v - 99) * grid.cells()],
-            &single[..],
-            "vertex {v}"
-        );
+    for scale in [1e-3f32, 1.0, 1e3] {
+        let offset = Vec3::new(30.0, -20.0, 10.0) * scale;
+        let positions: Vec<Vec3> = fixture.mesh.positions().iter().map(|&p| p * scale + offset).collect();
+        let mesh = Mesh::new(positions, fixture.mesh.triangles().to_vec()).unwrap();
+        let frames = compute_frames(&mesh, &mesh.vertex_faces());
+        let bvh = TriangleBvh::build(&mesh);
+        let n = mesh.vertex_count();
+        for eps in [0.3, 0.9, 2.0].map(|e| e * scale) {
+            for disc_only in [true, false] {
+                let batched = heightmap::heightmaps(&bvh, &grid, &frames, mesh.positions(), eps, 100..n, disc_only);
+                let mut single = vec![0.0; grid.cells()];
+                for v in (100..n).step_by(11) {
+                    let f = LocalFrame::of_vertex(&frames, mesh.positions(), v, eps).unwrap();
+                    heightmap::heightmap(&bvh, &grid, &f, disc_only, &mut single);
+                    assert_eq!(
+                        &batched[(v - 100) * grid.cells()..(v - 99) * grid.cells()],
+                        &single[..],
+                        "vertex {v}, scale {scale}, eps {eps}, disc only {disc_only}"
+                    );
+                }
+            }
+        }
     }
 }
 
