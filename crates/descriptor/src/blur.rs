@@ -13,7 +13,7 @@
 
 use std::collections::HashMap;
 
-use glam::{IVec3, Vec3};
+use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
 
 use crate::zernike::{MOMENTS, Moments};
@@ -100,41 +100,94 @@ pub fn region_blur_with_progress(
     assert_eq!(positions.len(), moments.len());
     let grid = SpatialGrid::new(positions, eps);
     let sorted_positions: Vec<Vec3> = grid.order.iter().map(|&i| positions[i as usize]).collect();
-    // Invalid vertices carry zero weight; their moments are never read.
-    let sorted: Vec<(Moments, f32)> = grid
-        .order
-        .iter()
-        .map(|&i| (moments[i as usize], if valid[i as usize] { 1.0 } else { 0.0 }))
-        .collect();
+    let sorted_moments: Vec<Moments> = grid.order.iter().map(|&i| moments[i as usize]).collect();
+    // Coordinates by axis in grid order, for the four-at-a-time distance test; an invalid
+    // vertex's are NaN, which no distance test passes, so it is left out of every sum. Three
+    // more NaN at the end let the last group of a range load four.
+    let axis = |a: usize| -> Vec<f32> {
+        let mut v: Vec<f32> = grid
+            .order
+            .iter()
+            .map(|&i| {
+                if valid[i as usize] {
+                    positions[i as usize][a]
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        v.extend([f32::NAN; 3]);
+        v
+    };
+    let (xs, ys, zs) = (axis(0), axis(1), axis(2));
     let sigma = eps / 2.0;
     let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
     let r2 = eps * eps;
-    let blur_one = |&p: &Vec3| {
-        let mut acc = [0f32; MOMENTS];
-        let mut total = 0f32;
+    let blur_one = |scratch: &mut Scratch, &p: &Vec3| {
         let c = (p / grid.cell).floor().as_ivec3();
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let Some(&(s, e)) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
-                        continue;
-                    };
-                    for slot in s as usize..e as usize {
-                        let d2 = sorted_positions[slot].distance_squared(p);
-                        let (z, valid) = &sorted[slot];
-                        if d2 > r2 || *valid == 0.0 {
-                            continue;
-                        }
-                        let w = (-d2 * inv_two_sigma2).exp();
-                        total += w;
-                        for q in 0..MOMENTS {
-                            acc[q] += w * z[q];
+        if scratch.cell != Some(c) {
+            // Vertices come in grid order: the neighbour cells change only with the cell.
+            scratch.cell = Some(c);
+            scratch.ranges.clear();
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        if let Some(&r) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) {
+                            scratch.ranges.push(r);
                         }
                     }
                 }
             }
         }
+        // The neighbours within eps, in the fixed order (cells, then slots), with their
+        // squared distances computed as `Vec3::distance_squared` does: (dx² + dy²) + dz².
+        let reach: usize = scratch.ranges.iter().map(|&(s, e)| (e - s) as usize + 3).sum();
+        scratch.near.resize(reach, (0, 0.0));
+        let near = &mut scratch.near[..];
+        let mut n = 0;
+        let (px, py, pz) = (Vec4::splat(p.x), Vec4::splat(p.y), Vec4::splat(p.z));
+        let r2v = Vec4::splat(r2);
+        let lanes = Vec4::new(0.0, 1.0, 2.0, 3.0);
+        for &(s, e) in &scratch.ranges {
+            let (s, e) = (s as usize, e as usize);
+            let padded = (e - s).next_multiple_of(4);
+            let groups = xs[s..s + padded]
+                .chunks_exact(4)
+                .zip(ys[s..s + padded].chunks_exact(4))
+                .zip(zs[s..s + padded].chunks_exact(4));
+            for (g, ((x, y), z)) in groups.enumerate() {
+                let load = |a: &[f32]| Vec4::new(a[0], a[1], a[2], a[3]);
+                let (dx, dy, dz) = (load(x) - px, load(y) - py, load(z) - pz);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                let slot = s + 4 * g;
+                let inside = d2.cmple(r2v) & lanes.cmplt(Vec4::splat((e - slot) as f32));
+                let mask = inside.bitmask();
+                // Without a branch per lane: write all four, keep those inside.
+                let d2 = d2.to_array();
+                for (l, &d2) in d2.iter().enumerate() {
+                    near[n] = (slot + l, d2);
+                    n += (mask >> l) as usize & 1;
+                }
+            }
+        }
+        scratch.near.truncate(n);
+        // Each sum adds the same terms in the same order as one loop over the neighbours
+        // would; only the loops are nested the other way, so the moments stay in registers.
+        let mut total = 0f32;
+        scratch.weights.clear();
+        for &(_, d2) in &scratch.near {
+            let w = (-d2 * inv_two_sigma2).exp();
+            total += w;
+            scratch.weights.push(w);
+        }
         if total > 0.0 {
+            let mut acc = [0f32; MOMENTS];
+            for (&(slot, _), &w) in scratch.near.iter().zip(&scratch.weights) {
+                let z = &sorted_moments[slot];
+                for q in 0..MOMENTS {
+                    acc[q] += w * z[q];
+                }
+            }
             acc.iter_mut().for_each(|a| *a /= total);
             acc
         } else {
@@ -143,7 +196,7 @@ pub fn region_blur_with_progress(
     };
     let mut blurred: Vec<Moments> = Vec::with_capacity(positions.len());
     for chunk in sorted_positions.chunks(BLUR_CHUNK) {
-        blurred.par_extend(chunk.par_iter().map(blur_one));
+        blurred.par_extend(chunk.par_iter().map_init(Scratch::default, blur_one));
         if !progress(blurred.len() as f32 / positions.len() as f32) {
             return None;
         }
@@ -153,6 +206,17 @@ pub fn region_blur_with_progress(
         out[i as usize] = blurred[slot];
     }
     Some(out)
+}
+
+/// A blurring thread's reused buffers.
+#[derive(Default)]
+struct Scratch {
+    /// The cell whose neighbour ranges `ranges` holds.
+    cell: Option<IVec3>,
+    ranges: Vec<(u32, u32)>,
+    /// Slots within eps of the vertex being blurred, with their squared distances.
+    near: Vec<(usize, f32)>,
+    weights: Vec<f32>,
 }
 
 /// Scales each dimension by its standard deviation over the valid (finite) descriptors, so
