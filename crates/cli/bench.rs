@@ -41,6 +41,29 @@ fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// CPU seconds this process has used (user and system, all threads), from `/proc/self/stat`
+/// (in USER_HZ ticks, 100 per second on Linux); `None` off Linux.
+fn cpu_secs() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// The machine's (steal, total) CPU ticks from `/proc/stat`: time a virtual machine's CPUs
+/// were ready but ran someone else's work. Wall times measured while the share is high say
+/// more about the host than about this program.
+fn steal_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+    let values: Vec<u64> = line.split_whitespace().skip(1).filter_map(|v| v.parse().ok()).collect();
+    let steal = *values.get(7)?;
+    // Guest time is already counted in user time.
+    Some((steal, values.iter().take(8).sum()))
+}
+
 fn run(args: &BenchArgs) -> Result<()> {
     let (mesh, label, key): (Mesh, String, Option<usize>) = match &args.mesh {
         Some(path) => (sample_mesh_io::load(path)?.mesh, path.display().to_string(), None),
@@ -61,20 +84,36 @@ fn run(args: &BenchArgs) -> Result<()> {
         rayon::current_num_threads()
     );
     let time = |name: &str, secs: f64| say!("  {name:<28} {:>9.3} s", secs);
-    let t = Instant::now();
+    // Wall time, then the CPU time of all threads since `cpu`.
+    let timed = |name: &str, secs: f64, cpu: Option<f64>| match (cpu, cpu_secs()) {
+        (Some(a), Some(b)) => say!("  {name:<28} {secs:>9.3} s   (cpu {:.3} s)", b - a),
+        _ => time(name, secs),
+    };
+    let steal_start = steal_ticks();
+    let (t, cpu) = (Instant::now(), cpu_secs());
     let adjacency = mesh.vertex_faces();
     let frames = compute_frames(&mesh, &adjacency);
-    time("frames (normals, curvature)", t.elapsed().as_secs_f64());
-    let t = Instant::now();
+    timed("frames (normals, curvature)", t.elapsed().as_secs_f64(), cpu);
+    let (t, cpu) = (Instant::now(), cpu_secs());
     let bvh = TriangleBvh::build(&mesh);
-    time("BVH build", t.elapsed().as_secs_f64());
+    timed("BVH build", t.elapsed().as_secs_f64(), cpu);
     let params = DescriptorParams::default();
+    let cpu = cpu_secs();
     let (m, timings) = moments_timed(&mesh, &frames, &bvh, &params).context("moments")?;
     time("heightmaps", timings.heightmap_secs);
     time("Zernike moments", timings.zernike_secs);
-    let t = Instant::now();
+    timed(
+        "heightmaps + Zernike",
+        timings.heightmap_secs + timings.zernike_secs,
+        cpu,
+    );
+    let (t, cpu) = (Instant::now(), cpu_secs());
     let descriptors = blur::region_blur(mesh.positions(), &m.values, &m.valid, m.eps);
-    time("region blur", t.elapsed().as_secs_f64());
+    timed("region blur", t.elapsed().as_secs_f64(), cpu);
+    if let (Some((s0, t0)), Some((s1, t1))) = (steal_start, steal_ticks()) {
+        let share = 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64;
+        say!("  steal (machine, CPUs taken by the host) during the above: {share:.0}%");
+    }
     // On the fixture, a key's centre (its matches are the other keys); else the first vertex
     // with a frame.
     let query_vertex = match key {
