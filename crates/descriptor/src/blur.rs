@@ -147,7 +147,6 @@ pub fn region_blur_with_progress(
         let mut n = 0;
         let (px, py, pz) = (Vec4::splat(p.x), Vec4::splat(p.y), Vec4::splat(p.z));
         let r2v = Vec4::splat(r2);
-        let lanes = Vec4::new(0.0, 1.0, 2.0, 3.0);
         for &(s, e) in &scratch.ranges {
             let (s, e) = (s as usize, e as usize);
             let padded = (e - s).next_multiple_of(4);
@@ -160,12 +159,16 @@ pub fn region_blur_with_progress(
                 let (dx, dy, dz) = (load(x) - px, load(y) - py, load(z) - pz);
                 let d2 = dx * dx + dy * dy + dz * dz;
                 let slot = s + 4 * g;
-                let inside = d2.cmple(r2v) & lanes.cmplt(Vec4::splat((e - slot) as f32));
-                let mask = inside.bitmask();
+                // Lanes past the range's end belong to the next cell.
+                let tail = if e - slot >= 4 { 0b1111 } else { (1 << (e - slot)) - 1 };
+                let mask = d2.cmple(r2v).bitmask() & tail;
+                if mask == 0 {
+                    continue;
+                }
                 // Without a branch per lane: write all four, keep those inside.
                 let d2 = d2.to_array();
                 for (l, &d2) in d2.iter().enumerate() {
-                    near[n] = (slot + l, d2);
+                    near[n] = ((slot + l) as u32, d2);
                     n += (mask >> l) as usize & 1;
                 }
             }
@@ -183,7 +186,7 @@ pub fn region_blur_with_progress(
         if total > 0.0 {
             let mut acc = [0f32; MOMENTS];
             for (&(slot, _), &w) in scratch.near.iter().zip(&scratch.weights) {
-                let z = &sorted_moments[slot];
+                let z = &sorted_moments[slot as usize];
                 for q in 0..MOMENTS {
                     acc[q] += w * z[q];
                 }
@@ -215,7 +218,7 @@ struct Scratch {
     cell: Option<IVec3>,
     ranges: Vec<(u32, u32)>,
     /// Slots within eps of the vertex being blurred, with their squared distances.
-    near: Vec<(usize, f32)>,
+    near: Vec<(u32, f32)>,
     weights: Vec<f32>,
 }
 
