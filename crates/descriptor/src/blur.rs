@@ -27,15 +27,19 @@ pub struct SpatialGrid {
     ranges: HashMap<IVec3, (u32, u32)>,
 }
 
+/// The cell of side `cell` holding `p`.
+fn cell_key(p: Vec3, cell: f32) -> IVec3 {
+    (p / cell).floor().as_ivec3()
+}
+
 impl SpatialGrid {
     /// Buckets `positions` into cells of side `cell`.
     pub fn new(positions: &[Vec3], cell: f32) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
-        let key = |p: Vec3| (p / cell).floor().as_ivec3();
         let mut keyed: Vec<(IVec3, u32)> = positions
             .par_iter()
             .enumerate()
-            .map(|(i, &p)| (key(p), i as u32))
+            .map(|(i, &p)| (cell_key(p, cell), i as u32))
             .collect();
         keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
         let mut ranges = HashMap::new();
@@ -51,24 +55,29 @@ impl SpatialGrid {
         }
     }
 
+    /// The cell holding `p`.
+    fn cell_of(&self, p: Vec3) -> IVec3 {
+        cell_key(p, self.cell)
+    }
+
+    /// The ranges in `order` of the occupied cells among the 27 around (and including) cell
+    /// `c`, in a fixed order.
+    fn neighbour_ranges(&self, c: IVec3) -> impl Iterator<Item = (u32, u32)> + '_ {
+        (-1..=1)
+            .flat_map(|dz| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dx| IVec3::new(dx, dy, dz))))
+            .filter_map(move |d| self.ranges.get(&(c + d)).copied())
+    }
+
     /// Calls `visit(j, d²)` for every vertex `j` within `radius` (<= the cell size) of `p`, in a
     /// fixed order.
     pub fn for_each_within(&self, positions: &[Vec3], p: Vec3, radius: f32, mut visit: impl FnMut(u32, f32)) {
         debug_assert!(radius <= self.cell * 1.0001);
-        let c = (p / self.cell).floor().as_ivec3();
         let r2 = radius * radius;
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let Some(&(s, e)) = self.ranges.get(&(c + IVec3::new(dx, dy, dz))) else {
-                        continue;
-                    };
-                    for &j in &self.order[s as usize..e as usize] {
-                        let d2 = positions[j as usize].distance_squared(p);
-                        if d2 <= r2 {
-                            visit(j, d2);
-                        }
-                    }
+        for (s, e) in self.neighbour_ranges(self.cell_of(p)) {
+            for &j in &self.order[s as usize..e as usize] {
+                let d2 = positions[j as usize].distance_squared(p);
+                if d2 <= r2 {
+                    visit(j, d2);
                 }
             }
         }
@@ -124,20 +133,12 @@ pub fn region_blur_with_progress(
     let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
     let r2 = eps * eps;
     let blur_one = |scratch: &mut Scratch, &p: &Vec3| {
-        let c = (p / grid.cell).floor().as_ivec3();
+        let c = grid.cell_of(p);
         if scratch.cell != Some(c) {
             // Vertices come in grid order: the neighbour cells change only with the cell.
             scratch.cell = Some(c);
             scratch.ranges.clear();
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        if let Some(&r) = grid.ranges.get(&(c + IVec3::new(dx, dy, dz))) {
-                            scratch.ranges.push(r);
-                        }
-                    }
-                }
-            }
+            scratch.ranges.extend(grid.neighbour_ranges(c));
         }
         // The neighbours within eps, in the fixed order (cells, then slots), with their
         // squared distances computed as `Vec3::distance_squared` does: (dx² + dy²) + dz².

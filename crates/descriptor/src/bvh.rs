@@ -269,13 +269,6 @@ impl TriangleBvh {
         &self.corners[i]
     }
 
-    /// Bounds of kept triangle `i`, SIMD-aligned.
-    #[inline]
-    pub fn bounds_simd(&self, i: usize) -> (Vec3A, Vec3A) {
-        let b = &self.bounds[i];
-        (b.min, b.max)
-    }
-
     /// Corner positions of kept triangle `i`, SIMD-aligned.
     #[inline]
     pub fn corners_simd(&self, i: usize) -> [Vec3A; 3] {

@@ -49,7 +49,7 @@ struct View {
     /// The last picture asked for: its id, then what it shows.
     requested: Option<(u64, Shot)>,
     last_motion: Option<Instant>,
-    /// Every picture shown: (width in pixels, seconds to trace).
+    /// The pictures shown, newest last (at most 4096): (width in pixels, seconds to trace).
     pictures: Vec<(u32, f64)>,
 }
 
@@ -179,7 +179,7 @@ impl Editor {
         }
     }
 
-    /// The pictures the 3D view showed: (width in pixels, seconds to trace).
+    /// The newest pictures the 3D view showed (at most 4096): (width in pixels, seconds to trace).
     pub fn pictures(&self) -> &[(u32, f64)] {
         &self.view.pictures
     }
@@ -757,6 +757,11 @@ impl Editor {
                 }
             }
             self.view.shown = pic.id;
+            // The newest few thousand are plenty for any measurement; a long session must
+            // not grow without end.
+            if self.view.pictures.len() >= 4096 {
+                self.view.pictures.drain(..2048);
+            }
             self.view.pictures.push((pic.width, pic.secs));
         }
         let painter = ui.painter_at(rect);
