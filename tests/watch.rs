@@ -217,15 +217,18 @@ fn saves_of_every_kind_reevaluate_only_what_changed() {
     assert!(no_temporary_files(&graphs.join("out")).is_empty());
 }
 
-/// A copy of `graphs/` whose `similar.ron` has a fine grid, which makes `zernike` take many
-/// seconds; returns the folder, `graphs/`, the graph and its original text.
+/// A copy of `graphs/` whose `similar.ron` computes the heightmaps of the mesh subdivided twice
+/// (16 times the vertices) on the finest grid, which makes `zernike` take many seconds (about 16
+/// on this project's 2-core machine; the grid alone, 1.6 s, was too fast once the heightmaps got
+/// quicker); returns the folder, `graphs/`, the graph and its original text.
 fn slow_graph() -> (tempfile::TempDir, PathBuf, PathBuf, String) {
     let (dir, graphs) = graphs_copy();
     let graph = graphs.join("similar.ron");
     let text = std::fs::read_to_string(&graph).unwrap();
     let slow = text.replace(
-        "params: {\"radius\": 0.025}",
-        "params: {\"radius\": 0.025, \"resolution\": 128}",
+        "params: {\"radius\": 0.025}, inputs: {\"mesh\": \"mesh\"}),",
+        "params: {\"radius\": 0.025, \"resolution\": 128}, inputs: {\"mesh\": \"fine\"}),\n\
+         \"fine\": (kind: \"subdivide\", params: {\"levels\": 2}, inputs: {\"mesh\": \"mesh\"}),",
     );
     assert_ne!(slow, text);
     std::fs::write(&graph, &slow).unwrap();
