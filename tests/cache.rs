@@ -55,8 +55,11 @@ fn outputs(graphs: &Path) -> (Vec<u8>, Vec<u8>) {
     )
 }
 
-/// A threshold that keeps the first `n` matches of the cold run.
-fn threshold_keeping(graphs: &Path, n: usize) -> f64 {
+/// A threshold that keeps the first `n` matches of the cold run, and `n`: the threshold sits
+/// in the widest gap (by ratio) between two consecutive distances, so that no match sits near
+/// it. (DIP-40's pins are exact copies: their distances are float noise, 1e-7, and a threshold
+/// between two of those would select by rounding.)
+fn threshold_at_the_widest_gap(graphs: &Path) -> (f64, usize) {
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
     let d: Vec<f64> = m["matches"]
@@ -65,8 +68,14 @@ fn threshold_keeping(graphs: &Path, n: usize) -> f64 {
         .iter()
         .map(|x| x["distance"].as_f64().unwrap())
         .collect();
-    assert!(d.len() > n && d[n] > d[n - 1], "distances {d:?}");
-    (d[n - 1] + d[n]) / 2.0
+    let n = (1..d.len())
+        .max_by(|&a, &b| {
+            let ratio = |n: usize| d[n] / d[n - 1].max(1e-12);
+            ratio(a).total_cmp(&ratio(b))
+        })
+        .unwrap_or_else(|| panic!("too few matches: {d:?}"));
+    assert!(d[n] > 10.0 * d[n - 1].max(1e-12), "no clear gap in {d:?}");
+    ((d[n - 1].max(1e-12) * d[n]).sqrt(), n)
 }
 
 #[test]
@@ -85,14 +94,14 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
 
     // A parameter of `similar`: it and what depends on what changed. The distance field
     // does not depend on the threshold, so `colorize` and `distances` stay cached.
-    let tau = threshold_keeping(&graphs, 3);
+    let (tau, kept) = threshold_at_the_widest_gap(&graphs);
     let set = format!("similar.threshold={tau}");
     let (code, s, log) = run(&graph, &["--set", &set]);
     assert_eq!(code, Some(0), "{log}");
     assert_eq!(with(&s, "computed"), ["matches", "similar"], "{log}");
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
-    assert_eq!(m["matches"].as_array().unwrap().len(), 3);
+    assert_eq!(m["matches"].as_array().unwrap().len(), kept);
 
     // A leaf's parameter: only that leaf.
     let (code, s, log) = run(&graph, &["--set", "matches.path=\"out/other.json\""]);
@@ -192,7 +201,7 @@ fn corrupt_entries_are_recomputed_with_correct_results() {
     let tau = {
         let (code, _, log) = run(&graph, &[]);
         assert_eq!(code, Some(0), "{log}");
-        threshold_keeping(&graphs, 4)
+        threshold_at_the_widest_gap(&graphs).0
     };
     let set = format!("similar.threshold={tau}");
     // The reference: the edited run without any cache.

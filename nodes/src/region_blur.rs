@@ -14,7 +14,7 @@ impl NodeKind for RegionBlur {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "region_blur",
-            version: 1,
+            version: 2,
             doc: "Region descriptors: Gaussian average (sigma = eps/2) of the moments within eps.",
             inputs: vec![
                 PortSpec {

@@ -8,8 +8,10 @@
 //! complex coefficients, whose phases depend on each vertex's arbitrary tangent axis, and that
 //! average is not rotation-invariant.
 //!
-//! Determinism: each vertex sums its neighbours in a fixed order (cells in a fixed order,
-//! vertices by index within a cell), whatever the thread count.
+//! Each pair of vertices within eps is visited once and its weight added to both vertices'
+//! sums (w_ij = w_ji), the weights by a four-lane polynomial exponential. Determinism: every
+//! sum receives its terms in a fixed order (see [`region_blur_with_progress`]), whatever the
+//! thread count.
 
 use std::collections::HashMap;
 
@@ -87,18 +89,42 @@ impl SpatialGrid {
 /// Equation (5) over every vertex. `valid[j]` false leaves vertex j's moments out; a vertex
 /// with no valid neighbour at all gets NaN (it can then never match).
 ///
-/// Positions and moments are first copied in the grid's order, so that a cell's vertices are
-/// contiguous in memory and the neighbour scans read sequentially; vertices are processed in
-/// that order too, and the results put back in index order.
+/// Each pair of vertices within eps is visited once: its distance and weight serve both
+/// vertices (w_ij = w_ji), which halves the distance tests and the exponentials. Positions and
+/// moments are copied in the grid's order, so a cell's vertices are contiguous in memory; a
+/// cell is paired with itself and with the 13 neighbour cells that come after it, so that every
+/// pair of neighbour cells is visited once.
 pub fn region_blur(positions: &[Vec3], moments: &[Moments], valid: &[bool], eps: f32) -> Vec<Moments> {
     region_blur_with_progress(positions, moments, valid, eps, &mut |_| true).expect("never cancelled")
 }
 
-/// Vertices per chunk between two calls of the progress callback.
-const BLUR_CHUNK: usize = 32 * 1024;
+/// Lanes of a padded moment vector: the 25 moments, the weight (1 for a valid vertex, 0 for an
+/// invalid one, so the weights are summed with the moments) and two zeros.
+const LANES: usize = (MOMENTS + 1).next_multiple_of(4);
+type Padded = [Vec4; LANES / 4];
 
-/// [`region_blur`], calling `progress` with the fraction done after each chunk of vertices;
-/// `None` when it returned false (cancelled).
+/// The 13 neighbour-cell offsets after (0, 0, 0) in (z, y, x) order: with the cell itself, each
+/// pair of neighbour cells once.
+fn forward_offsets() -> impl Iterator<Item = IVec3> {
+    (-1..=1)
+        .flat_map(|dz| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dx| IVec3::new(dx, dy, dz))))
+        .filter(|d| (d.z, d.y, d.x) > (0, 0, 0))
+}
+
+/// The colour of a cell: cells of one colour are three cells apart on some axis, so the cells a
+/// cell writes to (itself and its forward neighbours, all within one cell of it) never overlap
+/// another same-coloured cell's.
+fn colour(c: IVec3) -> usize {
+    let m = c.rem_euclid(IVec3::splat(3));
+    (m.z * 9 + m.y * 3 + m.x) as usize
+}
+
+/// [`region_blur`], calling `progress` with the fraction done after each of the 27 colours of
+/// cells; `None` when it returned false (cancelled).
+///
+/// Determinism: every vertex's sums receive their terms in a fixed order (colours in order;
+/// within a colour each vertex is written by one cell's task, which visits its cell pairs and
+/// vertex pairs in a fixed order), whatever the thread count.
 pub fn region_blur_with_progress(
     positions: &[Vec3],
     moments: &[Moments],
@@ -107,62 +133,148 @@ pub fn region_blur_with_progress(
     progress: &mut dyn FnMut(f32) -> bool,
 ) -> Option<Vec<Moments>> {
     assert_eq!(positions.len(), moments.len());
+    assert_eq!(positions.len(), valid.len());
     let grid = SpatialGrid::new(positions, eps);
-    let sorted_positions: Vec<Vec3> = grid.order.iter().map(|&i| positions[i as usize]).collect();
-    let sorted_moments: Vec<Moments> = grid.order.iter().map(|&i| moments[i as usize]).collect();
-    // Coordinates by axis in grid order, for the four-at-a-time distance test; an invalid
-    // vertex's are NaN, which no distance test passes, so it is left out of every sum. Three
-    // more NaN at the end let the last group of a range load four.
+    let slots = grid.order.len();
+    // Coordinates by axis in grid order, for the four-at-a-time distance test; three NaN at the
+    // end let a range's last group load four (NaN passes no distance test).
     let axis = |a: usize| -> Vec<f32> {
-        let mut v: Vec<f32> = grid
-            .order
-            .iter()
-            .map(|&i| {
-                if valid[i as usize] {
-                    positions[i as usize][a]
-                } else {
-                    f32::NAN
-                }
-            })
-            .collect();
+        let mut v: Vec<f32> = grid.order.iter().map(|&i| positions[i as usize][a]).collect();
         v.extend([f32::NAN; 3]);
         v
     };
     let (xs, ys, zs) = (axis(0), axis(1), axis(2));
-    let sigma = eps / 2.0;
-    let inv_two_sigma2 = 1.0 / (2.0 * sigma * sigma);
-    let r2 = eps * eps;
-    let blur_one = |scratch: &mut Scratch, &p: &Vec3| {
-        let c = grid.cell_of(p);
-        if scratch.cell != Some(c) {
-            // Vertices come in grid order: the neighbour cells change only with the cell.
-            scratch.cell = Some(c);
+    // An invalid vertex's padded moments are all zero, weight included: it adds exactly nothing
+    // to its neighbours' sums, yet receives theirs.
+    let padded: Vec<Padded> = grid
+        .order
+        .iter()
+        .map(|&i| {
+            let mut lanes = [0f32; LANES];
+            if valid[i as usize] {
+                lanes[..MOMENTS].copy_from_slice(&moments[i as usize]);
+                lanes[MOMENTS] = 1.0;
+            }
+            std::array::from_fn(|k| Vec4::from_slice(&lanes[4 * k..]))
+        })
+        .collect();
+    // Each vertex's own term (weight exp(0) = 1) first.
+    let mut sums: Vec<Padded> = padded.clone();
+    let mut cells: Vec<(IVec3, (u32, u32))> = grid.ranges.iter().map(|(&c, &r)| (c, r)).collect();
+    cells.sort_unstable_by_key(|&(_, (s, _))| s);
+    let mut colours: Vec<Vec<usize>> = vec![Vec::new(); 27];
+    for (k, &(c, _)) in cells.iter().enumerate() {
+        colours[colour(c)].push(k);
+    }
+    let kernel = PairKernel {
+        xs: &xs,
+        ys: &ys,
+        zs: &zs,
+        padded: &padded,
+        minus_inv_two_sigma2: -2.0 / (eps * eps),
+        r2: eps * eps,
+    };
+    let shared = SharedSums(sums.as_mut_ptr(), slots);
+    let mut done = 0;
+    for colour in &colours {
+        colour.par_iter().for_each_init(Scratch::default, |scratch, &k| {
+            let (c, (s, e)) = cells[k];
+            // The cell itself first, then its forward neighbours in a fixed order.
             scratch.ranges.clear();
-            scratch.ranges.extend(grid.neighbour_ranges(c));
+            scratch.ranges.push((s as usize, e as usize));
+            for d in forward_offsets() {
+                if let Some(&(bs, be)) = grid.ranges.get(&(c + d)) {
+                    scratch.ranges.push((bs as usize, be as usize));
+                }
+            }
+            for i in s as usize..e as usize {
+                kernel.vertex(&shared, i, scratch);
+            }
+        });
+        done += colour.len();
+        if !progress(done as f32 / cells.len().max(1) as f32) {
+            return None;
         }
-        // The neighbours within eps, in the fixed order (cells, then slots), with their
-        // squared distances computed as `Vec3::distance_squared` does: (dx² + dy²) + dz².
-        let reach: usize = scratch.ranges.iter().map(|&(s, e)| (e - s) as usize + 3).sum();
-        scratch.near.resize(reach, (0, 0.0));
+    }
+    let mut out = vec![[0f32; MOMENTS]; positions.len()];
+    for (sum, &i) in sums.iter().zip(&grid.order) {
+        let lanes: [f32; LANES] = std::array::from_fn(|k| sum[k / 4][k % 4]);
+        let total = lanes[MOMENTS];
+        out[i as usize] = if total > 0.0 {
+            std::array::from_fn(|q| lanes[q] / total)
+        } else {
+            [f32::NAN; MOMENTS]
+        };
+    }
+    Some(out)
+}
+
+/// The sums in grid order, written by the tasks of one colour at once.
+struct SharedSums(*mut Padded, usize);
+
+// SAFETY: the pointer is only written through `SharedSums::add`, whose callers (the tasks of one
+// colour) write disjoint slots; see `colour`.
+#[allow(unsafe_code)]
+unsafe impl Sync for SharedSums {}
+
+impl SharedSums {
+    /// `sums[slot] += w * v`.
+    #[allow(unsafe_code)]
+    fn add(&self, slot: usize, w: Vec4, v: &Padded) {
+        assert!(slot < self.1);
+        // SAFETY: in bounds (asserted); no other thread touches this slot during the current
+        // colour (cells of one colour write disjoint cells), and this thread holds no other
+        // reference to it.
+        let sum = unsafe { &mut *self.0.add(slot) };
+        for (s, v) in sum.iter_mut().zip(v) {
+            *s += w * *v;
+        }
+    }
+}
+
+/// What the pair visits read.
+struct PairKernel<'a> {
+    xs: &'a [f32],
+    ys: &'a [f32],
+    zs: &'a [f32],
+    padded: &'a [Padded],
+    minus_inv_two_sigma2: f32,
+    r2: f32,
+}
+
+impl PairKernel<'_> {
+    /// Adds each pair (i, j) within eps to both vertices' sums, for j in `scratch.ranges` (the
+    /// first one i's own cell, of which only j > i).
+    fn vertex(&self, sums: &SharedSums, i: usize, scratch: &mut Scratch) {
+        let (px, py, pz) = (
+            Vec4::splat(self.xs[i]),
+            Vec4::splat(self.ys[i]),
+            Vec4::splat(self.zs[i]),
+        );
+        let r2 = Vec4::splat(self.r2);
+        // The neighbours within eps, in a fixed order (ranges, then slots).
+        let reach: usize = scratch.ranges.iter().map(|&(s, e)| e - s + 3).sum();
+        scratch.near.resize(reach + 3, (0, 0.0));
         let near = &mut scratch.near[..];
         let mut n = 0;
-        let (px, py, pz) = (Vec4::splat(p.x), Vec4::splat(p.y), Vec4::splat(p.z));
-        let r2v = Vec4::splat(r2);
-        for &(s, e) in &scratch.ranges {
-            let (s, e) = (s as usize, e as usize);
-            let padded = (e - s).next_multiple_of(4);
-            let groups = xs[s..s + padded]
+        for (r, &(s, e)) in scratch.ranges.iter().enumerate() {
+            let from = if r == 0 { i + 1 } else { s };
+            if from >= e {
+                continue;
+            }
+            let padded_end = from + (e - from).next_multiple_of(4);
+            let groups = self.xs[from..padded_end]
                 .chunks_exact(4)
-                .zip(ys[s..s + padded].chunks_exact(4))
-                .zip(zs[s..s + padded].chunks_exact(4));
+                .zip(self.ys[from..padded_end].chunks_exact(4))
+                .zip(self.zs[from..padded_end].chunks_exact(4));
             for (g, ((x, y), z)) in groups.enumerate() {
                 let load = |a: &[f32]| Vec4::new(a[0], a[1], a[2], a[3]);
                 let (dx, dy, dz) = (load(x) - px, load(y) - py, load(z) - pz);
                 let d2 = dx * dx + dy * dy + dz * dz;
-                let slot = s + 4 * g;
+                let slot = from + 4 * g;
                 // Lanes past the range's end belong to the next cell.
                 let tail = if e - slot >= 4 { 0b1111 } else { (1 << (e - slot)) - 1 };
-                let mask = d2.cmple(r2v).bitmask() & tail;
+                let mask = d2.cmple(r2).bitmask() & tail;
                 if mask == 0 {
                     continue;
                 }
@@ -174,53 +286,66 @@ pub fn region_blur_with_progress(
                 }
             }
         }
-        scratch.near.truncate(n);
-        // Each sum adds the same terms in the same order as one loop over the neighbours
-        // would; only the loops are nested the other way, so the moments stay in registers.
-        let mut total = 0f32;
+        // The weights four at a time (the last group padded with zero distances).
+        near[n..n + 3].fill((0, 0.0));
         scratch.weights.clear();
-        for &(_, d2) in &scratch.near {
-            let w = (-d2 * inv_two_sigma2).exp();
-            total += w;
-            scratch.weights.push(w);
+        for group in near[..n.next_multiple_of(4)].chunks_exact(4) {
+            let d2 = Vec4::new(group[0].1, group[1].1, group[2].1, group[3].1);
+            scratch
+                .weights
+                .extend(exp_0_to_minus_2(d2 * self.minus_inv_two_sigma2).to_array());
         }
-        if total > 0.0 {
-            let mut acc = [0f32; MOMENTS];
-            for (&(slot, _), &w) in scratch.near.iter().zip(&scratch.weights) {
-                let z = &sorted_moments[slot as usize];
-                for q in 0..MOMENTS {
-                    acc[q] += w * z[q];
-                }
+        let mine = &self.padded[i];
+        let gives = mine[MOMENTS / 4][MOMENTS % 4] > 0.0;
+        let mut own: Padded = [Vec4::ZERO; LANES / 4];
+        for (&(j, _), &w) in near[..n].iter().zip(&scratch.weights) {
+            let w = Vec4::splat(w);
+            for (o, v) in own.iter_mut().zip(&self.padded[j as usize]) {
+                *o += w * *v;
             }
-            acc.iter_mut().for_each(|a| *a /= total);
-            acc
-        } else {
-            [f32::NAN; MOMENTS]
+            if gives {
+                sums.add(j as usize, w, mine);
+            }
         }
-    };
-    let mut blurred: Vec<Moments> = Vec::with_capacity(positions.len());
-    for chunk in sorted_positions.chunks(BLUR_CHUNK) {
-        blurred.par_extend(chunk.par_iter().map_init(Scratch::default, blur_one));
-        if !progress(blurred.len() as f32 / positions.len() as f32) {
-            return None;
-        }
+        sums.add(i, Vec4::ONE, &own);
     }
-    let mut out = vec![[0f32; MOMENTS]; positions.len()];
-    for (slot, &i) in grid.order.iter().enumerate() {
-        out[i as usize] = blurred[slot];
-    }
-    Some(out)
 }
 
 /// A blurring thread's reused buffers.
 #[derive(Default)]
 struct Scratch {
-    /// The cell whose neighbour ranges `ranges` holds.
-    cell: Option<IVec3>,
-    ranges: Vec<(u32, u32)>,
+    /// The slot ranges of the cell being blurred and of its forward neighbours.
+    ranges: Vec<(usize, usize)>,
     /// Slots within eps of the vertex being blurred, with their squared distances.
     near: Vec<(u32, f32)>,
     weights: Vec<f32>,
+}
+
+/// exp(x) on four lanes for x in [-2, 0] (a weight's exponent; lanes outside are clamped into
+/// it): e^-1 times the degree-10 Taylor polynomial of e^t about 0 at t = x + 1 in [-1, 1],
+/// whose truncation error is below 1/11! (2.5e-8). Within 1e-6 of `f64::exp` relatively
+/// (tested), deterministic, and four times cheaper than four calls of `f32::exp`.
+fn exp_0_to_minus_2(x: Vec4) -> Vec4 {
+    let t = x.clamp(Vec4::splat(-2.0), Vec4::ZERO) + Vec4::ONE;
+    // 1/k! for k = 10 down to 0.
+    const INV_FACTORIALS: [f32; 11] = [
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+    let mut p = Vec4::splat(INV_FACTORIALS[0]);
+    for &c in &INV_FACTORIALS[1..] {
+        p = p * t + Vec4::splat(c);
+    }
+    p * Vec4::splat(std::f32::consts::E.recip())
 }
 
 /// Scales each dimension by its standard deviation over the valid (finite) descriptors, so
@@ -278,6 +403,102 @@ mod tests {
                 .collect();
             assert_eq!(found, expected);
         }
+    }
+
+    #[test]
+    fn blur_equals_the_all_pairs_sum() {
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        // Clusters on both sides of the origin (cells with negative keys), exact duplicates,
+        // a lone vertex and invalid vertices with moments that must not leak.
+        let mut positions: Vec<Vec3> = (0..3000)
+            .map(|k| {
+                let centre = [Vec3::new(-2.0, 0.5, 1.0), Vec3::new(1.5, -1.0, -0.25), Vec3::ZERO][k % 3];
+                centre + Vec3::new(next(), next(), next()) * 1.4 - 0.7
+            })
+            .collect();
+        positions.extend_from_within(..40);
+        positions.push(Vec3::new(40.0, 40.0, 40.0));
+        let moments: Vec<Moments> = (0..positions.len())
+            .map(|_| std::array::from_fn(|_| next() * 2.0 - 0.5))
+            .collect();
+        let valid: Vec<bool> = (0..positions.len()).map(|k| k % 17 != 5).collect();
+        let mut moments = moments;
+        for (m, &v) in moments.iter_mut().zip(&valid) {
+            if !v {
+                m[3] = f32::NAN;
+            }
+        }
+        for eps in [0.13, 0.4] {
+            let out = region_blur(&positions, &moments, &valid, eps);
+            let r2 = eps * eps;
+            for i in 0..positions.len() {
+                let (mut sum, mut total) = ([0f64; MOMENTS], 0f64);
+                for j in 0..positions.len() {
+                    let d = positions[j] - positions[i];
+                    let d2 = d.x * d.x + d.y * d.y + d.z * d.z;
+                    if valid[j] && d2 <= r2 {
+                        let w = (-f64::from(d2) * 2.0 / f64::from(r2)).exp();
+                        total += w;
+                        for q in 0..MOMENTS {
+                            sum[q] += w * f64::from(moments[j][q]);
+                        }
+                    }
+                }
+                for q in 0..MOMENTS {
+                    let expected = sum[q] / total;
+                    let got = f64::from(out[i][q]);
+                    if total == 0.0 {
+                        assert!(got.is_nan(), "vertex {i} has no valid neighbour");
+                    } else {
+                        assert!(
+                            (got - expected).abs() <= 2e-6 * (1.0 + expected.abs()),
+                            "eps {eps}, vertex {i}, moment {q}: {got} against {expected}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_weights_exponential_is_within_1e_6_of_f64() {
+        let mut worst = 0f64;
+        for k in 0..=200_000 {
+            let x = -2.0 * k as f32 / 200_000.0;
+            let got = exp_0_to_minus_2(Vec4::splat(x)).x;
+            let exact = f64::from(x).exp();
+            worst = worst.max((f64::from(got) - exact).abs() / exact);
+        }
+        assert!(worst < 1e-6, "worst relative error {worst}");
+        assert_eq!(
+            exp_0_to_minus_2(Vec4::splat(-5.0)).x,
+            exp_0_to_minus_2(Vec4::splat(-2.0)).x
+        );
+    }
+
+    #[test]
+    fn the_colours_keep_every_cell_written_at_once_apart() {
+        // A cell's task writes the cell and its forward neighbours; two cells of one colour
+        // must never reach the same cell.
+        let mut writer = HashMap::new();
+        for x in -4..5 {
+            for y in -4..5 {
+                for z in -4..5 {
+                    let c = IVec3::new(x, y, z);
+                    for d in std::iter::once(IVec3::ZERO).chain(forward_offsets()) {
+                        if let Some(&other) = writer.get(&(c + d, colour(c))) {
+                            panic!("cells {c} and {other} of one colour both write {}", c + d);
+                        }
+                        writer.insert((c + d, colour(c)), c);
+                    }
+                }
+            }
+        }
+        assert_eq!(forward_offsets().count(), 13);
     }
 
     #[test]
