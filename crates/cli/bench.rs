@@ -156,10 +156,28 @@ fn run(args: &BenchArgs) -> Result<()> {
         selection,
         angle_step: 1f32.to_radians(),
     };
-    let t = Instant::now();
-    let result = run_query(&mesh, &frames, &bvh, &descriptors, m.eps, params.resolution, &q)?;
-    let whole = t.elapsed().as_secs_f64();
-    time(&format!("query with alpha ({} matches)", result.matches.len()), whole);
+    // The median of 5 whole queries (distances, selection, heightmaps around each match, alpha).
+    let mut runs = Vec::new();
+    let mut result = None;
+    for _ in 0..5 {
+        let t = Instant::now();
+        result = Some(run_query(
+            &mesh,
+            &frames,
+            &bvh,
+            &descriptors,
+            m.eps,
+            params.resolution,
+            &q,
+        )?);
+        runs.push(t.elapsed().as_secs_f64());
+    }
+    let result = result.expect("five runs");
+    runs.sort_by(f64::total_cmp);
+    time(
+        &format!("query with alpha ({} matches)", result.matches.len()),
+        runs[runs.len() / 2],
+    );
     // Propagation (paper Table 2's last columns): exemplar, parameterization, transfer.
     let t = Instant::now();
     let propagated = propagate(&mesh, &adjacency, &frames, query_vertex, m.eps, &result.matches);

@@ -301,13 +301,27 @@ pub fn heightmaps(
     vertices: Range<usize>,
     disc_only: bool,
 ) -> Vec<f32> {
+    let list: Vec<usize> = vertices.collect();
+    heightmaps_of(bvh, grid, frames, positions, eps, &list, disc_only)
+}
+
+/// [`heightmaps`] of the listed vertices (in any order, repeats allowed), in the list's order.
+pub fn heightmaps_of(
+    bvh: &TriangleBvh,
+    grid: &Grid,
+    frames: &Frames,
+    positions: &[Vec3],
+    eps: f32,
+    vertices: &[usize],
+    disc_only: bool,
+) -> Vec<f32> {
     let cells = grid.cells();
     let frames_of: Vec<Option<LocalFrame>> = vertices
-        .clone()
-        .into_par_iter()
-        .map(|v| LocalFrame::of_vertex(frames, positions, v, eps))
+        .par_iter()
+        .map(|&v| LocalFrame::of_vertex(frames, positions, v, eps))
         .collect();
-    let order = morton_order(&positions[vertices.clone()]);
+    let points: Vec<Vec3> = vertices.iter().map(|&v| positions[v]).collect();
+    let order = morton_order(&points);
     let batches: Vec<Vec<(usize, Vec<f32>)>> = order
         .par_chunks(BATCH)
         .map_init(BatchTriangles::default, |local, batch| {

@@ -149,18 +149,30 @@ fn taps(grid: &Grid, cells: &[(usize, Vec2)], angle: f32, mirror: bool) -> Vec<T
         .collect()
 }
 
+/// Taps between two checks of the bound in [`tapped_error_below`].
+const BOUND_CHECK: usize = 16;
+
 /// Mean squared height difference over the disc cells between the query and the match's
-/// heightmap re-sampled through `taps`.
-fn tapped_error(taps: &[Tap], query: &[f32], matched: &[f32]) -> f32 {
+/// heightmap re-sampled through `taps`, or infinity as soon as it is known to be at least
+/// `bound`. The squares are non-negative, so a partial sum never exceeds the whole (rounding
+/// included): a search that keeps only errors below its best so far decides exactly as it
+/// would without the bound, and skips most taps of the angles far from the best.
+fn tapped_error_below(taps: &[Tap], query: &[f32], matched: &[f32], bound: f32) -> f32 {
+    let n = taps.len() as f32;
     let mut e = 0f32;
-    for t in taps {
-        let at = |i: u32| matched[i as usize];
-        let top = at(t.corners[0]) * (1.0 - t.tx) + at(t.corners[1]) * t.tx;
-        let bottom = at(t.corners[2]) * (1.0 - t.tx) + at(t.corners[3]) * t.tx;
-        let d = query[t.cell as usize] - (top * (1.0 - t.ty) + bottom * t.ty);
-        e += d * d;
+    for chunk in taps.chunks(BOUND_CHECK) {
+        for t in chunk {
+            let at = |i: u32| matched[i as usize];
+            let top = at(t.corners[0]) * (1.0 - t.tx) + at(t.corners[1]) * t.tx;
+            let bottom = at(t.corners[2]) * (1.0 - t.tx) + at(t.corners[3]) * t.tx;
+            let d = query[t.cell as usize] - (top * (1.0 - t.ty) + bottom * t.ty);
+            e += d * d;
+        }
+        if e / n >= bound {
+            return f32::INFINITY;
+        }
     }
-    e / taps.len() as f32
+    e / n
 }
 
 fn disc_cells(grid: &Grid) -> Vec<(usize, Vec2)> {
@@ -189,12 +201,15 @@ fn best_angle(
     (start, step, count): (f32, f32, usize),
     mirror: bool,
 ) -> (f32, f32) {
-    (0..count)
-        .map(|i| {
-            let a = nth_angle(start, step, i);
-            (tapped_error(&taps(grid, cells, a, mirror), query, matched), a)
-        })
-        .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
+    let mut best = (f32::INFINITY, 0.0);
+    for i in 0..count {
+        let a = nth_angle(start, step, i);
+        let e = tapped_error_below(&taps(grid, cells, a, mirror), query, matched, best.0);
+        if e < best.0 {
+            best = (e, a);
+        }
+    }
+    best
 }
 
 /// Brute-force alignment over rotations in steps of `step` radians: for each rotation (and
@@ -261,18 +276,20 @@ impl Aligner {
     /// coarse steps, the one with the smallest residual wins (ties: the earlier candidate),
     /// and its angle is refined in `step`s within one coarse step either side. Returns the
     /// winner's index in `candidates` with its alignment.
-    pub fn refined(&self, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
+    pub fn refined(&self, query: &[f32], candidates: &[&[f32]], step: f32) -> Option<(usize, Alignment)> {
         assert!(step > 0.0, "rotation step must be positive");
         let mut best: Option<(usize, Alignment)> = None;
         for (i, hm) in candidates.iter().enumerate() {
             let pick = |mirror: bool| {
-                self.coarse
-                    .iter()
-                    .map(|(a, direct, mirrored)| {
-                        let t = if mirror { mirrored } else { direct };
-                        (tapped_error(t, query, hm), *a)
-                    })
-                    .fold((f32::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best })
+                let mut best = (f32::INFINITY, 0.0);
+                for (a, direct, mirrored) in &self.coarse {
+                    let t = if mirror { mirrored } else { direct };
+                    let e = tapped_error_below(t, query, hm, best.0);
+                    if e < best.0 {
+                        best = (e, *a);
+                    }
+                }
+                best
             };
             let ((direct, a_direct), (mirror, a_mirror)) = (pick(false), pick(true));
             let a = choose(direct, a_direct, mirror, a_mirror);
@@ -286,7 +303,7 @@ impl Aligner {
             &self.grid,
             &self.cells,
             query,
-            &candidates[i],
+            candidates[i],
             (coarse.angle - COARSE_STEP, step, fine_steps),
             coarse.mirrored,
         );
@@ -302,7 +319,7 @@ impl Aligner {
 }
 
 /// [`Aligner::refined`] with tables built for this one call.
-pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[Vec<f32>], step: f32) -> Option<(usize, Alignment)> {
+pub fn align_refined(grid: &Grid, query: &[f32], candidates: &[&[f32]], step: f32) -> Option<(usize, Alignment)> {
     Aligner::new(grid).refined(query, candidates, step)
 }
 
@@ -365,5 +382,76 @@ mod tests {
         let a = align(&grid, &q, &mm, 1f32.to_radians());
         assert!(a.mirrored, "{a:?}");
         assert!((a.angle - alpha).abs() < 2f32.to_radians(), "{a:?}");
+    }
+
+    #[test]
+    fn the_bounded_search_decides_as_the_exhaustive_one() {
+        let grid = Grid::new(16);
+        let cells = disc_cells(&grid);
+        let mut seed = 3u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        // Smooth random surfaces, and near copies of the query among them (close residuals,
+        // where a wrong bound would show).
+        let surface = |c: [f32; 6]| -> Vec<f32> {
+            (0..grid.cells())
+                .map(|k| {
+                    let p = grid.centre(k);
+                    c[0] * p.x + c[1] * p.y + c[2] * p.x * p.y + c[3] * (c[4] * p.x + c[5]).sin()
+                })
+                .collect()
+        };
+        let aligner = Aligner::new(&grid);
+        for round in 0..20 {
+            let query = surface(std::array::from_fn(|_| next() * 2.0 - 1.0));
+            let candidates: Vec<Vec<f32>> = (0..6)
+                .map(|c| {
+                    if (c + round) % 3 == 0 {
+                        query.iter().map(|h| h + 0.01 * next()).collect()
+                    } else {
+                        surface(std::array::from_fn(|_| next() * 2.0 - 1.0))
+                    }
+                })
+                .collect();
+            let refs: Vec<&[f32]> = candidates.iter().map(Vec::as_slice).collect();
+            // The exhaustive reference: every tap of every angle.
+            let exhaustive = |taps: &[Tap], hm: &[f32]| tapped_error_below(taps, &query, hm, f32::INFINITY);
+            let mut best: Option<(usize, Alignment)> = None;
+            for (i, hm) in refs.iter().enumerate() {
+                let pick = |mirror: bool| {
+                    let all: Vec<(f32, f32)> = aligner
+                        .coarse
+                        .iter()
+                        .map(|(a, d, m)| (exhaustive(if mirror { m } else { d }, hm), *a))
+                        .collect();
+                    all.into_iter()
+                        .fold((f32::INFINITY, 0.0), |b, x| if x.0 < b.0 { x } else { b })
+                };
+                let ((d, ad), (m, am)) = (pick(false), pick(true));
+                let a = choose(d, ad, m, am);
+                if best.is_none_or(|(_, b)| a.residual < b.residual) {
+                    best = Some((i, a));
+                }
+            }
+            let (i, coarse) = best.unwrap();
+            let step = 1f32.to_radians();
+            let fine = (0..(2.0 * COARSE_STEP / step).round() as usize + 1)
+                .map(|k| {
+                    let a = nth_angle(coarse.angle - COARSE_STEP, step, k);
+                    (exhaustive(&taps(&grid, &cells, a, coarse.mirrored), refs[i]), a)
+                })
+                .fold((f32::INFINITY, 0.0), |b, x| if x.0 < b.0 { x } else { b });
+            let expected = (
+                i,
+                Alignment {
+                    angle: fine.1,
+                    mirrored: coarse.mirrored,
+                    residual: fine.0,
+                },
+            );
+            assert_eq!(aligner.refined(&query, &refs, step), Some(expected), "round {round}");
+        }
     }
 }
