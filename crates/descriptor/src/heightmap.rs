@@ -410,18 +410,32 @@ impl BatchTriangles {
         let rows = [[tx, ty, tz], [bx, by, bz], [nx, ny, nz]];
         let origin = [ox, oy, oz];
         for group in (0..self.len).step_by(4) {
-            let (ua, va, ha) = project_four(&self.soa[0..3], group, &rows, &origin);
-            let (ub, vb, hb) = project_four(&self.soa[3..6], group, &rows, &origin);
-            let (uc, vc, hc) = project_four(&self.soa[6..9], group, &rows, &origin);
-            let area2 = (ub - ua) * (vc - va) - (vb - va) * (uc - ua);
-            // Seen edge-on, or wholly above or below the slab: nothing (NaN padding fails here).
-            let live = area2.cmpne(Vec4::ZERO) & ha.min(hb).min(hc).cmple(miss) & ha.max(hb).max(hc).cmpge(-miss);
+            // The tangent-plane corners first: most groups have no cell centre in any of their
+            // four projected bounding rectangles and need no height.
+            let da = offsets_four(&self.soa[0..3], group, &origin);
+            let db = offsets_four(&self.soa[3..6], group, &origin);
+            let dc = offsets_four(&self.soa[6..9], group, &origin);
+            let (ua, va) = (dot_four(&rows[0], &da), dot_four(&rows[1], &da));
+            let (ub, vb) = (dot_four(&rows[0], &db), dot_four(&rows[1], &db));
+            let (uc, vc) = (dot_four(&rows[0], &dc), dot_four(&rows[1], &dc));
             // The cells whose centres lie in the projected bounding rectangle.
             let i0 = (((ua.min(ub).min(uc) + one) * inv_w - half).ceil()).max(Vec4::ZERO);
             let i1 = (((ua.max(ub).max(uc) + one) * inv_w - half).floor()).min(last);
             let j0 = (((va.min(vb).min(vc) + one) * inv_w - half).ceil()).max(Vec4::ZERO);
             let j1 = (((va.max(vb).max(vc) + one) * inv_w - half).floor()).min(last);
-            let some = live & i0.cmple(i1) & j0.cmple(j1);
+            let covers = i0.cmple(i1) & j0.cmple(j1);
+            if !covers.any() {
+                continue;
+            }
+            let (ha, hb, hc) = (
+                dot_four(&rows[2], &da),
+                dot_four(&rows[2], &db),
+                dot_four(&rows[2], &dc),
+            );
+            let area2 = (ub - ua) * (vc - va) - (vb - va) * (uc - ua);
+            // Seen edge-on, or wholly above or below the slab: nothing (NaN padding fails here).
+            let live = area2.cmpne(Vec4::ZERO) & ha.min(hb).min(hc).cmple(miss) & ha.max(hb).max(hc).cmpge(-miss);
+            let some = live & covers;
             if !some.any() {
                 continue;
             }
@@ -469,17 +483,23 @@ impl BatchTriangles {
     }
 }
 
-/// Local (u, v, h) of one corner of four triangles starting at `group` (`xyz`: that corner's
-/// coordinate arrays), computed as [`LocalFrame::projector`] does, to the bit:
-/// `(row.x * dx + row.y * dy) + row.z * dz`.
+/// One corner of four triangles starting at `group` (`xyz`: that corner's coordinate arrays),
+/// relative to the frame's origin.
 #[inline(always)]
-fn project_four(xyz: &[Vec<f32>], group: usize, rows: &[[Vec4; 3]; 3], origin: &[Vec4; 3]) -> (Vec4, Vec4, Vec4) {
+fn offsets_four(xyz: &[Vec<f32>], group: usize, origin: &[Vec4; 3]) -> [Vec4; 3] {
     let load = |a: &[f32]| Vec4::new(a[group], a[group + 1], a[group + 2], a[group + 3]);
-    let dx = load(&xyz[0]) - origin[0];
-    let dy = load(&xyz[1]) - origin[1];
-    let dz = load(&xyz[2]) - origin[2];
-    let [u, v, h] = rows.map(|[x, y, z]| x * dx + y * dy + z * dz);
-    (u, v, h)
+    [
+        load(&xyz[0]) - origin[0],
+        load(&xyz[1]) - origin[1],
+        load(&xyz[2]) - origin[2],
+    ]
+}
+
+/// One local coordinate (u, v or h, by `row`) of four offsets, computed as
+/// [`LocalFrame::projector`] does, to the bit: `(row.x * dx + row.y * dy) + row.z * dz`.
+#[inline(always)]
+fn dot_four(row: &[Vec4; 3], d: &[Vec4; 3]) -> Vec4 {
+    row[0] * d[0] + row[1] * d[1] + row[2] * d[2]
 }
 
 /// Indices of `points` sorted along a Morton (Z-order) curve over their bounding box; ties
