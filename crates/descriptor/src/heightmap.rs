@@ -276,7 +276,7 @@ pub fn heightmap_ray_cast(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, ou
 }
 
 /// Vertices per batch in [`heightmaps`]: neighbours in space share one BVH query.
-const BATCH: usize = 8;
+const BATCH: usize = 32;
 
 /// Heightmaps of a range of vertices, `grid.cells()` values each, in parallel. Vertices
 /// without a frame read [`MISS`] everywhere.
@@ -284,14 +284,16 @@ const BATCH: usize = 8;
 /// Neighbouring vertices need nearly the same triangles, so the range is ordered along a
 /// Morton curve and cut into batches of [`BATCH`]: each batch asks the BVH once for the
 /// triangles under the union of its vertices' query boxes and copies them into a compact local
-/// list, coordinates by axis, which each vertex rasterizes four triangles at a time. A
-/// triangle outside a vertex's own box writes nothing in its heightmap (it lies beyond the
-/// square or beyond 1.5 eps of the plane), so the result is the same, to the bit, as
-/// [`heightmap`] gives the vertex alone (tested at several scales and cell sizes).
+/// list, coordinates by axis, which each vertex rasterizes four triangles at a time, skipping
+/// the runs of [`BLOCK`] triangles whose bounding box misses its own query box. A triangle
+/// outside a vertex's own box writes nothing in its heightmap (it lies beyond the square or
+/// beyond 1.5 eps of the plane), so the result is the same, to the bit, as [`heightmap`]
+/// gives the vertex alone (tested at several scales and cell sizes).
 ///
-/// Measured on the dense 100k-vertex fixture (2 cores): batches of 4 and 8 vertices both took
-/// 2.5-2.9 s, 16 took 2.8-3.1 s and 32 3.2-4.0 s; the union of a small batch's boxes holds
-/// fewer triangles each vertex has to look at, and the BVH queries stay cheap.
+/// Measured on the dense 100k-vertex fixture and on a 90k-vertex scan (one thread, alternating
+/// runs): without the blocks, batches of 8 vertices were best (the union of larger batches'
+/// boxes held too many triangles for each vertex to look at); with them, batches of 32-128
+/// take 8-12% less time than 8, and 32 keeps the parallel pieces small.
 pub fn heightmaps(
     bvh: &TriangleBvh,
     grid: &Grid,
@@ -363,15 +365,32 @@ struct BatchTriangles {
     /// `soa[3 * k + axis][t]`: corner `k`'s coordinate `axis` of triangle `t`, padded with NaN
     /// to a multiple of 4 triangles (NaN fails every test).
     soa: [Vec<f32>; 9],
+    /// The bounding box of each run of [`BLOCK`] triangles (in the BVH's order, so runs are
+    /// compact): a vertex skips the runs outside its own query box.
+    blocks: Vec<(Vec3A, Vec3A)>,
 }
+
+/// Triangles per block of [`BatchTriangles`]: a multiple of 4.
+const BLOCK: usize = 16;
 
 impl BatchTriangles {
     fn clear(&mut self) {
         self.len = 0;
         self.soa.iter_mut().for_each(Vec::clear);
+        self.blocks.clear();
     }
 
     fn push(&mut self, corners: [Vec3A; 3]) {
+        let (lo, hi) = (
+            corners[0].min(corners[1]).min(corners[2]),
+            corners[0].max(corners[1]).max(corners[2]),
+        );
+        if self.len.is_multiple_of(BLOCK) {
+            self.blocks.push((lo, hi));
+        } else {
+            let last = self.blocks.last_mut().expect("a block per BLOCK triangles");
+            *last = (last.0.min(lo), last.1.max(hi));
+        }
         self.len += 1;
         for (k, c) in corners.iter().enumerate() {
             for axis in 0..3 {
@@ -409,7 +428,15 @@ impl BatchTriangles {
         let last = Vec4::splat((r - 1) as f32);
         let rows = [[tx, ty, tz], [bx, by, bz], [nx, ny, nz]];
         let origin = [ox, oy, oz];
-        for group in (0..self.len).step_by(4) {
+        let (box_lo, box_hi) = frame.query_box(disc_only);
+        let (box_lo, box_hi) = (Vec3A::from(box_lo), Vec3A::from(box_hi));
+        let near = self
+            .blocks
+            .iter()
+            .enumerate()
+            .filter(|(_, (lo, hi))| lo.cmple(box_hi).all() && hi.cmpge(box_lo).all());
+        let groups = near.flat_map(|(b, _)| (b * BLOCK..((b + 1) * BLOCK).min(self.len)).step_by(4));
+        for group in groups {
             // The tangent-plane corners first: most groups have no cell centre in any of their
             // four projected bounding rectangles and need no height.
             let da = offsets_four(&self.soa[0..3], group, &origin);
