@@ -407,11 +407,8 @@ mod tests {
 
     #[test]
     fn blur_equals_the_all_pairs_sum() {
-        let mut seed = 11u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = crate::fixture::Rng::new(11);
+        let mut next = || rng.unit();
         // Clusters on both sides of the origin (cells with negative keys), exact duplicates,
         // a lone vertex and invalid vertices with moments that must not leak.
         let mut positions: Vec<Vec3> = (0..3000)

@@ -388,11 +388,8 @@ mod tests {
     fn the_bounded_search_decides_as_the_exhaustive_one() {
         let grid = Grid::new(16);
         let cells = disc_cells(&grid);
-        let mut seed = 3u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = crate::fixture::Rng::new(3);
+        let mut next = || rng.unit();
         // Smooth random surfaces, and near copies of the query among them (close residuals,
         // where a wrong bound would show).
         let surface = |c: [f32; 6]| -> Vec<f32> {
