@@ -15,7 +15,7 @@
 
 use std::ops::Range;
 
-use glam::{Mat3A, Vec2, Vec3, Vec3A, Vec4};
+use glam::{BVec4A, Mat3A, Vec2, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 
 use crate::bvh::TriangleBvh;
@@ -468,45 +468,79 @@ impl BatchTriangles {
             }
             let single = some & i0.cmpeq(i1) & j0.cmpeq(j1);
             // One candidate cell: its centre as `Grid::new` places it, then the edge functions.
+            let corners = [(ua, va, ha), (ub, vb, hb), (uc, vc, hc)];
             let (cx, cy) = (-one + (i0 + half) * w, -one + (j0 + half) * w);
-            let wa = (ub - cx) * (vc - cy) - (vb - cy) * (uc - cx);
-            let wb = (uc - cx) * (va - cy) - (vc - cy) * (ua - cx);
-            let wc = (ua - cx) * (vb - cy) - (va - cy) * (ub - cx);
-            let zero = Vec4::ZERO;
-            let positive = wa.cmpge(zero) & wb.cmpge(zero) & wc.cmpge(zero);
-            let negative = wa.cmple(zero) & wb.cmple(zero) & wc.cmple(zero);
-            let up = area2.cmpgt(zero);
-            let inside = (up & positive) | (!up & negative);
-            let sum = wa + wb + wc;
-            let h = (wa * ha + wb * hb + wc * hc) / sum;
-            let mut hit = single & inside & sum.cmpne(zero) & h.abs().cmple(miss);
-            if disc_only {
-                hit &= (cx * cx + cy * cy).cmple(one);
-            }
-            let mut mask = hit.bitmask();
-            if mask != 0 {
-                let (h, i0, j0) = (h.to_array(), i0.to_array(), j0.to_array());
-                while mask != 0 {
-                    let l = mask.trailing_zeros() as usize;
-                    let k = j0[l] as usize * r + i0[l] as usize;
-                    if closer(h[l], out[k]) {
-                        out[k] = h[l];
-                    }
-                    mask &= mask - 1;
-                }
-            }
+            let (hit, h) = cell_hits(corners, area2, cx, cy, disc_only);
+            write_hits(out, r, (hit & single).bitmask(), h, i0, j0);
             let mut wide = some.bitmask() & !single.bitmask();
             if wide != 0 {
-                let corners =
-                    [(ua, va, ha), (ub, vb, hb), (uc, vc, hc)].map(|(u, v, h)| [u, v, h].map(|x| x.to_array()));
+                let lanes = corners.map(|(u, v, h)| [u, v, h].map(|x| x.to_array()));
+                let (area2, i0, i1, j0, j1) = (
+                    area2.to_array(),
+                    i0.to_array(),
+                    i1.to_array(),
+                    j0.to_array(),
+                    j1.to_array(),
+                );
                 while wide != 0 {
                     let l = wide.trailing_zeros() as usize;
-                    let local = corners.map(|[u, v, h]| Vec3A::new(u[l], v[l], h[l]));
-                    rasterize(grid, local, disc_only, out);
                     wide &= wide - 1;
+                    if i1[l] - i0[l] <= 1.0 && j1[l] - j0[l] <= 1.0 {
+                        // At most 2 x 2 cells: one lane each, the triangle on all four.
+                        let ci = Vec4::splat(i0[l]) + Vec4::new(0.0, 1.0, 0.0, 1.0);
+                        let cj = Vec4::splat(j0[l]) + Vec4::new(0.0, 0.0, 1.0, 1.0);
+                        let within = ci.cmple(Vec4::splat(i1[l])) & cj.cmple(Vec4::splat(j1[l]));
+                        let tri = lanes.map(|[u, v, h]| (Vec4::splat(u[l]), Vec4::splat(v[l]), Vec4::splat(h[l])));
+                        let (cx, cy) = (-one + (ci + half) * w, -one + (cj + half) * w);
+                        let (hit, h) = cell_hits(tri, Vec4::splat(area2[l]), cx, cy, disc_only);
+                        write_hits(out, r, (hit & within).bitmask(), h, ci, cj);
+                    } else {
+                        let local = lanes.map(|[u, v, h]| Vec3A::new(u[l], v[l], h[l]));
+                        rasterize(grid, local, disc_only, out);
+                    }
                 }
             }
         }
+    }
+}
+
+/// Which of four (triangle, cell centre) lanes hit, and their heights: the scalar
+/// [`rasterize`]'s inside test and interpolation, with the same arithmetic in the same order.
+#[inline(always)]
+fn cell_hits(corners: [(Vec4, Vec4, Vec4); 3], area2: Vec4, cx: Vec4, cy: Vec4, disc_only: bool) -> (BVec4A, Vec4) {
+    let [(ua, va, ha), (ub, vb, hb), (uc, vc, hc)] = corners;
+    let wa = (ub - cx) * (vc - cy) - (vb - cy) * (uc - cx);
+    let wb = (uc - cx) * (va - cy) - (vc - cy) * (ua - cx);
+    let wc = (ua - cx) * (vb - cy) - (va - cy) * (ub - cx);
+    let zero = Vec4::ZERO;
+    let positive = wa.cmpge(zero) & wb.cmpge(zero) & wc.cmpge(zero);
+    let negative = wa.cmple(zero) & wb.cmple(zero) & wc.cmple(zero);
+    let up = area2.cmpgt(zero);
+    let inside = (up & positive) | (!up & negative);
+    let sum = wa + wb + wc;
+    let h = (wa * ha + wb * hb + wc * hc) / sum;
+    let mut hit = inside & sum.cmpne(zero) & h.abs().cmple(Vec4::splat(MISS));
+    if disc_only {
+        hit &= (cx * cx + cy * cy).cmple(Vec4::ONE);
+    }
+    (hit, h)
+}
+
+/// Keeps the heights of the lanes in `mask` where they are closer than what cell (i, j)
+/// holds.
+#[inline(always)]
+fn write_hits(out: &mut [f32], r: usize, mut mask: u32, h: Vec4, i: Vec4, j: Vec4) {
+    if mask == 0 {
+        return;
+    }
+    let (h, i, j) = (h.to_array(), i.to_array(), j.to_array());
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        let k = j[l] as usize * r + i[l] as usize;
+        if closer(h[l], out[k]) {
+            out[k] = h[l];
+        }
+        mask &= mask - 1;
     }
 }
 
