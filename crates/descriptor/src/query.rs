@@ -55,47 +55,60 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
         .filter(|&(i, &d)| i != query && d < tau && d.is_finite())
         .map(|(i, &d)| (d, i as u32))
         .collect();
-    let order = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    sort_by_distance(&mut candidates);
     let limit = sel.k.unwrap_or(usize::MAX);
     let sep2 = sel.separation * sel.separation;
     let mut kept: Vec<(u32, f32)> = Vec::new();
     let q = positions[query];
-    // With k, usually only the best few hundred candidates are looked at: sort a head of
-    // them (a partial selection), and a head four times larger of the rest only when the
-    // non-overlap rule has used up the previous one.
-    let mut rest: &mut [(f32, u32)] = &mut candidates;
-    let mut head = if sel.k.is_some() {
-        limit.saturating_mul(16).max(256)
-    } else {
-        usize::MAX
-    };
-    while !rest.is_empty() && kept.len() < limit {
-        let h = head.min(rest.len());
-        if h < rest.len() {
-            rest.select_nth_unstable_by(h, order);
+    for &(d, i) in &candidates {
+        if kept.len() >= limit {
+            break;
         }
-        let (first, tail) = rest.split_at_mut(h);
-        first.par_sort_unstable_by(order);
-        for &(d, i) in first.iter() {
-            if kept.len() >= limit {
-                break;
-            }
-            let p = positions[i as usize];
-            if p.distance_squared(q) < sep2 {
-                continue;
-            }
-            if kept
-                .iter()
-                .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
-            {
-                continue;
-            }
-            kept.push((i, d));
+        let p = positions[i as usize];
+        if p.distance_squared(q) < sep2 {
+            continue;
         }
-        rest = tail;
-        head = head.saturating_mul(4);
+        if kept
+            .iter()
+            .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
+        {
+            continue;
+        }
+        kept.push((i, d));
     }
     kept
+}
+
+/// Sorts distances with their vertices, given in vertex order, by (distance, vertex) as
+/// `f32::total_cmp` orders the distances: a stable least-significant-digit radix sort on the
+/// distances' bits (flipped so that unsigned order is `total_cmp`'s), three passes of 11 bits.
+/// On a real scan the non-overlap rule looks at thousands of candidates before it has 60
+/// matches, so sorting them all in linear time beats repeated partial selections.
+fn sort_by_distance(items: &mut Vec<(f32, u32)>) {
+    debug_assert!(items.windows(2).all(|w| w[0].1 < w[1].1));
+    const BITS: u32 = 11;
+    let key = |d: f32| {
+        let b = d.to_bits();
+        if b >> 31 == 1 { !b } else { b | 1 << 31 }
+    };
+    let mut other = vec![(0f32, 0u32); items.len()];
+    for pass in 0..32u32.div_ceil(BITS) {
+        let digit = |d: f32| ((key(d) >> (pass * BITS)) & ((1 << BITS) - 1)) as usize;
+        let mut counts = vec![0usize; 1 << BITS];
+        for &(d, _) in items.iter() {
+            counts[digit(d)] += 1;
+        }
+        let mut start = 0;
+        for c in counts.iter_mut() {
+            (*c, start) = (start, start + *c);
+        }
+        for &item in items.iter() {
+            let slot = &mut counts[digit(item.0)];
+            other[*slot] = item;
+            *slot += 1;
+        }
+        std::mem::swap(items, &mut other);
+    }
 }
 
 /// How a match's heightmap best aligns with the query's.
@@ -449,6 +462,41 @@ mod tests {
                 },
             );
             assert_eq!(aligner.refined(&query, &refs, step), Some(expected), "round {round}");
+        }
+    }
+
+    #[test]
+    fn the_radix_sort_orders_as_total_cmp_then_vertex() {
+        let mut rng = crate::fixture::Rng::new(5);
+        // Ties (few distinct values), both signs, zeros of both signs, infinities, subnormals.
+        let pool = [
+            0.0,
+            -0.0,
+            1e-40,
+            -1e-40,
+            0.5,
+            -0.5,
+            3.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e30,
+        ];
+        for n in [0usize, 1, 2, 7, 2048, 5000] {
+            let mut items: Vec<(f32, u32)> = (0..n as u32)
+                .map(|i| {
+                    let d = if rng.unit() < 0.5 {
+                        pool[(rng.next_u64() % pool.len() as u64) as usize]
+                    } else {
+                        rng.range(-4.0, 4.0)
+                    };
+                    (d, i)
+                })
+                .collect();
+            let mut expected = items.clone();
+            expected.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            sort_by_distance(&mut items);
+            let bits = |v: &[(f32, u32)]| v.iter().map(|&(d, i)| (d.to_bits(), i)).collect::<Vec<_>>();
+            assert_eq!(bits(&items), bits(&expected), "n = {n}");
         }
     }
 }
