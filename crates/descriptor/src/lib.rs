@@ -283,13 +283,14 @@ pub fn run_query(
     let positions = mesh.positions();
     let radius2 = (CENTRE_SEARCH_RADIUS * eps).powi(2);
     let aligner = query::Aligner::new(&grid);
-    // The feature-space neighbour can sit a vertex or two off its region's centre; the vertex
-    // nearby whose heightmap aligns best with the query's is the centre. Nearby vertices come
-    // from the triangles the BVH finds around the match (no scan of the whole mesh); a vertex
-    // none of whose triangles is in the BVH has no frame.
-    let candidates: Vec<Vec<u32>> = selected
+    let cells = grid.cells();
+    let matches = selected
         .par_iter()
-        .map(|&(v, _)| {
+        .map(|&(v, distance)| {
+            // The feature-space neighbour can sit a vertex or two off its region's centre;
+            // the vertex nearby whose heightmap aligns best with the query's is the centre.
+            // Nearby vertices come from the triangles the BVH finds around the match (no scan
+            // of the whole mesh); a vertex none of whose triangles is in the BVH has no frame.
             let p = positions[v as usize];
             let r = Vec3::splat(CENTRE_SEARCH_RADIUS * eps);
             let mut around = Vec::new();
@@ -305,22 +306,14 @@ pub fn run_query(
                 .collect();
             near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             near.truncate(MAX_CENTRE_CANDIDATES);
-            near.into_iter().map(|(_, i)| i).collect()
-        })
-        .collect();
-    let cells = grid.cells();
-    let matches = selected
-        .par_iter()
-        .zip(&candidates)
-        .map(|(&(v, distance), near)| {
-            // The candidates' full-grid heightmaps in one batched call (they are close
-            // together, so they share BVH queries): the same bits as one vertex at a time.
-            let near_usize: Vec<usize> = near.iter().map(|&i| i as usize).collect();
-            let all = heightmap::heightmaps_of(bvh, &grid, frames, positions, eps, &near_usize, false);
+            let near: Vec<usize> = near.into_iter().map(|(_, i)| i as usize).collect();
+            // Their full-grid heightmaps in one batched call (they are close together, so they
+            // share BVH queries): the same bits as one vertex at a time.
+            let all = heightmap::heightmaps_of(bvh, &grid, frames, positions, eps, &near, false);
             let heightmaps: Vec<&[f32]> = all.chunks_exact(cells).collect();
             match aligner.refined(&query_hm, &heightmaps, q.angle_step) {
                 Some((k, a)) => {
-                    let centre = near[k];
+                    let centre = near[k] as u32;
                     Match {
                         vertex: centre,
                         distance: distances[centre as usize],
@@ -332,7 +325,7 @@ pub fn run_query(
                 None => Match {
                     vertex: v,
                     distance,
-                    position: positions[v as usize],
+                    position: p,
                     angle: 0.0,
                     mirrored: false,
                 },

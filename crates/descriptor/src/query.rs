@@ -169,7 +169,7 @@ const BOUND_CHECK: usize = 16;
 /// heightmap re-sampled through `taps`, or infinity as soon as it is known to be at least
 /// `bound`. The squares are non-negative, so a partial sum never exceeds the whole (rounding
 /// included): a search that keeps only errors below its best so far decides exactly as it
-/// would without the bound, and skips most taps of the angles far from the best.
+/// would without the bound, and skips the remaining taps of an angle already worse than it.
 fn tapped_error_below(taps: &[Tap], query: &[f32], matched: &[f32], bound: f32) -> f32 {
     let n = taps.len() as f32;
     let mut e = 0f32;
