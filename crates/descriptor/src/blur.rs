@@ -20,28 +20,23 @@ use rayon::prelude::*;
 
 use crate::zernike::{MOMENTS, Moments};
 
-/// Vertices bucketed into cubic cells, for fixed-radius neighbour queries.
-pub struct SpatialGrid {
-    cell: f32,
+/// Vertices bucketed into cubic cells of side eps, so that every pair within eps lies in one
+/// cell or in two neighbouring ones.
+struct SpatialGrid {
     /// Vertex indices sorted by cell, then by index.
     order: Vec<u32>,
     /// For each occupied cell, its range in `order`.
     ranges: HashMap<IVec3, (u32, u32)>,
 }
 
-/// The cell of side `cell` holding `p`.
-fn cell_key(p: Vec3, cell: f32) -> IVec3 {
-    (p / cell).floor().as_ivec3()
-}
-
 impl SpatialGrid {
     /// Buckets `positions` into cells of side `cell`.
-    pub fn new(positions: &[Vec3], cell: f32) -> Self {
+    fn new(positions: &[Vec3], cell: f32) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
         let mut keyed: Vec<(IVec3, u32)> = positions
             .par_iter()
             .enumerate()
-            .map(|(i, &p)| (cell_key(p, cell), i as u32))
+            .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
             .collect();
         keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
         let mut ranges = HashMap::new();
@@ -51,37 +46,8 @@ impl SpatialGrid {
             start += run.len();
         }
         Self {
-            cell,
             order: keyed.into_iter().map(|(_, i)| i).collect(),
             ranges,
-        }
-    }
-
-    /// The cell holding `p`.
-    fn cell_of(&self, p: Vec3) -> IVec3 {
-        cell_key(p, self.cell)
-    }
-
-    /// The ranges in `order` of the occupied cells among the 27 around (and including) cell
-    /// `c`, in a fixed order.
-    fn neighbour_ranges(&self, c: IVec3) -> impl Iterator<Item = (u32, u32)> + '_ {
-        (-1..=1)
-            .flat_map(|dz| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dx| IVec3::new(dx, dy, dz))))
-            .filter_map(move |d| self.ranges.get(&(c + d)).copied())
-    }
-
-    /// Calls `visit(j, d²)` for every vertex `j` within `radius` (<= the cell size) of `p`, in a
-    /// fixed order.
-    pub fn for_each_within(&self, positions: &[Vec3], p: Vec3, radius: f32, mut visit: impl FnMut(u32, f32)) {
-        debug_assert!(radius <= self.cell * 1.0001);
-        let r2 = radius * radius;
-        for (s, e) in self.neighbour_ranges(self.cell_of(p)) {
-            for &j in &self.order[s as usize..e as usize] {
-                let d2 = positions[j as usize].distance_squared(p);
-                if d2 <= r2 {
-                    visit(j, d2);
-                }
-            }
         }
     }
 }
@@ -382,28 +348,6 @@ pub fn standardize(descriptors: &mut [Moments]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn grid_finds_exactly_the_brute_force_neighbours() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
-        let positions: Vec<Vec3> = (0..2000)
-            .map(|_| Vec3::new(next(), next(), next()) * 3.0 - 1.0)
-            .collect();
-        let grid = SpatialGrid::new(&positions, 0.3);
-        for i in (0..positions.len()).step_by(37) {
-            let mut found = Vec::new();
-            grid.for_each_within(&positions, positions[i], 0.3, |j, _| found.push(j));
-            found.sort_unstable();
-            let expected: Vec<u32> = (0..positions.len() as u32)
-                .filter(|&j| positions[j as usize].distance_squared(positions[i]) <= 0.09)
-                .collect();
-            assert_eq!(found, expected);
-        }
-    }
 
     #[test]
     fn blur_equals_the_all_pairs_sum() {

@@ -292,8 +292,9 @@ const BATCH: usize = 32;
 ///
 /// Measured on the dense 100k-vertex fixture and on a 90k-vertex scan (one thread, alternating
 /// runs): without the blocks, batches of 8 vertices were best (the union of larger batches'
-/// boxes held too many triangles for each vertex to look at); with them, batches of 32-128
-/// take 8-12% less time than 8, and 32 keeps the parallel pieces small.
+/// boxes held too many triangles for each vertex to look at); with them, batches of 32 took
+/// 12-14% less time than 8 on the fixture and 7-21% less on the scan, 64 and 128 the same as
+/// 32 within the noise, and 32 keeps the parallel pieces small.
 pub fn heightmaps(
     bvh: &TriangleBvh,
     grid: &Grid,
@@ -405,11 +406,12 @@ impl BatchTriangles {
         self.soa.iter_mut().for_each(|a| a.resize(padded, f32::NAN));
     }
 
-    /// [`rasterize`] of every triangle, four at a time: the same arithmetic in the same order
-    /// on four lanes, so the heights are the same bit for bit. On a dense mesh most triangles
-    /// are smaller than a cell and cover no cell centre or one; those are settled here without
-    /// a branch per triangle, and the few that span more than one cell on an axis go through
-    /// the scalar [`rasterize`] with their projected corners.
+    /// [`rasterize`] of every triangle near the vertex, four at a time: the same arithmetic in
+    /// the same order on four lanes, so the heights are the same bit for bit. On a dense mesh
+    /// most triangles are smaller than a cell and cover no cell centre or one; those are
+    /// settled four triangles at a time without a branch per triangle. A triangle whose
+    /// bounding rectangle holds up to 2 x 2 cell centres is settled on four lanes, one per
+    /// cell; only larger ones go through the scalar [`rasterize`] with their projected corners.
     fn rasterize(&self, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
         let inv = 1.0 / frame.eps;
         let (t, b, n) = (frame.tangent * inv, frame.bitangent * inv, frame.normal * inv);
