@@ -149,7 +149,14 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     // The root: the mesh file's content changes (one vertex moved): everything recomputes.
     let mesh = graphs.join("meshes/dip40.obj");
     let obj = std::fs::read_to_string(&mesh).unwrap();
-    let first_v = obj.lines().find(|l| l.starts_with("v ")).unwrap().to_owned();
+    // The query vertex, so that the matches change too (a vertex far from every match leaves
+    // them as they were, and `matches` cut off).
+    let first_v = obj
+        .lines()
+        .filter(|l| l.starts_with("v "))
+        .nth(3864)
+        .unwrap()
+        .to_owned();
     let moved: Vec<String> = first_v
         .split_whitespace()
         .enumerate()

@@ -134,6 +134,8 @@ fn an_exemplar_that_is_not_a_disc_is_refused_with_the_reason() {
             "heightmap.radius=0.025",
             "--set",
             "similar.query=3864",
+            "--set",
+            "exemplar.radius=1.0",
         ],
     );
     assert_eq!(out.status.code(), Some(1));

@@ -116,8 +116,8 @@ fn a_broken_graph_is_refused_with_file_line_col_and_exit_2() {
             "did you mean `zernike`",
         ),
         (
-            text.replace("\"threshold\": 1e30", "\"treshold\": 1e30"),
-            "did you mean `threshold`",
+            text.replace("params: {\"query\": 3864}", "params: {\"qurey\": 3864}"),
+            "did you mean `query`",
         ),
         (
             text.replace("{\"mesh\": \"colorize\"}", "{\"mesh\": \"similar.matches\"}"),
@@ -206,4 +206,54 @@ fn nodes_lists_every_kind_with_ports_and_params() {
         .map(|p| p["name"].as_str().unwrap())
         .collect();
     assert!(params.contains(&"threshold") && params.contains(&"k") && params.contains(&"query"));
+}
+
+/// The README's main job with nothing tuned: every match lies on one of the DIP-40's other 39
+/// pins, every pin is found, and at the query's spot on all but the two end pins (whose spot
+/// faces the package's end; they are matched on their other side), which is measured, not
+/// assumed: see docs/retrieval.md.
+#[test]
+fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
+    let (_dir, graphs) = graphs_copy();
+    let out = run_sample(
+        &["run".as_ref(), graphs.join("similar.ron").as_os_str()],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
+    assert!(
+        doc["eps"].as_f64().is_some_and(|e| e > 0.0),
+        "the scale used is reported"
+    );
+    assert!(doc["tau"].as_f64().is_some(), "the automatic tau is reported");
+    let at = |v: &serde_json::Value| {
+        let p: Vec<f32> = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        glam::Vec3::new(p[0], p[1], p[2])
+    };
+    let positions: Vec<glam::Vec3> = doc["matches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| at(&m["position"]))
+        .collect();
+    let rows = sample_descriptor::retrieval::PinRows {
+        per_row: 20,
+        pitch: 1.0,
+        centre: glam::Vec2::new(3.0, -9.5),
+    };
+    let query = sample_mesh_io::load(&graphs.join("meshes/dip40.obj"))
+        .unwrap()
+        .mesh
+        .positions()[3864];
+    let s = rows.score(query, &positions);
+    assert_eq!(s.copies, 39);
+    assert_eq!(s.on_copy, s.matches, "every match on a pin: {s:?}");
+    assert_eq!(s.copies_found, 39, "every other pin: {s:?}");
+    assert!(s.copies_at_spot >= 37, "at the query's spot: {s:?}");
 }

@@ -114,7 +114,12 @@ fn atomic_save(path: &Path, text: &str) {
 }
 
 fn with_k(text: &str, k: usize) -> String {
-    text.replace("\"k\": 39", &format!("\"k\": {k}"))
+    let with = text.replace(
+        "params: {\"query\": 3864}",
+        &format!("params: {{\"query\": 3864, \"k\": {k}}}"),
+    );
+    assert_ne!(with, text);
+    with
 }
 
 fn no_temporary_files(dir: &Path) -> Vec<PathBuf> {
@@ -134,7 +139,12 @@ fn saves_of_every_kind_reevaluate_only_what_changed() {
     let w = Watcher::start(&graph);
     w.wait_blocks(0, 1, "the first evaluation");
     assert!(w.text().contains("evaluation 1 (start)"), "{}", w.text());
-    assert_eq!(matches_count(&graphs), Some(39));
+    // Every other pin, on one side or both (the count is chosen by the query).
+    assert!(
+        matches_count(&graphs).is_some_and(|n| n >= 39),
+        "{:?}",
+        matches_count(&graphs)
+    );
 
     // An atomic save (temporary file renamed over the graph).
     let n = w.ended();
@@ -226,8 +236,8 @@ fn slow_graph() -> (tempfile::TempDir, PathBuf, PathBuf, String) {
     let graph = graphs.join("similar.ron");
     let text = std::fs::read_to_string(&graph).unwrap();
     let slow = text.replace(
-        "params: {\"radius\": 0.025}, inputs: {\"mesh\": \"mesh\"}),",
-        "params: {\"radius\": 0.025, \"resolution\": 128}, inputs: {\"mesh\": \"fine\"}),\n\
+        "\"heightmap\": (kind: \"heightmap\", inputs: {\"mesh\": \"mesh\"}),",
+        "\"heightmap\": (kind: \"heightmap\", params: {\"radius\": 0.025, \"resolution\": 128}, inputs: {\"mesh\": \"fine\"}),\n\
          \"fine\": (kind: \"subdivide\", params: {\"levels\": 2}, inputs: {\"mesh\": \"mesh\"}),",
     );
     assert_ne!(slow, text);

@@ -10,9 +10,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::fixture::Fixture;
-use sample_descriptor::frames::compute_frames;
-use sample_descriptor::query::Selection;
-use sample_descriptor::{DescriptorParams, QueryParams, blur, moments_timed, run_query};
+use sample_descriptor::scales::{LADDER, Level, Sampling, View};
+use sample_descriptor::{Overrides, run_auto_query};
 use sample_mesh::Mesh;
 
 /// What to measure on.
@@ -25,6 +24,10 @@ pub(crate) struct BenchArgs {
     pub warm_runs: Option<usize>,
     /// Measure `sample watch` instead: this many saves.
     pub watch_saves: Option<usize>,
+    /// Measure retrieval instead: vertices per feature and the shared data folder.
+    pub retrieval: Option<(f32, PathBuf)>,
+    /// The paper's single scale (a fraction of the diagonal) instead of the ladder.
+    pub radius: Option<f32>,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -92,24 +95,42 @@ fn run(args: &BenchArgs) -> Result<()> {
     let steal_start = steal_ticks();
     let (t, cpu) = (Instant::now(), cpu_secs());
     let adjacency = mesh.vertex_faces();
-    let frames = compute_frames(&mesh, &adjacency);
-    timed("frames (normals, curvature)", t.elapsed().as_secs_f64(), cpu);
-    let (t, cpu) = (Instant::now(), cpu_secs());
     let bvh = TriangleBvh::build(&mesh);
     timed("BVH build", t.elapsed().as_secs_f64(), cpu);
-    let params = DescriptorParams::default();
-    let cpu = cpu_secs();
-    let (m, timings) = moments_timed(&mesh, &frames, &bvh, &params).context("moments")?;
-    time("heightmaps", timings.heightmap_secs);
-    time("Zernike moments", timings.zernike_secs);
-    timed(
-        "heightmaps + Zernike",
-        timings.heightmap_secs + timings.zernike_secs,
-        cpu,
-    );
-    let (t, cpu) = (Instant::now(), cpu_secs());
-    let descriptors = blur::region_blur(mesh.positions(), &m.values, &m.valid, m.eps);
-    timed("region blur", t.elapsed().as_secs_f64(), cpu);
+    // The default pipeline's ladder, or the paper's single scale at every vertex.
+    let (ladder, sampling) = match args.radius {
+        Some(f) => (vec![f * mesh.diagonal()], Sampling::Every),
+        None => (LADDER.iter().map(|f| f * mesh.diagonal()).collect(), Sampling::Thinned),
+    };
+    let (t_all, cpu_all) = (Instant::now(), cpu_secs());
+    let mut levels = Vec::new();
+    let mut descriptors = Vec::new();
+    for eps in ladder {
+        let (t, cpu) = (Instant::now(), cpu_secs());
+        let level = Level::new(&mesh, &adjacency, eps, sampling)?;
+        let frames_secs = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let m = level.moments(&mesh, &bvh, 16, true, &mut |_| true)?;
+        let moments_secs = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        descriptors.push(level.blur(&mesh, &m, &mut |_| true)?);
+        let blur_secs = t.elapsed().as_secs_f64();
+        let cpu = match (cpu, cpu_secs()) {
+            (Some(a), Some(b)) => format!("  (cpu {:.3} s)", b - a),
+            _ => String::new(),
+        };
+        say!(
+            "  eps {:.4} ({:.2}% diag), {:>7} sources: frames {:.3} s, heightmaps + Zernike {:.3} s, blur {:.3} s{cpu}",
+            eps,
+            100.0 * eps / mesh.diagonal(),
+            level.source_count(),
+            frames_secs,
+            moments_secs,
+            blur_secs
+        );
+        levels.push(level);
+    }
+    timed("feature space (all scales)", t_all.elapsed().as_secs_f64(), cpu_all);
     if let (Some((s0, t0)), Some((s1, t1))) = (steal_start, steal_ticks()) {
         let share = 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64;
         say!("  steal (machine, CPUs taken by the host) during the above: {share:.0}%");
@@ -119,68 +140,64 @@ fn run(args: &BenchArgs) -> Result<()> {
     let query_vertex = match key {
         Some(k) => k,
         None => (0..mesh.vertex_count())
-            .find(|&v| frames.is_valid(v))
+            .find(|&v| levels[0].frames.is_valid(v))
             .context("no valid vertex")?,
     };
-    let selection = Selection {
-        threshold: None,
-        k: Some(args.matches),
-        separation: 2.0 * m.eps,
-    };
-    // A query is fast: report the median of 21 runs rather than one cold run.
+    let views: Vec<View<'_>> = levels
+        .iter()
+        .zip(&descriptors)
+        .map(|(l, d)| View {
+            eps: l.eps,
+            frames: &l.frames,
+            descriptors: d,
+        })
+        .collect();
+    // The scale choice alone (distances, ranking and jump at every level): median of 21.
     let mut runs = Vec::new();
-    let mut selected = Vec::new();
     for _ in 0..21 {
         let t = Instant::now();
-        let d = sample_descriptor::query::distances(&descriptors, query_vertex);
-        selected = sample_descriptor::query::select(mesh.positions(), &d, query_vertex, &selection);
+        let _ = sample_descriptor::scales::choose(mesh.positions(), &views, query_vertex);
         runs.push(t.elapsed().as_secs_f64());
     }
     runs.sort_by(f64::total_cmp);
-    time("query: distances + select", runs[runs.len() / 2]);
-    if std::env::var_os("SAMPLE_BENCH_SPLIT").is_some() {
-        let t = Instant::now();
-        let d = sample_descriptor::query::distances(&descriptors, query_vertex);
-        let a = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let s = sample_descriptor::query::select(mesh.positions(), &d, query_vertex, &selection);
-        say!(
-            "  split: distances {:.4} s, select {:.4} s ({})",
-            a,
-            t.elapsed().as_secs_f64(),
-            s.len()
-        );
-    }
-    let q = QueryParams {
-        vertex: query_vertex,
-        selection,
-        angle_step: 1f32.to_radians(),
+    time("query: scale and count choice", runs[runs.len() / 2]);
+    let overrides = Overrides {
+        k: (args.matches > 0 && args.radius.is_some()).then_some(args.matches),
+        ..Overrides::default()
     };
-    // The median of 5 whole queries (distances, selection, heightmaps around each match, alpha).
+    // The median of 5 whole queries (choice, heightmaps around each match, alpha).
     let mut runs = Vec::new();
     let mut result = None;
     for _ in 0..5 {
         let t = Instant::now();
-        result = Some(run_query(
+        result = Some(run_auto_query(
             &mesh,
-            &frames,
             &bvh,
-            &descriptors,
-            m.eps,
-            params.resolution,
-            &q,
+            &views,
+            16,
+            query_vertex,
+            &overrides,
+            1f32.to_radians(),
         )?);
         runs.push(t.elapsed().as_secs_f64());
     }
-    let result = result.expect("five runs");
+    let auto = result.expect("five runs");
     runs.sort_by(f64::total_cmp);
     time(
-        &format!("query with alpha ({} matches)", result.matches.len()),
+        &format!(
+            "query with alpha ({} matches, eps {:.4})",
+            auto.result.matches.len(),
+            auto.eps
+        ),
         runs[runs.len() / 2],
     );
+    let frames = &levels[auto.level].frames;
+    let selected = &auto.result.matches;
+    let m_eps = auto.eps;
+    let result = &auto.result;
     // Propagation (paper Table 2's last columns): exemplar, parameterization, transfer.
     let t = Instant::now();
-    let propagated = propagate(&mesh, &adjacency, &frames, query_vertex, m.eps, &result.matches);
+    let propagated = propagate(&mesh, &adjacency, frames, query_vertex, m_eps, &result.matches);
     match propagated {
         Ok(n) => time(&format!("propagate UVs ({n} vertices)"), t.elapsed().as_secs_f64()),
         Err(e) => say!("  propagation skipped: {e}"),
@@ -244,6 +261,10 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
     }
     let say = |line: String| say!("{line}");
     let result = match (args.warm_runs, args.watch_saves) {
+        _ if args.retrieval.is_some() => {
+            let (per_feature, data) = args.retrieval.clone().expect("checked");
+            crate::bench_retrieval::run(per_feature, &data, args.radius, &say)
+        }
         (Some(runs), _) => crate::bench_cache::warm_run(args.mesh.as_deref(), args.vertices, runs.max(1), &say),
         (None, Some(saves)) => {
             crate::bench_cache::watch_latency(args.mesh.as_deref(), args.vertices, saves.max(1), &say)

@@ -4,6 +4,7 @@
 
 mod bench;
 mod bench_cache;
+mod bench_retrieval;
 mod cache;
 mod edit;
 mod info;
@@ -80,6 +81,20 @@ enum Command {
         /// matches file, over this many saves, with a warm cache.
         #[arg(long, value_name = "SAVES", num_args = 0..=1, default_missing_value = "50")]
         watch_latency: Option<usize>,
+        /// Measure retrieval instead: the generated family and the real CAD parts (field
+        /// R-precision, match precision and recall, the eps chosen).
+        #[arg(long)]
+        retrieval: bool,
+        /// Vertices per feature disc in the retrieval family (the coarse cases keep 100).
+        #[arg(long, default_value_t = 400.0)]
+        per_feature: f32,
+        /// The shared data folder the real parts are read from.
+        #[arg(long, default_value = "../shared/data")]
+        data: PathBuf,
+        /// The paper's single scale instead of the automatic ladder: eps as a fraction of
+        /// the diagonal, heightmaps at every vertex.
+        #[arg(long)]
+        radius: Option<f32>,
     },
 }
 
@@ -100,6 +115,10 @@ fn main() -> ExitCode {
             matches,
             warm_run,
             watch_latency,
+            retrieval,
+            per_feature,
+            data,
+            radius,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -107,6 +126,8 @@ fn main() -> ExitCode {
             matches,
             warm_runs: warm_run,
             watch_saves: watch_latency,
+            retrieval: retrieval.then_some((per_feature, data)),
+            radius,
         }),
     }
 }

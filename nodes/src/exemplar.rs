@@ -9,22 +9,25 @@ use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValu
 use sample_propagate::patch::patch;
 use sample_propagate::transfer::Frame;
 
+use sample_descriptor::scales::Level;
+
 use crate::{ExemplarValue, HeightmapField, Matches};
 
 pub(crate) struct Exemplar;
 
-/// The local frame of a vertex from the heightmap field's frames.
-pub(crate) fn vertex_frame(h: &HeightmapField, v: usize) -> Result<Frame, String> {
-    if !h.frames.is_valid(v) {
+/// The local frame of a vertex at the scale a query chose.
+pub(crate) fn vertex_frame(h: &HeightmapField, level: &Level, v: usize) -> Result<Frame, String> {
+    let frames = &level.frames;
+    if !frames.is_valid(v) {
         return Err(format!(
             "vertex {v} has no frame (isolated, or only degenerate faces around it)"
         ));
     }
     Ok(Frame {
         origin: h.mesh.positions()[v],
-        tangent: h.frames.tangent[v],
-        bitangent: h.frames.bitangent[v],
-        normal: h.frames.normal[v],
+        tangent: frames.tangent[v],
+        bitangent: frames.bitangent[v],
+        normal: frames.normal[v],
     })
 }
 
@@ -32,7 +35,7 @@ impl NodeKind for Exemplar {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "exemplar",
-            version: 1,
+            version: 2,
             doc: "The exemplar region around the query vertex: a geodesic disc, checked to be a topological disc.",
             inputs: vec![
                 PortSpec {
@@ -54,8 +57,8 @@ impl NodeKind for Exemplar {
             params: vec![ParamSpec {
                 name: "radius",
                 kind: ParamKind::Float { min: 0.01, max: 100.0 },
-                default: ParamValue::Float(1.0),
-                doc: "geodesic radius, in eps",
+                default: ParamValue::Float(2.0),
+                doc: "geodesic radius, in eps of the scale the query chose; 2: the region a region descriptor sums up (heightmaps of radius eps around every vertex within eps)",
             }],
         }
     }
@@ -63,8 +66,9 @@ impl NodeKind for Exemplar {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
         let centre = m.query as usize;
-        let frame = vertex_frame(h, centre)?;
-        let radius = params.float("radius").unwrap_or(1.0) as f32 * h.eps;
+        let level = h.level(m.level as usize)?;
+        let frame = vertex_frame(h, level, centre)?;
+        let radius = params.float("radius").unwrap_or(2.0) as f32 * level.eps;
         let p = patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
             .map_err(|e| format!("exemplar at vertex {centre}: {e}"))?;
         let boundary = p
@@ -77,7 +81,7 @@ impl NodeKind for Exemplar {
             boundary,
             frame,
             radius,
-            h.eps,
+            level.eps,
         ))])
     }
 }

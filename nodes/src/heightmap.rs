@@ -1,11 +1,14 @@
-//! `heightmap`: frames and the triangle BVH of a mesh, with eps and the grid: everything the
-//! heightmaps are cast from. Casting itself happens chunk by chunk in `zernike`, so that the
-//! heightmaps of a large mesh are never all in memory.
+//! `heightmap`: the triangle BVH of a mesh, the grid, and per scale eps, frames estimated at
+//! that scale and the vertices heightmaps are cast at: everything the heightmaps are cast
+//! from. With no `radius` the scales are the automatic ladder (`sample_descriptor::scales`),
+//! each cast at thinned sources; with a `radius`, one scale cast at every vertex, the paper's
+//! pipeline. Casting itself happens chunk by chunk in `zernike`, so that the heightmaps of a
+//! large mesh are never all in memory.
 
 use std::sync::Arc;
 
 use sample_descriptor::Radius;
-use sample_descriptor::frames::compute_frames;
+use sample_descriptor::scales::{LADDER, Level, Sampling};
 use sample_engine::{
     Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
 };
@@ -18,8 +21,8 @@ impl NodeKind for Heightmap {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "heightmap",
-            version: 1,
-            doc: "Local frames (normal, principal directions) and the BVH the per-vertex heightmaps are cast through.",
+            version: 2,
+            doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 5 scales, or one given `radius`.",
             inputs: vec![PortSpec {
                 name: "mesh",
                 ty: "Mesh",
@@ -28,14 +31,14 @@ impl NodeKind for Heightmap {
             outputs: vec![PortSpec {
                 name: "heightmaps",
                 ty: "Heightmaps",
-                doc: "frames, BVH, eps and grid",
+                doc: "BVH, grid, and per scale eps, frames and sources",
             }],
             params: vec![
                 ParamSpec {
                     name: "radius",
-                    kind: ParamKind::Float { min: 1e-6, max: 1e9 },
-                    default: ParamValue::Float(0.025),
-                    doc: "eps: a fraction of the bounding-box diagonal, or a length with `absolute`",
+                    kind: ParamKind::Float { min: 0.0, max: 1e9 },
+                    default: ParamValue::Float(0.0),
+                    doc: "eps: 0 chooses it per query from a ladder of scales (0.75% to 4.9% of the diagonal); otherwise a fraction of the bounding-box diagonal (the paper: 0.025), or a length with `absolute`, cast at every vertex",
                 },
                 ParamSpec {
                     name: "absolute",
@@ -54,21 +57,36 @@ impl NodeKind for Heightmap {
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` is not a mesh")?;
-        let r = params.float("radius").unwrap_or(0.025) as f32;
-        let radius = if params.bool("absolute") {
-            Radius::Absolute(r)
+        let r = params.float("radius").unwrap_or(0.0) as f32;
+        let diagonal = m.mesh.diagonal();
+        let (ladder, sampling) = if r == 0.0 {
+            (
+                LADDER.iter().map(|f| f * diagonal).collect::<Vec<f32>>(),
+                Sampling::Thinned,
+            )
         } else {
-            Radius::Relative(r)
+            let radius = if params.bool("absolute") {
+                Radius::Absolute(r)
+            } else {
+                Radius::Relative(r)
+            };
+            (
+                vec![radius.resolve(diagonal).map_err(|e| e.to_string())?],
+                Sampling::Every,
+            )
         };
-        let eps = radius.resolve(m.mesh.diagonal()).map_err(|e| e.to_string())?;
         let resolution = params.int("resolution").unwrap_or(16) as usize;
-        let frames = compute_frames(&m.mesh, &m.mesh.vertex_faces());
-        ctx.check()?;
+        let adjacency = m.mesh.vertex_faces();
+        let mut levels = Vec::with_capacity(ladder.len());
+        for (i, eps) in ladder.iter().enumerate() {
+            levels.push(Level::new(&m.mesh, &adjacency, *eps, sampling).map_err(|e| e.to_string())?);
+            ctx.progress((i + 1) as f32 / ladder.len() as f32);
+            ctx.check()?;
+        }
         Ok(vec![Arc::new(HeightmapField::new(
             m.mesh.clone(),
             m.fingerprint(),
-            frames,
-            eps,
+            levels,
             resolution,
         ))])
     }

@@ -31,7 +31,7 @@ use sample_engine::Registry;
 
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
-pub use values::{HeightmapField, Matches, MeshValue, MomentsValue, Written};
+pub use values::{HeightmapField, LevelMoments, Matches, MeshValue, MomentsValue, Written};
 
 /// A registry holding the whole catalogue.
 pub fn registry() -> Registry {

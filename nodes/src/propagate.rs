@@ -20,7 +20,7 @@ impl NodeKind for Propagate {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "propagate",
-            version: 1,
+            version: 2,
             doc: "Carries an exemplar field (UVs, displacement, colours, scalars) onto every match.",
             inputs: vec![
                 PortSpec {
@@ -69,6 +69,7 @@ impl NodeKind for Propagate {
             return Err("the exemplar lies on another mesh than the heightmaps'".into());
         }
         let mesh = &h.mesh;
+        let level = h.level(m.level as usize)?;
         let mut targets = Vec::new();
         if params.bool("exemplar_too") {
             targets.push(Target {
@@ -82,7 +83,7 @@ impl NodeKind for Propagate {
         for x in &m.matches {
             targets.push(Target {
                 centre: x.vertex,
-                frame: vertex_frame(h, x.vertex as usize)?,
+                frame: vertex_frame(h, level, x.vertex as usize)?,
                 angle: x.angle,
                 mirrored: x.mirrored,
             });

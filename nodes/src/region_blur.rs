@@ -1,12 +1,13 @@
-//! `region_blur`: the Gaussian-weighted average of each vertex's neighbours' moments within
-//! eps (paper equation 5), optionally standardised per dimension.
+//! `region_blur`: at every scale, the Gaussian-weighted average of the sources' moments within
+//! eps of each vertex (paper equation 5), optionally standardised per dimension.
 
 use std::sync::Arc;
 
-use sample_descriptor::blur::{region_blur_with_progress, standardize};
+use sample_descriptor::DescriptorError;
+use sample_descriptor::blur::standardize;
 use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
-use crate::{HeightmapField, MomentsValue};
+use crate::{HeightmapField, LevelMoments, MomentsValue};
 
 pub(crate) struct RegionBlur;
 
@@ -14,8 +15,8 @@ impl NodeKind for RegionBlur {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "region_blur",
-            version: 2,
-            doc: "Region descriptors: Gaussian average (sigma = eps/2) of the moments within eps.",
+            version: 3,
+            doc: "Region descriptors at every scale: Gaussian average (sigma = eps/2) of the moments within eps.",
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
@@ -31,7 +32,7 @@ impl NodeKind for RegionBlur {
             outputs: vec![PortSpec {
                 name: "descriptors",
                 ty: "Moments",
-                doc: "the feature space, R^25 per vertex",
+                doc: "the feature space, R^25 per vertex and scale",
             }],
             params: vec![ParamSpec {
                 name: "standardize",
@@ -44,26 +45,42 @@ impl NodeKind for RegionBlur {
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<MomentsValue>(&inputs[1]).ok_or("input `moments` has the wrong type")?;
-        if m.values.len() != h.mesh.vertex_count() {
+        if m.levels.len() != h.levels.len() {
             return Err(format!(
-                "{} moments for {} vertices",
-                m.values.len(),
-                h.mesh.vertex_count()
+                "moments at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",
+                m.levels.len(),
+                h.levels.len()
             ));
         }
-        let mut progress = |f| {
-            ctx.progress(f);
-            !ctx.is_cancelled()
-        };
-        let mut d = region_blur_with_progress(h.mesh.positions(), &m.values, &m.valid, h.eps, &mut progress)
-            .ok_or(sample_engine::context::CANCELLED)?;
-        if params.bool("standardize") {
-            standardize(&mut d);
+        let count = h.levels.len().max(1) as f32;
+        let mut levels = Vec::with_capacity(h.levels.len());
+        for (i, (level, moments)) in h.levels.iter().zip(&m.levels).enumerate() {
+            if moments.values.len() != level.source_count() {
+                return Err(format!(
+                    "{} moments for {} source vertices at eps = {}",
+                    moments.values.len(),
+                    level.source_count(),
+                    level.eps
+                ));
+            }
+            let mut progress = |f: f32| {
+                ctx.progress((i as f32 + f) / count);
+                !ctx.is_cancelled()
+            };
+            let mut d = level
+                .blur(&h.mesh, &moments.values, &mut progress)
+                .map_err(|e| match e {
+                    DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
+                    e => e.to_string(),
+                })?;
+            if params.bool("standardize") {
+                standardize(&mut d);
+            }
+            levels.push(LevelMoments {
+                eps: level.eps,
+                values: d,
+            });
         }
-        Ok(vec![Arc::new(MomentsValue {
-            eps: h.eps,
-            values: d,
-            valid: m.valid.clone(),
-        })])
+        Ok(vec![Arc::new(MomentsValue { levels })])
     }
 }

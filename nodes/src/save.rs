@@ -93,8 +93,8 @@ impl NodeKind for SaveMatches {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "save_matches",
-            version: 1,
-            doc: "Writes a query's matches as JSON: query, eps, and per match vertex, distance, position, angle, mirrored.",
+            version: 2,
+            doc: "Writes a query's matches as JSON: query, eps (the scale used, mesh units), tau, and per match vertex, distance, position, angle (radians) and angle_degrees, mirrored.",
             inputs: vec![PortSpec {
                 name: "matches",
                 ty: "Matches",
@@ -113,11 +113,13 @@ impl NodeKind for SaveMatches {
         let doc = json!({
             "query": m.query,
             "eps": m.eps,
+            "tau": m.tau.is_finite().then_some(m.tau),
             "matches": m.matches.iter().map(|x| json!({
                 "vertex": x.vertex,
                 "distance": x.distance,
                 "position": x.position.to_array(),
                 "angle": x.angle,
+                "angle_degrees": x.angle.to_degrees(),
                 "mirrored": x.mirrored,
             })).collect::<Vec<_>>(),
         });

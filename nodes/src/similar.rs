@@ -1,10 +1,12 @@
 //! `similar`: the distance in feature space from a query vertex to every vertex, and the
-//! matches (threshold and/or k, non-overlapping), each with its rotation angle and mirror flag.
+//! matches (non-overlapping), each with its rotation angle and mirror flag. The scale, the
+//! separation and the number of matches are chosen from the query unless set
+//! (`sample_descriptor::scales::choose`).
 
 use std::sync::Arc;
 
-use sample_descriptor::query::Selection;
-use sample_descriptor::{QueryParams, run_query};
+use sample_descriptor::scales::View;
+use sample_descriptor::{Overrides, run_auto_query};
 use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
 use crate::{HeightmapField, Matches, MeshValue, MomentsValue};
@@ -15,8 +17,8 @@ impl NodeKind for Similar {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "similar",
-            version: 1,
-            doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha.",
+            version: 2,
+            doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha; scale, separation and count chosen from the query unless set.",
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
@@ -54,20 +56,20 @@ impl NodeKind for Similar {
                 ParamSpec {
                     name: "threshold",
                     kind: ParamKind::Float { min: 0.0, max: 1e30 },
-                    default: ParamValue::Float(1e30),
-                    doc: "keep matches closer than this in feature space (tau)",
+                    default: ParamValue::Float(0.0),
+                    doc: "keep matches closer than this in feature space (tau); 0: where the sorted distances jump",
                 },
                 ParamSpec {
                     name: "k",
                     kind: ParamKind::Int { min: 0, max: 1_000_000 },
                     default: ParamValue::Int(0),
-                    doc: "keep at most this many matches (0: no limit)",
+                    doc: "keep at most this many matches; 0: as many as lie before the jump (or below `threshold`)",
                 },
                 ParamSpec {
                     name: "separation",
                     kind: ParamKind::Float { min: 0.0, max: 1e3 },
-                    default: ParamValue::Float(2.0),
-                    doc: "minimum distance between matches and the query, in eps",
+                    default: ParamValue::Float(0.0),
+                    doc: "minimum distance between matches and the query, in eps; 0: 1 eps (no match's centre inside another's disc)",
                 },
                 ParamSpec {
                     name: "angle_step",
@@ -81,24 +83,43 @@ impl NodeKind for Similar {
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let d = downcast::<MomentsValue>(&inputs[1]).ok_or("input `descriptors` has the wrong type")?;
-        let k = params.int("k").unwrap_or(0) as usize;
-        let q = QueryParams {
-            vertex: params.int("query").unwrap_or(0) as usize,
-            selection: Selection {
-                threshold: params.float("threshold").map(|t| t as f32),
-                k: (k > 0).then_some(k),
-                separation: params.float("separation").unwrap_or(2.0) as f32 * h.eps,
-            },
-            angle_step: (params.float("angle_step").unwrap_or(1.0) as f32).to_radians(),
+        if d.levels.len() != h.levels.len() {
+            return Err(format!(
+                "descriptors at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",
+                d.levels.len(),
+                h.levels.len()
+            ));
+        }
+        let views: Vec<View<'_>> = h
+            .levels
+            .iter()
+            .zip(&d.levels)
+            .map(|(l, m)| View {
+                eps: l.eps,
+                frames: &l.frames,
+                descriptors: &m.values,
+            })
+            .collect();
+        let positive = |x: f64| (x > 0.0).then_some(x);
+        let overrides = Overrides {
+            threshold: params.float("threshold").and_then(positive).map(|t| t as f32),
+            k: params.int("k").filter(|&k| k > 0).map(|k| k as usize),
+            separation: params.float("separation").and_then(positive).map(|s| s as f32),
         };
-        let r = run_query(&h.mesh, &h.frames, &h.bvh, &d.values, h.eps, h.resolution, &q).map_err(|e| e.to_string())?;
+        let query = params.int("query").unwrap_or(0) as usize;
+        let angle_step = (params.float("angle_step").unwrap_or(1.0) as f32).to_radians();
+        let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
+            .map_err(|e| e.to_string())?;
         let mut mesh = (*h.mesh).clone();
-        mesh.set_field("distance", r.distances).map_err(|e| e.to_string())?;
+        mesh.set_field("distance", r.result.distances)
+            .map_err(|e| e.to_string())?;
         Ok(vec![
             Arc::new(Matches {
-                query: q.vertex as u32,
-                eps: h.eps,
-                matches: r.matches,
+                query: query as u32,
+                eps: r.eps,
+                level: r.level as u32,
+                tau: r.tau,
+                matches: r.result.matches,
             }),
             Arc::new(MeshValue::new(mesh)),
         ])

@@ -9,6 +9,7 @@ use glam::{Vec2, Vec3};
 use sample_descriptor::Match;
 use sample_descriptor::bvh::{BvhNodeParts, BvhParts, Dropped, TriangleBvh};
 use sample_descriptor::frames::{FrameKind, Frames};
+use sample_descriptor::scales::Level;
 use sample_descriptor::zernike::{MOMENTS, Moments};
 use sample_engine::codec::{ByteReader, ByteWriter};
 use sample_engine::value::FingerprintHasher;
@@ -169,29 +170,29 @@ impl PortValue for MeshValue {
     }
 }
 
-/// What heightmaps are cast from: the mesh, its frames and BVH, eps and the grid.
+/// What heightmaps are cast from: the mesh, its BVH, the grid, and one [`Level`] per scale
+/// (eps, frames estimated at that scale, the source vertices).
 pub struct HeightmapField {
     /// The mesh.
     pub mesh: Arc<Mesh>,
     /// Its fingerprint (frames and BVH follow from it).
     pub mesh_fp: Fingerprint,
-    /// Per-vertex frames.
-    pub frames: Frames,
     /// The triangle BVH.
     pub bvh: TriangleBvh,
-    /// The radius in mesh units.
-    pub eps: f32,
     /// Cells per side.
     pub resolution: usize,
+    /// The scales, finest first: one for a fixed radius, the ladder otherwise.
+    pub levels: Vec<Level>,
 }
 
 impl std::fmt::Debug for HeightmapField {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let eps: Vec<f32> = self.levels.iter().map(|l| l.eps).collect();
         write!(
             f,
-            "HeightmapField({} vertices, eps {}, {}x{})",
+            "HeightmapField({} vertices, eps {:?}, {}x{})",
             self.mesh.vertex_count(),
-            self.eps,
+            eps,
             self.resolution,
             self.resolution
         )
@@ -199,17 +200,26 @@ impl std::fmt::Debug for HeightmapField {
 }
 
 impl HeightmapField {
-    /// The frames and BVH of a mesh, with eps and the grid.
-    pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, frames: Frames, eps: f32, resolution: usize) -> Self {
+    /// The BVH of a mesh with its levels and the grid.
+    pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, levels: Vec<Level>, resolution: usize) -> Self {
         let bvh = TriangleBvh::build(&mesh);
         Self {
             mesh,
             mesh_fp,
-            frames,
             bvh,
-            eps,
             resolution,
+            levels,
         }
+    }
+
+    /// The level a query chose (by index), or an error naming the mismatch.
+    pub fn level(&self, index: usize) -> Result<&Level, String> {
+        self.levels.get(index).ok_or_else(|| {
+            format!(
+                "the matches were found at scale {index}, but the heightmap field has {} scales (is it the same `heightmap` node?)",
+                self.levels.len()
+            )
+        })
     }
 
     /// The BVH is stored too: reading it is much faster than building it again.
@@ -217,40 +227,51 @@ impl HeightmapField {
         let mut r = ByteReader::new(bytes);
         let mesh = decode_mesh(&mut r)?;
         let mesh_fp = Fingerprint(r.u128()?);
-        let normal = read_vec3s(&mut r)?;
-        let tangent = read_vec3s(&mut r)?;
-        let bitangent = read_vec3s(&mut r)?;
-        let kind = r
-            .bytes()?
-            .iter()
-            .map(|&k| match k {
-                0 => Ok(FrameKind::Principal),
-                1 => Ok(FrameKind::Fallback),
-                2 => Ok(FrameKind::Invalid),
-                k => Err(format!("bad frame kind {k}")),
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let eps = r.f32()?;
+        let n = mesh.vertex_count();
+        let count = r.u32()? as usize;
+        let mut levels = Vec::with_capacity(count.min(64));
+        for _ in 0..count {
+            let eps = r.f32()?;
+            let normal = read_vec3s(&mut r)?;
+            let tangent = read_vec3s(&mut r)?;
+            let bitangent = read_vec3s(&mut r)?;
+            let kind = r
+                .bytes()?
+                .iter()
+                .map(|&k| match k {
+                    0 => Ok(FrameKind::Principal),
+                    1 => Ok(FrameKind::Fallback),
+                    2 => Ok(FrameKind::Invalid),
+                    k => Err(format!("bad frame kind {k}")),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let sources = r.u32s()?;
+            if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
+                return Err(format!("frames do not match the mesh's {n} vertices"));
+            }
+            if sources.iter().any(|&v| v as usize >= n) {
+                return Err("a source vertex is out of range".into());
+            }
+            levels.push(Level {
+                eps,
+                frames: Frames {
+                    normal,
+                    tangent,
+                    bitangent,
+                    kind,
+                },
+                sources,
+            });
+        }
         let resolution = r.u32()? as usize;
         let bvh = decode_bvh(&mut r)?;
         r.finish()?;
-        let n = mesh.vertex_count();
-        if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
-            return Err(format!("frames do not match the mesh's {n} vertices"));
-        }
-        let frames = Frames {
-            normal,
-            tangent,
-            bitangent,
-            kind,
-        };
         Ok(Arc::new(Self {
             mesh: Arc::new(mesh),
             mesh_fp,
-            frames,
             bvh,
-            eps,
             resolution,
+            levels,
         }))
     }
 }
@@ -327,10 +348,15 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
 
 impl PortValue for HeightmapField {
     fn fingerprint(&self) -> Fingerprint {
+        // Frames and sources follow from the mesh, eps and the sampling (the kinds' versions
+        // name the estimators).
         let mut h = FingerprintHasher::default();
         self.mesh_fp.hash(&mut h);
-        self.eps.to_bits().hash(&mut h);
         self.resolution.hash(&mut h);
+        for l in &self.levels {
+            l.eps.to_bits().hash(&mut h);
+            l.sources.len().hash(&mut h);
+        }
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {
@@ -340,60 +366,77 @@ impl PortValue for HeightmapField {
         let mut w = ByteWriter::new();
         encode_mesh(&mut w, &self.mesh);
         w.u128(self.mesh_fp.0);
-        vec3s(&mut w, &self.frames.normal);
-        vec3s(&mut w, &self.frames.tangent);
-        vec3s(&mut w, &self.frames.bitangent);
-        let kinds: Vec<u8> = self
-            .frames
-            .kind
-            .iter()
-            .map(|k| match k {
-                FrameKind::Principal => 0,
-                FrameKind::Fallback => 1,
-                FrameKind::Invalid => 2,
-            })
-            .collect();
-        w.bytes(&kinds).f32(self.eps).u32(self.resolution as u32);
+        w.u32(self.levels.len() as u32);
+        for l in &self.levels {
+            w.f32(l.eps);
+            vec3s(&mut w, &l.frames.normal);
+            vec3s(&mut w, &l.frames.tangent);
+            vec3s(&mut w, &l.frames.bitangent);
+            let kinds: Vec<u8> = l
+                .frames
+                .kind
+                .iter()
+                .map(|k| match k {
+                    FrameKind::Principal => 0,
+                    FrameKind::Fallback => 1,
+                    FrameKind::Invalid => 2,
+                })
+                .collect();
+            w.bytes(&kinds).u32s(&l.sources);
+        }
+        w.u32(self.resolution as u32);
         encode_bvh(&mut w, &self.bvh);
         Some(w.finish())
     }
 }
 
-/// Per-vertex descriptors (raw moments or blurred).
-#[derive(Debug)]
-pub struct MomentsValue {
+/// Moments at one scale: per source vertex (from `zernike`) or per vertex (from
+/// `region_blur`).
+#[derive(Debug, Clone)]
+pub struct LevelMoments {
     /// The radius they were computed at.
     pub eps: f32,
-    /// One per vertex.
+    /// The values.
     pub values: Vec<Moments>,
-    /// Which vertices had a frame.
-    pub valid: Vec<bool>,
+}
+
+/// Descriptors at every scale of a heightmap field (raw moments or blurred).
+#[derive(Debug)]
+pub struct MomentsValue {
+    /// One entry per level, finest first.
+    pub levels: Vec<LevelMoments>,
 }
 
 impl MomentsValue {
     fn decode(bytes: &[u8]) -> Result<Value, String> {
         let mut r = ByteReader::new(bytes);
-        let eps = r.f32()?;
-        let flat = r.f32s()?;
-        let valid: Vec<bool> = r.bytes()?.iter().map(|&b| b != 0).collect();
-        r.finish()?;
-        if flat.len() != valid.len() * MOMENTS {
-            return Err(format!("{} values for {} vertices", flat.len(), valid.len()));
+        let count = r.u32()? as usize;
+        let mut levels = Vec::with_capacity(count.min(64));
+        for _ in 0..count {
+            let eps = r.f32()?;
+            let flat = r.f32s()?;
+            if flat.len() % MOMENTS != 0 {
+                return Err(format!("{} values are not sets of {MOMENTS}", flat.len()));
+            }
+            let values = flat
+                .chunks_exact(MOMENTS)
+                .map(|c| c.try_into().expect("MOMENTS floats"))
+                .collect();
+            levels.push(LevelMoments { eps, values });
         }
-        let values = flat
-            .chunks_exact(MOMENTS)
-            .map(|c| c.try_into().expect("MOMENTS floats"))
-            .collect();
-        Ok(Arc::new(Self { eps, values, valid }))
+        r.finish()?;
+        Ok(Arc::new(Self { levels }))
     }
 }
 
 impl PortValue for MomentsValue {
     fn fingerprint(&self) -> Fingerprint {
         let mut h = FingerprintHasher::default();
-        self.eps.to_bits().hash(&mut h);
-        floats(&mut h, self.values.iter().flatten().copied());
-        self.valid.hash(&mut h);
+        for l in &self.levels {
+            l.eps.to_bits().hash(&mut h);
+            l.values.len().hash(&mut h);
+            floats(&mut h, l.values.iter().flatten().copied());
+        }
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {
@@ -401,9 +444,11 @@ impl PortValue for MomentsValue {
     }
     fn encode(&self) -> Option<Vec<u8>> {
         let mut w = ByteWriter::new();
-        w.f32(self.eps);
-        w.f32s(&self.values.iter().flatten().copied().collect::<Vec<f32>>());
-        w.bytes(&self.valid.iter().map(|&v| u8::from(v)).collect::<Vec<u8>>());
+        w.u32(self.levels.len() as u32);
+        for l in &self.levels {
+            w.f32(l.eps);
+            w.f32s(&l.values.iter().flatten().copied().collect::<Vec<f32>>());
+        }
         Some(w.finish())
     }
 }
@@ -413,8 +458,12 @@ impl PortValue for MomentsValue {
 pub struct Matches {
     /// The query vertex.
     pub query: u32,
-    /// The radius.
+    /// The radius of the scale the matches were found at.
     pub eps: f32,
+    /// Which level of the heightmap field that is (its frames carry the propagation).
+    pub level: u32,
+    /// The threshold the matches were cut at (infinite when only k limited them).
+    pub tau: f32,
     /// Best first.
     pub matches: Vec<Match>,
 }
@@ -424,6 +473,8 @@ impl Matches {
         let mut r = ByteReader::new(bytes);
         let query = r.u32()?;
         let eps = r.f32()?;
+        let level = r.u32()?;
+        let tau = r.f32()?;
         let n = r.u64()?;
         let mut matches = Vec::new();
         for _ in 0..n {
@@ -436,7 +487,13 @@ impl Matches {
             });
         }
         r.finish()?;
-        Ok(Arc::new(Self { query, eps, matches }))
+        Ok(Arc::new(Self {
+            query,
+            eps,
+            level,
+            tau,
+            matches,
+        }))
     }
 }
 
@@ -445,6 +502,8 @@ impl PortValue for Matches {
         let mut h = FingerprintHasher::default();
         self.query.hash(&mut h);
         self.eps.to_bits().hash(&mut h);
+        self.level.hash(&mut h);
+        self.tau.to_bits().hash(&mut h);
         for m in &self.matches {
             m.vertex.hash(&mut h);
             floats(&mut h, [m.distance, m.angle].into_iter().chain(m.position.to_array()));
@@ -457,7 +516,8 @@ impl PortValue for Matches {
     }
     fn encode(&self) -> Option<Vec<u8>> {
         let mut w = ByteWriter::new();
-        w.u32(self.query).f32(self.eps).u64(self.matches.len() as u64);
+        w.u32(self.query).f32(self.eps).u32(self.level).f32(self.tau);
+        w.u64(self.matches.len() as u64);
         for m in &self.matches {
             w.u32(m.vertex).f32(m.distance);
             for c in m.position.to_array() {

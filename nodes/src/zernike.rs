@@ -3,10 +3,10 @@
 
 use std::sync::Arc;
 
-use sample_descriptor::{DescriptorError, DescriptorParams, Radius, moments_with_progress};
+use sample_descriptor::DescriptorError;
 use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
 
-use crate::{HeightmapField, MomentsValue};
+use crate::{HeightmapField, LevelMoments, MomentsValue};
 
 pub(crate) struct Zernike;
 
@@ -14,8 +14,8 @@ impl NodeKind for Zernike {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "zernike",
-            version: 1,
-            doc: "Per-vertex heightmaps projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
+            version: 2,
+            doc: "Heightmaps cast at every scale's sources, projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
             inputs: vec![PortSpec {
                 name: "heightmaps",
                 ty: "Heightmaps",
@@ -24,35 +24,34 @@ impl NodeKind for Zernike {
             outputs: vec![PortSpec {
                 name: "moments",
                 ty: "Moments",
-                doc: "25 values per vertex",
+                doc: "25 values per source vertex, per scale",
             }],
             params: vec![ParamSpec {
                 name: "signed_m0",
                 kind: ParamKind::Bool,
-                default: ParamValue::Bool(false),
-                doc: "keep the sign of the m = 0 moments (a bump and a dent then differ)",
+                default: ParamValue::Bool(true),
+                doc: "keep the sign of the m = 0 moments, so that a bump and the same dent differ (false: magnitudes only, as the paper)",
             }],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let p = DescriptorParams {
-            radius: Radius::Absolute(h.eps),
-            resolution: h.resolution,
-            signed_m0: params.bool("signed_m0"),
-        };
-        let mut progress = |f| {
-            ctx.progress(f);
-            !ctx.is_cancelled()
-        };
-        let (m, _) = moments_with_progress(&h.mesh, &h.frames, &h.bvh, &p, &mut progress).map_err(|e| match e {
-            DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
-            e => e.to_string(),
-        })?;
-        Ok(vec![Arc::new(MomentsValue {
-            eps: m.eps,
-            values: m.values,
-            valid: m.valid,
-        })])
+        let signed_m0 = params.bool("signed_m0");
+        let count = h.levels.len().max(1) as f32;
+        let mut levels = Vec::with_capacity(h.levels.len());
+        for (i, level) in h.levels.iter().enumerate() {
+            let mut progress = |f: f32| {
+                ctx.progress((i as f32 + f) / count);
+                !ctx.is_cancelled()
+            };
+            let values = level
+                .moments(&h.mesh, &h.bvh, h.resolution, signed_m0, &mut progress)
+                .map_err(|e| match e {
+                    DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
+                    e => e.to_string(),
+                })?;
+            levels.push(LevelMoments { eps: level.eps, values });
+        }
+        Ok(vec![Arc::new(MomentsValue { levels })])
     }
 }

@@ -175,6 +175,59 @@ pub fn region_blur_with_progress(
     Some(out)
 }
 
+/// Receivers per parallel piece in [`blur_from_sources`] (and per progress report).
+const RECEIVER_CHUNK: usize = 4096;
+
+/// Equation (5) with the sums taken over a thinned set of `sources` (vertex indices, with
+/// `moments[i]` the moments of `sources[i]`) and evaluated at every vertex: each vertex's
+/// descriptor is the Gaussian-weighted average (sigma = eps / 2, cut off at eps) of the
+/// sources' moments around it, NaN where no source lies within eps. With every valid vertex a
+/// source this is [`region_blur`]'s average (summed in another order). Sums are f64 and each
+/// receiver visits its sources in the fixed order of [`crate::sampling::PointGrid`], so the
+/// result does not depend on the thread count.
+pub fn blur_from_sources(
+    positions: &[Vec3],
+    sources: &[u32],
+    moments: &[Moments],
+    eps: f32,
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Vec<Moments>> {
+    assert_eq!(sources.len(), moments.len());
+    let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
+    let grid = crate::sampling::PointGrid::new(&points, eps);
+    let minus_inv_two_sigma2 = -2.0 / (eps * eps);
+    let mut out = Vec::with_capacity(positions.len());
+    for (c, chunk) in positions.chunks(RECEIVER_CHUNK * 8).enumerate() {
+        let part: Vec<Moments> = chunk
+            .par_chunks(RECEIVER_CHUNK / 4)
+            .flat_map_iter(|receivers| {
+                receivers.iter().map(|&p| {
+                    let mut sum = [0f64; MOMENTS];
+                    let mut total = 0f64;
+                    grid.for_each_within(&points, p, eps, |j, d2| {
+                        let w = f64::from((d2 * minus_inv_two_sigma2).exp());
+                        let z = &moments[j as usize];
+                        for q in 0..MOMENTS {
+                            sum[q] += w * f64::from(z[q]);
+                        }
+                        total += w;
+                    });
+                    if total > 0.0 {
+                        std::array::from_fn(|q| (sum[q] / total) as f32)
+                    } else {
+                        [f32::NAN; MOMENTS]
+                    }
+                })
+            })
+            .collect();
+        out.extend(part);
+        if !progress(((c + 1) * RECEIVER_CHUNK * 8).min(positions.len()) as f32 / positions.len().max(1) as f32) {
+            return None;
+        }
+    }
+    Some(out)
+}
+
 /// The sums in grid order, written by the tasks of one colour at once.
 struct SharedSums(*mut Padded, usize);
 

@@ -103,15 +103,74 @@ pub struct Fixture {
     pub centres: Vec<usize>,
 }
 
+/// How a fixture is laid out and degraded: [`Fixture::generate`] is the plain case, the
+/// retrieval benchmark's family ([`crate::retrieval`]) sets the rest.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Layout {
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Copies of [`Shape::Key`].
+    pub keys: usize,
+    /// Distractors, in turn round bumps, dents (the keys' negatives) and ridges.
+    pub distractors: usize,
+    /// About this many vertices on the plane.
+    pub vertices: usize,
+    /// Side of the square plane; `None`: room for the features (20 radii² each).
+    pub side: Option<f32>,
+    /// Least distance between feature centres, in feature radii.
+    pub spacing: f32,
+    /// Depth of a box under the plane (its walls and bottom are two triangles per face), which
+    /// sets the bounding box's diagonal; 0: the plane alone.
+    pub depth: f32,
+    /// Noise along the normal, uniform in +- this times [`FEATURE_HEIGHT`], on interior vertices.
+    pub noise: f32,
+    /// Share of the plane's area punched out as round holes of a quarter radius.
+    pub holes: f32,
+}
+
+/// The nominal height of a feature (the key's ring), the unit of [`Layout::noise`].
+pub const FEATURE_HEIGHT: f32 = 0.35;
+
+impl Layout {
+    /// The plain layout of [`Fixture::generate`].
+    pub fn plain(seed: u64, keys: usize, distractors: usize, vertices: usize) -> Self {
+        Self {
+            seed,
+            keys,
+            distractors,
+            vertices,
+            side: None,
+            spacing: 3.0,
+            depth: 0.0,
+            noise: 0.0,
+            holes: 0.0,
+        }
+    }
+}
+
 impl Fixture {
     /// Generates a fixture: `keys` copies of [`Shape::Key`] and `distractors` of the other
     /// shapes (in turn), at random rotations and non-overlapping positions, on a plane of
     /// about `vertices` vertices with jittered, irregular triangles.
     pub fn generate(seed: u64, keys: usize, distractors: usize, vertices: usize) -> Self {
+        Self::from_layout(&Layout::plain(seed, keys, distractors, vertices))
+    }
+
+    /// Generates a fixture for a [`Layout`]; the same layout gives the same mesh.
+    pub fn from_layout(layout: &Layout) -> Self {
+        let &Layout {
+            seed,
+            keys,
+            distractors,
+            vertices,
+            ..
+        } = layout;
         let mut rng = Rng::new(seed);
         let count = keys + distractors;
         // A square big enough for the features with room between them.
-        let side = (count as f32 * 20.0 * FEATURE_RADIUS * FEATURE_RADIUS).sqrt().max(6.0);
+        let side = layout
+            .side
+            .unwrap_or_else(|| (count as f32 * 20.0 * FEATURE_RADIUS * FEATURE_RADIUS).sqrt().max(6.0));
         let n = (vertices as f32).sqrt().ceil().max(4.0) as usize;
         let h = side / (n - 1) as f32;
         let mut plane = Vec::with_capacity(n * n);
@@ -130,16 +189,20 @@ impl Fixture {
         let mut features: Vec<Feature> = Vec::with_capacity(count);
         let mut centres: Vec<usize> = Vec::with_capacity(count);
         let others = [Shape::RoundBump, Shape::Dent, Shape::Ridge];
+        let margin = 0.5 * layout.spacing * FEATURE_RADIUS;
         let mut attempts = 0;
         while features.len() < count {
             attempts += 1;
             assert!(attempts < 100_000, "could not place {count} features");
             let v = (rng.next_u64() % plane.len() as u64) as usize;
             let c = plane[v];
-            if c.min_element() < 1.5 || c.max_element() > side - 1.5 {
+            if c.min_element() < margin || c.max_element() > side - margin {
                 continue;
             }
-            if features.iter().any(|f| f.centre.distance(c) < 3.0 * FEATURE_RADIUS) {
+            if features
+                .iter()
+                .any(|f| f.centre.distance(c) < layout.spacing * FEATURE_RADIUS)
+            {
                 continue;
             }
             let shape = if features.len() < keys {
@@ -163,7 +226,7 @@ impl Fixture {
                 })
                 .sum::<f32>()
         };
-        let positions: Vec<Vec3> = plane.iter().map(|&p| Vec3::new(p.x, p.y, height(p))).collect();
+        let mut positions: Vec<Vec3> = plane.iter().map(|&p| Vec3::new(p.x, p.y, height(p))).collect();
         let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
         for j in 0..n - 1 {
             for i in 0..n - 1 {
@@ -178,6 +241,20 @@ impl Fixture {
                     triangles.push([b, d, c]);
                 }
             }
+        }
+        if layout.noise > 0.0 {
+            for (k, p) in positions.iter_mut().enumerate() {
+                let (i, j) = (k % n, k / n);
+                if i > 0 && j > 0 && i < n - 1 && j < n - 1 {
+                    p.z += layout.noise * FEATURE_HEIGHT * rng.range(-1.0, 1.0);
+                }
+            }
+        }
+        if layout.holes > 0.0 {
+            punch_holes(&mut rng, &positions, &mut triangles, side, layout.holes);
+        }
+        if layout.depth > 0.0 {
+            add_box(&mut positions, &mut triangles, n, side, layout.depth);
         }
         let mesh = Mesh::new(positions, triangles).expect("a valid grid");
         Self {
@@ -198,4 +275,68 @@ impl Fixture {
             .iter()
             .position(|f| f.centre.distance(p.truncate()) <= radius)
     }
+}
+
+/// Removes the triangles whose centroid falls in random discs of a quarter feature radius
+/// until `share` of the plane's area is gone (the discs may overlap features, the query's
+/// included: that is the case being tested). Only interior triangles are removed, so the
+/// plane's border stays whole for the box walls.
+fn punch_holes(rng: &mut Rng, positions: &[Vec3], triangles: &mut Vec<[u32; 3]>, side: f32, share: f32) {
+    let radius = 0.25 * FEATURE_RADIUS;
+    let hole_area = std::f32::consts::PI * radius * radius;
+    let count = (share * side * side / hole_area).ceil() as usize;
+    let holes: Vec<Vec2> = (0..count)
+        .map(|_| Vec2::new(rng.range(radius, side - radius), rng.range(radius, side - radius)))
+        .collect();
+    let cell = 2.0 * radius;
+    let cells = (side / cell).ceil() as usize + 1;
+    let mut buckets = vec![Vec::new(); cells * cells];
+    for (k, h) in holes.iter().enumerate() {
+        let (i, j) = ((h.x / cell) as usize, (h.y / cell) as usize);
+        buckets[j.min(cells - 1) * cells + i.min(cells - 1)].push(k);
+    }
+    let in_hole = |p: Vec2| {
+        let (i, j) = ((p.x / cell) as i64, (p.y / cell) as i64);
+        (j - 1..=j + 1).any(|y| {
+            (i - 1..=i + 1).any(|x| {
+                (0..cells as i64).contains(&x)
+                    && (0..cells as i64).contains(&y)
+                    && buckets[y as usize * cells + x as usize]
+                        .iter()
+                        .any(|&k| holes[k].distance_squared(p) <= radius * radius)
+            })
+        })
+    };
+    triangles.retain(|t| {
+        let c = t.iter().map(|&i| positions[i as usize].truncate()).sum::<Vec2>() / 3.0;
+        !in_hole(c)
+    });
+}
+
+/// Closes the plane into a box `depth` deep: four walls fanned from the plane's border (which
+/// is straight and unjittered) to the bottom corners, and the bottom, all facing outwards.
+fn add_box(positions: &mut Vec<Vec3>, triangles: &mut Vec<[u32; 3]>, n: usize, side: f32, depth: f32) {
+    let base = positions.len() as u32;
+    for (x, y) in [(0.0, 0.0), (side, 0.0), (side, side), (0.0, side)] {
+        positions.push(Vec3::new(x, y, -depth));
+    }
+    let corner = |k: u32| base + k % 4;
+    let idx = |i: usize, j: usize| (j * n + i) as u32;
+    // The border walked counter-clockwise seen from +z, one run per side, with the bottom
+    // corner under each run's start.
+    let runs: [Vec<u32>; 4] = [
+        (0..n).map(|i| idx(i, 0)).collect(),
+        (0..n).map(|j| idx(n - 1, j)).collect(),
+        (0..n).rev().map(|i| idx(i, n - 1)).collect(),
+        (0..n).rev().map(|j| idx(0, j)).collect(),
+    ];
+    for (k, run) in runs.iter().enumerate() {
+        let (start, end) = (corner(k as u32), corner(k as u32 + 1));
+        for w in run.windows(2) {
+            triangles.push([w[0], start, w[1]]);
+        }
+        triangles.push([run[n - 1], start, end]);
+    }
+    triangles.push([base, base + 3, base + 2]);
+    triangles.push([base, base + 2, base + 1]);
 }

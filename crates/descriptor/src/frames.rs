@@ -112,6 +112,95 @@ pub fn compute_frames(mesh: &Mesh, adjacency: &VertexFaces) -> Frames {
     frames
 }
 
+/// Normals of sources within this angle of a first estimate take part in the second pass of
+/// [`compute_frames_at_scale`] (cos 60 degrees): the faces across a thin plate or a sharp
+/// CAD edge stay out, while noise of a tenth of a feature's height tilts one-ring normals far
+/// less than that on average.
+const SAME_SIDE_COS: f32 = 0.5;
+
+/// Frames estimated at a scale rather than from the one-ring (paper section 3.1 takes the
+/// one-ring's area-weighted normal; on a noisy scan that tilts every heightmap). For each
+/// vertex, the one-ring normals of the `sources` within `radius` are averaged with Gaussian
+/// weights (sigma = radius / 2): first those in the vertex's own hemisphere, then those within
+/// 60 degrees of that first average, so that the opposite side of a thin part never cancels
+/// the sum. The tangent is the direction in which those normals vary most (the leading
+/// eigenvector of their covariance projected on the tangent plane), which is the direction of
+/// maximum curvature on a cylinder, a ridge or a rim. Vertices without a one-ring normal stay
+/// invalid; where the normals do not vary (flat, or isotropic) the deterministic basis of
+/// [`fallback_basis`] is used, as in [`compute_frames`].
+pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32, sources: &[u32]) -> Frames {
+    let ring_normals = mesh.area_weighted_normals(adjacency);
+    let positions = mesh.positions();
+    let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
+    let normals: Vec<Vec3> = sources.iter().map(|&i| ring_normals[i as usize]).collect();
+    let grid = crate::sampling::PointGrid::new(&points, radius.max(f32::MIN_POSITIVE));
+    let inv_two_sigma2 = 2.0 / (radius * radius);
+    let per_vertex: Vec<(Vec3, Vec3, Vec3, FrameKind)> = (0..positions.len())
+        .into_par_iter()
+        .map(|v| {
+            let own = ring_normals[v];
+            if own == Vec3::ZERO {
+                return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
+            }
+            let p = positions[v];
+            let average = |reference: Vec3, min_cos: f32| {
+                let mut sum = glam::DVec3::ZERO;
+                grid.for_each_within(&points, p, radius, |j, d2| {
+                    let n = normals[j as usize];
+                    if n.dot(reference) > min_cos {
+                        sum += n.as_dvec3() * f64::from((-d2 * inv_two_sigma2).exp());
+                    }
+                });
+                let n = sum.normalize_or_zero().as_vec3();
+                if n == Vec3::ZERO { reference } else { n }
+            };
+            let first = average(own, 0.0);
+            let n = average(first, SAME_SIDE_COS);
+            let (e1, e2) = fallback_basis(n);
+            // The normals' spread on the tangent plane, in the (e1, e2) basis.
+            let (mut a, mut b, mut c, mut total) = (0f64, 0f64, 0f64, 0f64);
+            grid.for_each_within(&points, p, radius, |j, d2| {
+                let m = normals[j as usize];
+                if m.dot(n) > SAME_SIDE_COS {
+                    let w = f64::from((-d2 * inv_two_sigma2).exp());
+                    let (x, y) = (f64::from(m.dot(e1)), f64::from(m.dot(e2)));
+                    a += w * x * x;
+                    b += w * x * y;
+                    c += w * y * y;
+                    total += w;
+                }
+            });
+            let half_diff = 0.5 * (a - c);
+            let root = (half_diff * half_diff + b * b).sqrt();
+            if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
+                return (n, e1, e2, FrameKind::Fallback);
+            }
+            let theta = 0.5 * (2.0 * b).atan2(a - c);
+            let (e1d, e2d) = (e1.as_dvec3(), e2.as_dvec3());
+            let mut t1 = e1d * theta.cos() + e2d * theta.sin();
+            if t1.dot(e1d) < 0.0 || (t1.dot(e1d) == 0.0 && t1.dot(e2d) < 0.0) {
+                t1 = -t1;
+            }
+            let t1 = t1.normalize().as_vec3();
+            // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
+            let t1 = (t1 - n * n.dot(t1)).normalize();
+            (n, t1, n.cross(t1), FrameKind::Principal)
+        })
+        .collect();
+    let mut frames = Frames::default();
+    for (n, t, b, k) in per_vertex {
+        frames.normal.push(n);
+        frames.tangent.push(t);
+        frames.bitangent.push(b);
+        frames.kind.push(k);
+    }
+    frames
+}
+
+/// Relative spread `|l1 - l2| / (l1 + l2 + ...)` of the normals' tangent components below which
+/// [`compute_frames_at_scale`] treats a neighbourhood as flat or isotropic.
+const ANISOTROPY_TOLERANCE: f64 = 1e-6;
+
 /// The maximum-curvature direction from a quadric fit, or `None` where it is undefined.
 fn principal_direction(p: Vec3, n: Vec3, e1: Vec3, e2: Vec3, ring: &[u32], positions: &[Vec3]) -> Option<Vec3> {
     if ring.len() < 3 {

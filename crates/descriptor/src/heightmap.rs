@@ -1,7 +1,8 @@
 //! Heightmaps (paper section 3.1): per vertex, a `resolution` x `resolution` grid over the
 //! square `[-eps, eps]^2` of the tangent plane, axes along the frame's tangents; per cell one
 //! ray along +normal and one along -normal from the cell centre, closest hit kept, signed
-//! (positive along the normal). Hits farther than 1.5 eps and misses both read 1.5 eps.
+//! (positive along the normal). Hits farther than 1.5 eps and misses both read -1.5 eps
+//! ([`MISS_HEIGHT`]: against the normal, as the authors' code has it).
 //! Heights are stored divided by eps, so they are dimensionless.
 //!
 //! All rays of a vertex are parallel, so the heightmap is an orthographic z-buffer of the
@@ -21,8 +22,15 @@ use rayon::prelude::*;
 use crate::bvh::TriangleBvh;
 use crate::frames::Frames;
 
-/// The height of a cell without a hit (or with its closest hit beyond), in units of eps.
+/// How far from the plane a hit still counts, in units of eps (the paper's "infinity").
 pub const MISS: f32 = 1.5;
+
+/// The height of a cell without a hit (or with its closest hit beyond [`MISS`]): 1.5 eps
+/// *against* the normal, as if the surface fell away there. This is the side the authors'
+/// code puts it on (zsig: the hit point is the cell centre minus `t` times the normal, and a
+/// miss is `t = 1.5 eps`); a miss along the normal reads as a wall rising around a feature
+/// that ends at a hole or a border.
+pub const MISS_HEIGHT: f32 = -MISS;
 
 /// The sampling grid in eps units: cell centres and which of them lie inside the unit disc.
 #[derive(Clone, Debug, PartialEq)]
@@ -235,32 +243,34 @@ fn rasterize(grid: &Grid, local: [Vec3A; 3], disc_only: bool, out: &mut [f32]) {
 }
 
 /// One vertex's heightmap into `out` (`grid.cells()` values), through the BVH. With
-/// `disc_only`, cells outside the disc are left at [`MISS`] (the descriptor ignores them).
+/// `disc_only`, cells outside the disc are left at [`MISS_HEIGHT`] (the descriptor ignores them).
 pub fn heightmap(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
-    out.fill(MISS);
+    out.fill(MISS_HEIGHT);
     let (min, max) = frame.query_box(disc_only);
     let project = frame.projector();
     bvh.for_each_overlapping(min, max, |t| {
         let c = bvh.corners_simd(t);
         rasterize(grid, c.map(|p| project.apply(p)), disc_only, out);
     });
+    fill_small_holes(grid, out);
 }
 
 /// The same heightmap from every triangle, without the BVH: the reference the BVH path must
 /// equal exactly.
 pub fn heightmap_all_triangles(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
-    out.fill(MISS);
+    out.fill(MISS_HEIGHT);
     let project = frame.projector();
     for t in 0..bvh.len() {
         let c = bvh.corners_simd(t);
         rasterize(grid, c.map(|p| project.apply(p)), disc_only, out);
     }
+    fill_small_holes(grid, out);
 }
 
 /// The heightmap by casting the two rays of every cell against every triangle (Möller–Trumbore
 /// in world space): the definition, for tests.
 pub fn heightmap_ray_cast(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, out: &mut [f32]) {
-    out.fill(MISS);
+    out.fill(MISS_HEIGHT);
     for (k, cell) in out.iter_mut().enumerate() {
         let c = grid.centre(k) * frame.eps;
         let origin = frame.origin + frame.tangent * c.x + frame.bitangent * c.y;
@@ -273,13 +283,93 @@ pub fn heightmap_ray_cast(bvh: &TriangleBvh, grid: &Grid, frame: &LocalFrame, ou
             }
         }
     }
+    fill_small_holes(grid, out);
+}
+
+/// Groups of missed cells up to this share of the disc are holes in the data, not in the
+/// shape (see [`fill_small_holes`]): a hole up to half eps in radius. A drilled hole is
+/// larger than that at the scale that matches it (its rim is part of the feature), and at
+/// coarser scales it is a detail of the plate around it. Measured on the retrieval
+/// benchmark's holed cases (`docs/retrieval.md`): without the fill, field R-precision 0.57-0.71
+/// at fixed eps; filling up to 1/5 of the disc 0.86-1.0; everything 1.0.
+pub const SMALL_HOLE_SHARE: f32 = 0.25;
+
+/// Fills the small holes of a heightmap: a connected group of missed disc cells that holds at
+/// most [`SMALL_HOLE_SHARE`] of the disc's cells is a gap in the data (a miss reads 1.5 eps
+/// away, far more than any height on a feature, so a few missing triangles would outweigh the
+/// shape). Its cells get heights from the hits around them, ring by ring inwards (each the
+/// mean of its already known 4-neighbours). Larger groups (where the surface ends, a drilled
+/// hole, a window: features of their own) keep [`MISS_HEIGHT`].
+pub fn fill_small_holes(grid: &Grid, hm: &mut [f32]) {
+    let r = grid.resolution;
+    let missed = |hm: &[f32], k: usize| grid.in_disc[k] && hm[k] == MISS_HEIGHT;
+    if !(0..hm.len()).any(|k| missed(hm, k)) {
+        return;
+    }
+    let disc_cells = grid.in_disc.iter().filter(|&&d| d).count();
+    let max_cells = (SMALL_HOLE_SHARE * disc_cells as f32) as usize;
+    let neighbours = |k: usize| {
+        let (i, j) = (k % r, k / r);
+        [
+            (i > 0).then(|| k - 1),
+            (i + 1 < r).then(|| k + 1),
+            (j > 0).then(|| k - r),
+            (j + 1 < r).then(|| k + r),
+        ]
+    };
+    let mut seen = vec![false; hm.len()];
+    let mut group = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..hm.len() {
+        if seen[start] || !missed(hm, start) {
+            continue;
+        }
+        group.clear();
+        stack.push(start);
+        seen[start] = true;
+        while let Some(k) = stack.pop() {
+            group.push(k);
+            for n in neighbours(k).into_iter().flatten() {
+                if grid.in_disc[n] && !seen[n] && hm[n] == MISS_HEIGHT {
+                    seen[n] = true;
+                    stack.push(n);
+                }
+            }
+        }
+        if group.len() > max_cells {
+            continue;
+        }
+        group.sort_unstable();
+        let mut pending = group.clone();
+        while !pending.is_empty() {
+            let known = |hm: &[f32], n: usize| grid.in_disc[n] && hm[n] != MISS_HEIGHT;
+            let ring: Vec<(usize, f32)> = pending
+                .iter()
+                .filter_map(|&k| {
+                    let (sum, count) = neighbours(k)
+                        .into_iter()
+                        .flatten()
+                        .filter(|&n| known(hm, n))
+                        .fold((0f32, 0u32), |(s, c), n| (s + hm[n], c + 1));
+                    (count > 0).then(|| (k, sum / count as f32))
+                })
+                .collect();
+            if ring.is_empty() {
+                break; // a group with no hit around it: nothing to fill from
+            }
+            for &(k, h) in &ring {
+                hm[k] = h;
+            }
+            pending.retain(|k| !ring.iter().any(|&(f, _)| f == *k));
+        }
+    }
 }
 
 /// Vertices per batch in [`heightmaps`]: neighbours in space share one BVH query.
 const BATCH: usize = 32;
 
 /// Heightmaps of a range of vertices, `grid.cells()` values each, in parallel. Vertices
-/// without a frame read [`MISS`] everywhere.
+/// without a frame read [`MISS_HEIGHT`] everywhere.
 ///
 /// Neighbouring vertices need nearly the same triangles, so the range is ordered along a
 /// Morton curve and cut into batches of [`BATCH`]: each batch asks the BVH once for the
@@ -342,16 +432,17 @@ pub fn heightmaps_of(
             batch
                 .iter()
                 .map(|&i| {
-                    let mut hm = vec![MISS; cells];
+                    let mut hm = vec![MISS_HEIGHT; cells];
                     if let Some(frame) = frames_of[i as usize] {
                         local.rasterize(grid, &frame, disc_only, &mut hm);
+                        fill_small_holes(grid, &mut hm);
                     }
                     (i as usize, hm)
                 })
                 .collect()
         })
         .collect();
-    let mut out = vec![MISS; vertices.len() * cells];
+    let mut out = vec![MISS_HEIGHT; vertices.len() * cells];
     for (i, hm) in batches.into_iter().flatten() {
         out[i * cells..(i + 1) * cells].copy_from_slice(&hm);
     }

@@ -21,6 +21,9 @@ pub mod fixture;
 pub mod frames;
 pub mod heightmap;
 pub mod query;
+pub mod retrieval;
+pub mod sampling;
+pub mod scales;
 pub mod zernike;
 
 use glam::Vec3;
@@ -203,7 +206,7 @@ pub fn vertex_heightmap(
     v: usize,
 ) -> Option<Vec<f32>> {
     let frame = LocalFrame::of_vertex(frames, mesh.positions(), v, eps)?;
-    let mut hm = vec![heightmap::MISS; grid.cells()];
+    let mut hm = vec![heightmap::MISS_HEIGHT; grid.cells()];
     heightmap::heightmap(bvh, grid, &frame, false, &mut hm);
     Some(hm)
 }
@@ -277,14 +280,41 @@ pub fn run_query(
     }
     let distances = query::distances(descriptors, q.vertex);
     let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection);
+    let matches = refine_matches(
+        mesh,
+        frames,
+        bvh,
+        &distances,
+        eps,
+        resolution,
+        q.vertex,
+        &selected,
+        q.angle_step,
+    )?;
+    Ok(QueryResult { distances, matches })
+}
+
+/// Re-centres and aligns selected matches (see [`run_query`]), sorted by distance.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_matches(
+    mesh: &Mesh,
+    frames: &Frames,
+    bvh: &TriangleBvh,
+    distances: &[f32],
+    eps: f32,
+    resolution: usize,
+    vertex: usize,
+    selected: &[(u32, f32)],
+    angle_step: f32,
+) -> Result<Vec<Match>, DescriptorError> {
     let grid = Grid::new(resolution);
     let query_hm =
-        vertex_heightmap(mesh, frames, bvh, &grid, eps, q.vertex).ok_or(DescriptorError::NoDescriptor(q.vertex))?;
+        vertex_heightmap(mesh, frames, bvh, &grid, eps, vertex).ok_or(DescriptorError::NoDescriptor(vertex))?;
     let positions = mesh.positions();
     let radius2 = (CENTRE_SEARCH_RADIUS * eps).powi(2);
     let aligner = query::Aligner::new(&grid);
     let cells = grid.cells();
-    let matches = selected
+    let mut matches = selected
         .par_iter()
         .map(|&(v, distance)| {
             // The feature-space neighbour can sit a vertex or two off its region's centre;
@@ -311,7 +341,7 @@ pub fn run_query(
             // share BVH queries): the same bits as one vertex at a time.
             let all = heightmap::heightmaps_of(bvh, &grid, frames, positions, eps, &near, false);
             let heightmaps: Vec<&[f32]> = all.chunks_exact(cells).collect();
-            match aligner.refined(&query_hm, &heightmaps, q.angle_step) {
+            match aligner.refined(&query_hm, &heightmaps, angle_step) {
                 Some((k, a)) => {
                     let centre = near[k] as u32;
                     Match {
@@ -332,9 +362,106 @@ pub fn run_query(
             }
         })
         .collect::<Vec<_>>();
-    let mut matches = matches;
     matches.sort_by(|a, b| a.distance.total_cmp(&b.distance).then(a.vertex.cmp(&b.vertex)));
-    Ok(QueryResult { distances, matches })
+    Ok(matches)
+}
+
+/// What a user may still fix in an automatic query; everything left `None` is chosen.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Overrides {
+    /// Keep the matches closer than this (instead of the jump's tau).
+    pub threshold: Option<f32>,
+    /// Keep this many matches (instead of the jump's count).
+    pub k: Option<usize>,
+    /// Separation in eps (instead of [`scales::SEPARATION`]).
+    pub separation: Option<f32>,
+}
+
+/// The result of an automatic query.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AutoResult {
+    /// The level chosen.
+    pub level: usize,
+    /// Its eps, in mesh units.
+    pub eps: f32,
+    /// The threshold the matches were cut at (the jump's, or the override).
+    pub tau: f32,
+    /// The jump's score at every level looked at: (eps, score), NaN where there was no jump.
+    pub scores: Vec<(f32, f32)>,
+    /// The distance field at the chosen level and the matches.
+    pub result: QueryResult,
+}
+
+/// A query over the levels of a feature space with its scale, separation and number of
+/// matches chosen ([`scales::choose`]), then re-centred and aligned as in [`run_query`].
+pub fn run_auto_query(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[scales::View<'_>],
+    resolution: usize,
+    vertex: usize,
+    overrides: &Overrides,
+    angle_step: f32,
+) -> Result<AutoResult, DescriptorError> {
+    let n = mesh.vertex_count();
+    if vertex >= n {
+        return Err(DescriptorError::NoSuchVertex { vertex, count: n });
+    }
+    let (levels, best) = scales::choose(mesh.positions(), views, vertex);
+    let pick = best
+        .or((!levels.is_empty()).then_some(0))
+        .ok_or(DescriptorError::NoDescriptor(vertex))?;
+    let scores = levels
+        .iter()
+        .map(|l| (l.eps, l.cut.map_or(f32::NAN, |c| c.score)))
+        .collect();
+    let chosen = levels.into_iter().nth(pick).expect("an index into levels");
+    let view = views[chosen.level];
+    let (selected, tau) = if *overrides == Overrides::default() {
+        let tau = chosen.cut.map_or(f32::INFINITY, |c| c.tau);
+        let count = chosen.cut.map_or(chosen.ranked.len(), |c| c.count);
+        (chosen.ranked[..count].to_vec(), tau)
+    } else {
+        let selection = query::Selection {
+            threshold: overrides.threshold,
+            k: overrides.k,
+            separation: overrides.separation.unwrap_or(scales::SEPARATION) * view.eps,
+        };
+        let tau = match (overrides.threshold, overrides.k) {
+            (Some(t), _) => t,
+            (None, Some(_)) => f32::INFINITY,
+            (None, None) => chosen.cut.map_or(f32::INFINITY, |c| c.tau),
+        };
+        let selection = query::Selection {
+            threshold: Some(tau),
+            ..selection
+        };
+        (
+            query::select(mesh.positions(), &chosen.distances, vertex, &selection),
+            tau,
+        )
+    };
+    let matches = refine_matches(
+        mesh,
+        view.frames,
+        bvh,
+        &chosen.distances,
+        view.eps,
+        resolution,
+        vertex,
+        &selected,
+        angle_step,
+    )?;
+    Ok(AutoResult {
+        level: chosen.level,
+        eps: view.eps,
+        tau,
+        scores,
+        result: QueryResult {
+            distances: chosen.distances,
+            matches,
+        },
+    })
 }
 
 #[cfg(test)]

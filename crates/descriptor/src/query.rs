@@ -13,6 +13,7 @@ use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 use crate::heightmap::Grid;
+use crate::sampling::GrowingGrid;
 use crate::zernike::{MOMENTS, Moments};
 
 /// Euclidean distance in feature space from descriptor `q` to every descriptor. Vertices
@@ -57,8 +58,12 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
         .collect();
     sort_by_distance(&mut candidates);
     let limit = sel.k.unwrap_or(usize::MAX);
-    let sep2 = sel.separation * sel.separation;
+    let sep = sel.separation;
+    let sep2 = sep * sep;
     let mut kept: Vec<(u32, f32)> = Vec::new();
+    // The kept matches in a grid of cells as wide as the separation: one candidate's overlap
+    // test looks at the 27 cells around it, not at every match kept so far.
+    let mut taken = (sep > 0.0 && sep.is_finite()).then(|| GrowingGrid::new(sep));
     let q = positions[query];
     for &(d, i) in &candidates {
         if kept.len() >= limit {
@@ -68,15 +73,61 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
         if p.distance_squared(q) < sep2 {
             continue;
         }
-        if kept
-            .iter()
-            .any(|&(j, _)| positions[j as usize].distance_squared(p) < sep2)
-        {
-            continue;
+        if let Some(grid) = &mut taken {
+            if grid.any_closer(p, sep) {
+                continue;
+            }
+            grid.insert(p);
         }
         kept.push((i, d));
     }
     kept
+}
+
+/// Where the sorted distances of a query's non-overlapping matches jump: the automatic
+/// number of matches.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cut {
+    /// How many of the matches lie before the jump.
+    pub count: usize,
+    /// A threshold inside the jump (its midpoint): the matches kept are those closer.
+    pub tau: f32,
+    /// How clearly the jump stands out: the log-ratio across it (see [`gap_cut`]).
+    pub score: f32,
+}
+
+/// The floor added to distances before their ratios are taken, as a share of the median
+/// distance among the matches looked at: two near-zero distances (identical copies at float
+/// noise) are not a jump, however large their ratio.
+pub const GAP_FLOOR: f32 = 0.05;
+
+/// Copies are at most one in this many of the regions ranked: a jump that splits the ranked
+/// regions nearer the middle separates two kinds of surface (the plane from its border),
+/// not copies from the rest, and with few regions a large ratio comes easily by chance.
+pub const MAX_SHARE: usize = 4;
+
+/// The cut of ascending distances `sorted` (the first is the best match) after the `k` that
+/// maximises `ln((d[k] + f) / (d[k - 1] + f))` over `k <= len / MAX_SHARE` ([`MAX_SHARE`]),
+/// `f` = [`GAP_FLOOR`] times the median: the largest relative jump, with distances that are
+/// all tiny compared with the typical one treated as equal. `None` with fewer than two
+/// distances.
+pub fn gap_cut(sorted: &[f32]) -> Option<Cut> {
+    if sorted.len() < 2 {
+        return None;
+    }
+    let floor = GAP_FLOOR * sorted[sorted.len() / 2].max(f32::MIN_POSITIVE);
+    let mut best: Option<Cut> = None;
+    for k in 1..=(sorted.len() / MAX_SHARE).max(1) {
+        let score = ((sorted[k] + floor) / (sorted[k - 1] + floor)).ln();
+        if best.is_none_or(|b| score > b.score) {
+            best = Some(Cut {
+                count: k,
+                tau: 0.5 * (sorted[k - 1] + sorted[k]),
+                score,
+            });
+        }
+    }
+    best
 }
 
 /// Sorts distances with their vertices, given in vertex order, by (distance, vertex) as

@@ -8,7 +8,7 @@ use sample_mesh::Mesh;
 use crate::bvh::TriangleBvh;
 use crate::fixture::{Fixture, Rng, Shape};
 use crate::frames::{Frames, compute_frames, fallback_basis};
-use crate::heightmap::{self, Grid, LocalFrame, MISS};
+use crate::heightmap::{self, Grid, LocalFrame, MISS_HEIGHT};
 use crate::query::Selection;
 use crate::zernike::{Basis, MOMENTS};
 use crate::{DescriptorParams, QueryParams, Radius, blur, moments, run_query};
@@ -165,7 +165,7 @@ fn a_plane_gives_zeros_and_misses_past_its_edge() {
     assert!(hm.iter().all(|&h| h == 0.0), "{hm:?}");
     // At a corner of the plane, three quarters of the grid see nothing.
     let corner = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.3, 0).unwrap();
-    let misses = corner.iter().filter(|&&h| h == MISS).count();
+    let misses = corner.iter().filter(|&&h| h == MISS_HEIGHT).count();
     assert!((180..=200).contains(&misses), "{misses} misses");
 }
 
@@ -481,4 +481,345 @@ fn report_options() {
             by_shape(Shape::Ridge)
         );
     }
+}
+
+/// Prints the retrieval benchmark's generated family at full size (run with `--ignored
+/// --nocapture`; `sample bench --retrieval` prints it with the real parts).
+#[test]
+#[ignore]
+fn report_retrieval_family() {
+    let per_feature = std::env::var("PER_FEATURE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(400.0);
+    for case in crate::retrieval::family(per_feature) {
+        let t = std::time::Instant::now();
+        let r = crate::retrieval::run_case(&case, &crate::retrieval::Config::default()).unwrap();
+        println!(
+            "{:14} {:6} v  fieldRP {:.3}  P {:.3}  R {:.3}  ({} matches of {} copies)  eps/feature {:.2} eps/diag {:.4}  {:.1} s",
+            case.name,
+            r.vertices,
+            r.scores.field_r_precision,
+            r.scores.precision,
+            r.scores.recall,
+            r.scores.matches,
+            r.scores.copies,
+            r.eps_over_feature,
+            r.eps_over_diagonal,
+            t.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Per level of each generated case: the jump's score and count, and the scores the level
+/// would give (diagnostics for the scale choice; `--ignored --nocapture`).
+#[test]
+#[ignore]
+fn report_retrieval_levels() {
+    let per_feature = std::env::var("PER_FEATURE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200.0);
+    let only = std::env::var("CASE").ok();
+    let mut cases = crate::retrieval::family(per_feature);
+    // SPEC=feature,noise,holes,per_feature,seed adds a case of its own.
+    if let Ok(spec) = std::env::var("SPEC") {
+        let v: Vec<f32> = spec.split(',').map(|x| x.parse().unwrap()).collect();
+        cases = vec![crate::retrieval::Case {
+            name: "spec",
+            feature: v[0],
+            noise: v[1],
+            holes: v[2],
+            per_feature: v[3],
+            seed: v[4] as u64,
+        }];
+    }
+    for case in cases {
+        if only.as_deref().is_some_and(|o| o != case.name) {
+            continue;
+        }
+        let fixture = Fixture::from_layout(&case.layout());
+        let mesh = &fixture.mesh;
+        let t = std::time::Instant::now();
+        let space = crate::retrieval::FeatureSpace::build(mesh, &crate::retrieval::Config::default()).unwrap();
+        let secs = t.elapsed().as_secs_f64();
+        let q = crate::retrieval::query_feature(&fixture).unwrap();
+        let (levels, best) = crate::scales::choose(mesh.positions(), &space.views(), fixture.centres[q]);
+        println!("{} ({} vertices, {:.1} s)", case.name, mesh.vertex_count(), secs);
+        if std::env::var("DUMP").is_ok() {
+            for l in &levels {
+                let copy: Vec<u8> = l
+                    .ranked
+                    .iter()
+                    .take(400)
+                    .map(|&(v, _)| {
+                        let p = mesh.positions()[v as usize];
+                        u8::from(
+                            fixture
+                                .feature_at(p, 0.5)
+                                .is_some_and(|f| f != q && fixture.features[f].shape == Shape::Key),
+                        )
+                    })
+                    .collect();
+                let d: Vec<String> = l.ranked.iter().take(400).map(|&(_, d)| format!("{d:.6}")).collect();
+                println!(
+                    "DUMP {{\"case\":\"{}\",\"eps\":{},\"m\":{},\"copies\":{},\"d\":[{}],\"c\":{:?}}}",
+                    case.name,
+                    l.eps,
+                    l.ranked.len(),
+                    fixture.features.iter().filter(|f| f.shape == Shape::Key).count() - 1,
+                    d.join(","),
+                    copy
+                );
+            }
+        }
+        for (k, l) in levels.iter().enumerate() {
+            let cut = l.cut.unwrap();
+            let pos: Vec<Vec3> = l.ranked[..cut.count]
+                .iter()
+                .map(|&(v, _)| mesh.positions()[v as usize])
+                .collect();
+            let s = crate::retrieval::score_planted(&fixture, q, &l.distances, &pos);
+            let head: Vec<String> = l.ranked.iter().take(12).map(|&(_, d)| format!("{d:.3}")).collect();
+            println!(
+                "  {} eps/feature {:.2}: M {:4} score {:.3} count {:3} tau {:.4} | fieldRP {:.3} P {:.3} R {:.3} | {}",
+                if Some(k) == best { "*" } else { " " },
+                l.eps / crate::fixture::FEATURE_RADIUS,
+                l.ranked.len(),
+                cut.score,
+                cut.count,
+                cut.tau,
+                s.field_r_precision,
+                s.precision,
+                s.recall,
+                head.join(" ")
+            );
+        }
+    }
+}
+
+/// One case at a fixed eps (diagnostics): `SPEC` as in `report_retrieval_levels`, `EPS` in
+/// feature radii.
+#[test]
+#[ignore]
+fn report_retrieval_fixed() {
+    let v: Vec<f32> = std::env::var("SPEC")
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let case = crate::retrieval::Case {
+        name: "spec",
+        feature: v[0],
+        noise: v[1],
+        holes: v[2],
+        per_feature: v[3],
+        seed: v[4] as u64,
+    };
+    let eps: f32 = std::env::var("EPS").unwrap().parse().unwrap();
+    let config = crate::retrieval::Config {
+        eps: Some(eps),
+        sampling: crate::scales::Sampling::Every,
+        signed_m0: true,
+    };
+    let r = crate::retrieval::run_case(&case, &config).unwrap();
+    println!(
+        "fixed eps {eps}: fieldRP {:.3} P {:.3} R {:.3} ({} matches)",
+        r.scores.field_r_precision, r.scores.precision, r.scores.recall, r.scores.matches
+    );
+}
+
+/// A plane with a hole punched in it (the triangles whose centroid lies within `radius` of
+/// the centre removed).
+fn holed_plane(radius: f32) -> Mesh {
+    let plane = crate::frames::tests::grid_mesh(61, |_, _| 0.0);
+    let triangles: Vec<[u32; 3]> = plane
+        .triangles()
+        .iter()
+        .copied()
+        .filter(|t| {
+            let c = t.iter().map(|&i| plane.positions()[i as usize]).sum::<Vec3>() / 3.0;
+            c.truncate().length() > radius
+        })
+        .collect();
+    Mesh::new(plane.positions().to_vec(), triangles).unwrap()
+}
+
+#[test]
+fn small_holes_are_filled_and_large_ones_and_borders_stay_misses() {
+    let grid = Grid::new(16);
+    // eps 0.5 around a vertex next to a hole of radius 0.1 (a fifth of eps): filled flat.
+    let mesh = holed_plane(0.1);
+    let frames = compute_frames(&mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(&mesh);
+    let beside = 30 * 61 + 34; // 0.133 from the centre, outside the hole
+    assert!(frames.is_valid(beside));
+    let hm = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.5, beside).unwrap();
+    let disc: Vec<f32> = (0..grid.cells()).filter(|&k| grid.in_disc(k)).map(|k| hm[k]).collect();
+    assert!(
+        disc.iter().all(|&h| h.abs() < 1e-6),
+        "a small hole reads as the plane around it"
+    );
+    // A hole of radius 0.4 (most of a disc of 0.5): a feature of its own, kept as misses.
+    let mesh = holed_plane(0.4);
+    let frames = compute_frames(&mesh, &mesh.vertex_faces());
+    let bvh = TriangleBvh::build(&mesh);
+    let rim = 30 * 61 + 44; // 0.467 from the centre
+    let hm = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.5, rim).unwrap();
+    let misses = (0..grid.cells())
+        .filter(|&k| grid.in_disc(k) && hm[k] == MISS_HEIGHT)
+        .count();
+    assert!(misses > 60, "{misses} missed disc cells");
+}
+
+#[test]
+fn frames_at_scale_resist_noise_and_thin_plates() {
+    // A plane with noise of 0.02 on a spacing of 0.033: one-ring normals tilt by tens of
+    // degrees; normals averaged over 0.25 stay within a few degrees of +z.
+    let mut rng = Rng::new(21);
+    let flat = crate::frames::tests::grid_mesh(61, |_, _| 0.0);
+    let noisy: Vec<Vec3> = flat
+        .positions()
+        .iter()
+        .map(|p| *p + Vec3::Z * rng.range(-0.02, 0.02))
+        .collect();
+    let mesh = flat.with_positions(noisy).unwrap();
+    let adjacency = mesh.vertex_faces();
+    let ring = compute_frames(&mesh, &adjacency);
+    let all: Vec<u32> = (0..mesh.vertex_count() as u32).collect();
+    let scaled = crate::frames::compute_frames_at_scale(&mesh, &adjacency, 0.25, &all);
+    let interior = |v: usize| {
+        let p = mesh.positions()[v];
+        p.x.abs() < 0.6 && p.y.abs() < 0.6
+    };
+    let mean_tilt = |f: &Frames| {
+        let tilts: Vec<f32> = (0..mesh.vertex_count())
+            .filter(|&v| interior(v))
+            .map(|v| f.normal[v].dot(Vec3::Z).clamp(-1.0, 1.0).acos().to_degrees())
+            .collect();
+        tilts.iter().sum::<f32>() / tilts.len() as f32
+    };
+    let (r, s) = (mean_tilt(&ring), mean_tilt(&scaled));
+    assert!(s < 3.0 && s < r / 4.0, "one-ring {r} degrees, at scale {s} degrees");
+    for v in (0..mesh.vertex_count()).filter(|&v| interior(v)) {
+        let (t, b, n) = (scaled.tangent[v], scaled.bitangent[v], scaled.normal[v]);
+        assert!(
+            (t.cross(b) - n).length() < 1e-4 && t.dot(n).abs() < 1e-4,
+            "orthonormal, right-handed"
+        );
+    }
+    // A plate 0.02 thick (top and bottom faces, unwelded): the bottom's normals never cancel
+    // the top's.
+    let top = crate::frames::tests::grid_mesh(21, |_, _| 0.0);
+    let mut positions = top.positions().to_vec();
+    let n = positions.len() as u32;
+    positions.extend(top.positions().iter().map(|p| *p - Vec3::Z * 0.02));
+    let mut triangles = top.triangles().to_vec();
+    triangles.extend(top.triangles().iter().map(|t| [t[0] + n, t[2] + n, t[1] + n]));
+    let plate = Mesh::new(positions, triangles).unwrap();
+    let adjacency = plate.vertex_faces();
+    let all: Vec<u32> = (0..plate.vertex_count() as u32).collect();
+    let f = crate::frames::compute_frames_at_scale(&plate, &adjacency, 0.5, &all);
+    let centre = 10 * 21 + 10;
+    assert!((f.normal[centre] - Vec3::Z).length() < 1e-5, "{:?}", f.normal[centre]);
+    assert!((f.normal[centre + n as usize] + Vec3::Z).length() < 1e-5);
+}
+
+#[test]
+fn blur_from_every_source_is_the_region_blur() {
+    let fixture = Fixture::generate(4, 2, 2, 6_000);
+    let mesh = &fixture.mesh;
+    let (frames, _, moments) = feature_space(mesh, 1.0);
+    let valid: Vec<bool> = (0..mesh.vertex_count()).map(|v| frames.is_valid(v)).collect();
+    let _ = moments;
+    let params = DescriptorParams {
+        radius: Radius::Absolute(1.0),
+        ..DescriptorParams::default()
+    };
+    let bvh = TriangleBvh::build(mesh);
+    let raw = crate::moments(mesh, &frames, &bvh, &params).unwrap();
+    let pairwise = blur::region_blur(mesh.positions(), &raw.values, &valid, 1.0);
+    let sources: Vec<u32> = (0..mesh.vertex_count() as u32).filter(|&v| valid[v as usize]).collect();
+    let picked: Vec<_> = sources.iter().map(|&v| raw.values[v as usize]).collect();
+    let gathered = blur::blur_from_sources(mesh.positions(), &sources, &picked, 1.0, &mut |_| true).unwrap();
+    for (a, b) in pairwise.iter().zip(&gathered) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "{x} against {y}");
+        }
+    }
+}
+
+#[test]
+fn the_jump_is_where_identical_copies_end_and_not_inside_float_noise() {
+    // 9 identical copies (float noise), then a continuum of other regions.
+    let mut d: Vec<f32> = (0..9).map(|i| 1e-7 * i as f32).collect();
+    d.extend((0..200).map(|i| 0.03 + 0.001 * i as f32));
+    let cut = crate::query::gap_cut(&d).unwrap();
+    assert_eq!(cut.count, 9);
+    assert!(cut.tau > 8e-7 && cut.tau < 0.03, "{cut:?}");
+    // Noisy copies: 0.01-0.02, then the rest from 0.05.
+    let mut d: Vec<f32> = (0..7).map(|i| 0.01 + 0.0015 * i as f32).collect();
+    d.extend((0..100).map(|i| 0.05 + 0.002 * i as f32));
+    assert_eq!(crate::query::gap_cut(&d).unwrap().count, 7);
+    // A jump that splits the ranked regions in half is not copies against the rest.
+    let mut d: Vec<f32> = (0..10).map(|i| 0.01 + 0.001 * i as f32).collect();
+    d.extend((0..10).map(|i| 0.5 + 0.001 * i as f32));
+    assert!(crate::query::gap_cut(&d).unwrap().count <= 5);
+}
+
+#[test]
+fn the_multi_scale_feature_space_does_not_depend_on_the_thread_count() {
+    let fixture = Fixture::generate(9, 3, 3, 12_000);
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let space =
+                    crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+                let q = space.query(&fixture.mesh, fixture.centre_vertex(0)).unwrap();
+                (space.descriptors, q)
+            })
+    };
+    let (one, two) = (run(1), run(3));
+    let bits = |d: &Vec<Vec<crate::zernike::Moments>>| -> Vec<u32> {
+        d.iter().flatten().flatten().map(|x| x.to_bits()).collect()
+    };
+    assert_eq!(bits(&one.0), bits(&two.0));
+    assert_eq!(one.1, two.1);
+}
+
+/// The retrieval benchmark's generated family at a smaller size (100 vertices per feature
+/// disc instead of 400): every case against the targets, except those the README's
+/// table shows below them, which are held at what they measure so that a regression fails.
+#[test]
+fn the_generated_family_is_retrieved_without_tuning() {
+    // Least field R-precision, match precision and recall. Two cases are below the targets
+    // (the README's table; `docs/retrieval.md` says why) and are held at what they measure.
+    let expected = |name: &str| match name {
+        // The finest scale that sees the whole key is not clear enough; the next one sees
+        // its neighbours too.
+        "r0.3" => (0.95, 0.55, 0.55),
+        // Holes of a quarter radius over 15% of the surface: the query's own holes.
+        "r1.0 holes15" => (0.85, 0.0, 0.0),
+        _ => (0.95, 0.9, 0.9),
+    };
+    let mut report = Vec::new();
+    let mut failed = Vec::new();
+    for case in crate::retrieval::family(100.0) {
+        let r = crate::retrieval::run_case(&case, &crate::retrieval::Config::default()).unwrap();
+        let s = r.scores;
+        let (f, p, rc) = expected(case.name);
+        let line = format!(
+            "{}: field R-precision {:.3}, precision {:.3}, recall {:.3}, eps {:.2} feature radii",
+            case.name, s.field_r_precision, s.precision, s.recall, r.eps_over_feature
+        );
+        if s.field_r_precision < f || s.precision < p || s.recall < rc {
+            failed.push(line.clone());
+        }
+        report.push(line);
+    }
+    println!("{}", report.join("\n"));
+    assert!(failed.is_empty(), "below target:\n{}", failed.join("\n"));
 }

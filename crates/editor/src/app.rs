@@ -89,7 +89,7 @@ pub struct Editor {
     clicked: Option<String>,
     /// A threshold being dragged in the histogram, evaluated but not yet in the document.
     tau_preview: Option<f32>,
-    inspected: Option<(u32, u128, egui::TextureHandle)>,
+    inspected: Option<(u32, u128, usize, egui::TextureHandle)>,
     histogram: Option<(u128, Histogram)>,
     outcome: Option<Arc<Outcome>>,
     frame_secs: VecDeque<f32>,
@@ -892,6 +892,22 @@ impl Editor {
             _ => 0,
         };
         ui.label(RichText::new(format!("`{similar}`: query vertex {query}")).strong());
+        // The scale the query chose (or the only one), from the matches when evaluated.
+        let chosen = self.value(&similar, 0).and_then(|v| downcast::<Matches>(v));
+        let level = chosen.map_or(0, |m| m.level as usize);
+        if let Some(m) = chosen {
+            let tau = if m.tau.is_finite() {
+                format!("{:.4}", m.tau)
+            } else {
+                "none".into()
+            };
+            ui.label(format!(
+                "scale: eps = {:.4} (level {} of the field), tau = {tau}, {} matches",
+                m.eps,
+                m.level,
+                m.matches.len()
+            ));
+        }
         ui.horizontal_top(|ui| {
             // The heightmap of the query vertex.
             ui.vertical(|ui| {
@@ -901,15 +917,20 @@ impl Editor {
                     .and_then(|v| Some((downcast::<HeightmapField>(v)?, v.fingerprint().0)));
                 match field {
                     Some((field, fp)) => {
-                        if self.inspected.as_ref().is_none_or(|(q, f, _)| *q != query || *f != fp) {
-                            self.inspected = inspector::vertex_heightmap(field, query as usize).map(|(grid, h)| {
-                                let image = inspector::heightmap_image(&grid, &h);
-                                let t = ui.ctx().load_texture("heightmap", image, egui::TextureOptions::NEAREST);
-                                (query, fp, t)
-                            });
+                        if self
+                            .inspected
+                            .as_ref()
+                            .is_none_or(|(q, f, l, _)| *q != query || *f != fp || *l != level)
+                        {
+                            self.inspected =
+                                inspector::vertex_heightmap(field, level, query as usize).map(|(grid, h)| {
+                                    let image = inspector::heightmap_image(&grid, &h);
+                                    let t = ui.ctx().load_texture("heightmap", image, egui::TextureOptions::NEAREST);
+                                    (query, fp, level, t)
+                                });
                         }
                         match &self.inspected {
-                            Some((_, _, t)) => {
+                            Some((_, _, _, t)) => {
                                 ui.image((t.id(), Vec2::splat(128.0)));
                             }
                             None => {
@@ -927,7 +948,7 @@ impl Editor {
                 let moments = self
                     .input_value(&similar, "descriptors")
                     .and_then(|v| downcast::<MomentsValue>(v))
-                    .and_then(|m| m.values.get(query as usize).copied());
+                    .and_then(|m| m.levels.get(level)?.values.get(query as usize).copied());
                 match moments {
                     Some(m) => inspector::moment_bars(ui, &m),
                     None => {

@@ -8,13 +8,15 @@ use sample_nodes::HeightmapField;
 
 use crate::view3d::blue_to_red;
 
-/// One vertex's heightmap, in eps units, or `None` where the vertex has no frame.
-pub fn vertex_heightmap(field: &HeightmapField, v: usize) -> Option<(Grid, Vec<f32>)> {
+/// One vertex's heightmap at a level of the field, in eps units, or `None` where the vertex
+/// has no frame.
+pub fn vertex_heightmap(field: &HeightmapField, level: usize, v: usize) -> Option<(Grid, Vec<f32>)> {
     if v >= field.mesh.vertex_count() {
         return None;
     }
+    let level = field.levels.get(level)?;
     let grid = Grid::new(field.resolution);
-    let frame = LocalFrame::of_vertex(&field.frames, field.mesh.positions(), v, field.eps)?;
+    let frame = LocalFrame::of_vertex(&level.frames, field.mesh.positions(), v, level.eps)?;
     let mut out = vec![0.0; grid.cells()];
     heightmap(&field.bvh, &grid, &frame, true, &mut out);
     Some((grid, out))

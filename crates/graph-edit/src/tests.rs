@@ -104,7 +104,7 @@ fn a_drag_is_one_undo_step_and_a_save_becomes_the_clean_state() {
     assert!(doc.undo() && !doc.can_undo(), "three drag steps undo as one");
     assert_eq!(doc.text(), text);
     // Setting a parameter to its current value records nothing.
-    doc.set_param("similar", "k", ParamValue::Int(39)).unwrap();
+    doc.set_param("similar", "query", ParamValue::Int(3864)).unwrap();
     assert!(!doc.can_undo());
     // Disconnecting removes exactly one wire and undoes.
     doc.disconnect("colorize", "mesh").unwrap();

@@ -1,0 +1,206 @@
+//! Spatial sampling for the multi-scale feature space: a deterministic thinning of the
+//! vertices to one per voxel (the *sources* whose heightmaps are cast at a scale), and a grid
+//! over points that visits every point within a radius of a query point in a fixed order.
+//!
+//! Why thin: at a fixed relative eps a disc holds more vertices the denser the mesh, yet the
+//! region blur (sigma = eps / 2) averages them all away. Sources spaced at a fraction of eps
+//! keep the blurred descriptor (it is measured against the all-vertex path in the tests and
+//! in `docs/retrieval.md`) at a cost per scale that does not grow with eps.
+
+use std::collections::HashMap;
+
+use glam::{IVec3, Vec3};
+use rayon::prelude::*;
+
+/// One vertex per voxel of side `spacing`: the valid vertex nearest the voxel's centre (ties:
+/// the lower index), returned in ascending vertex order. Deterministic whatever the thread
+/// count. `spacing <= 0` (or not finite) keeps every valid vertex.
+pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
+    if !(spacing > 0.0 && spacing.is_finite()) {
+        return (0..positions.len() as u32).filter(|&i| valid[i as usize]).collect();
+    }
+    let mut keyed: Vec<(IVec3, f32, u32)> = positions
+        .par_iter()
+        .enumerate()
+        .filter(|&(i, _)| valid[i])
+        .map(|(i, &p)| {
+            let cell = (p / spacing).floor();
+            let centre = (cell + 0.5) * spacing;
+            (cell.as_ivec3(), p.distance_squared(centre), i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable_by(|a, b| {
+        (a.0.x, a.0.y, a.0.z)
+            .cmp(&(b.0.x, b.0.y, b.0.z))
+            .then(a.1.total_cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+    });
+    let mut kept: Vec<u32> = keyed.chunk_by(|a, b| a.0 == b.0).map(|run| run[0].2).collect();
+    kept.par_sort_unstable();
+    kept
+}
+
+/// Points bucketed into cubic cells, for radius queries.
+pub struct PointGrid {
+    cell: f32,
+    /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell, then index.
+    order: Vec<u32>,
+    /// For each occupied cell, its range in `order`.
+    ranges: HashMap<IVec3, (u32, u32)>,
+}
+
+impl PointGrid {
+    /// Buckets `points` into cells of side `cell` (> 0).
+    pub fn new(points: &[Vec3], cell: f32) -> Self {
+        assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
+        let mut keyed: Vec<(IVec3, u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
+            .collect();
+        keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
+        let mut ranges = HashMap::with_capacity(keyed.len() / 4 + 1);
+        let mut start = 0;
+        for run in keyed.chunk_by(|a, b| a.0 == b.0) {
+            ranges.insert(run[0].0, (start as u32, (start + run.len()) as u32));
+            start += run.len();
+        }
+        Self {
+            cell,
+            order: keyed.into_iter().map(|(_, i)| i).collect(),
+            ranges,
+        }
+    }
+
+    /// Calls `visit(index, squared distance)` for every point within `radius` of `p`, cells in
+    /// (z, y, x) order and points in index order within a cell: a fixed order for a given grid.
+    pub fn for_each_within(&self, points: &[Vec3], p: Vec3, radius: f32, mut visit: impl FnMut(u32, f32)) {
+        let r2 = radius * radius;
+        let lo = ((p - radius) / self.cell).floor().as_ivec3();
+        let hi = ((p + radius) / self.cell).floor().as_ivec3();
+        for z in lo.z..=hi.z {
+            for y in lo.y..=hi.y {
+                for x in lo.x..=hi.x {
+                    let Some(&(a, b)) = self.ranges.get(&IVec3::new(x, y, z)) else {
+                        continue;
+                    };
+                    for &i in &self.order[a as usize..b as usize] {
+                        let d2 = points[i as usize].distance_squared(p);
+                        if d2 <= r2 {
+                            visit(i, d2);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whether any point lies strictly closer than `radius` to `p`.
+    pub fn any_closer(&self, points: &[Vec3], p: Vec3, radius: f32) -> bool {
+        let mut found = false;
+        let r2 = radius * radius;
+        self.for_each_within(points, p, radius, |_, d2| found |= d2 < r2);
+        found
+    }
+}
+
+/// A grid that grows point by point: the kept matches of a greedy non-overlap selection.
+#[derive(Default)]
+pub struct GrowingGrid {
+    cell: f32,
+    points: Vec<Vec3>,
+    cells: HashMap<IVec3, Vec<u32>>,
+}
+
+impl GrowingGrid {
+    /// An empty grid with cells of side `cell` (> 0).
+    pub fn new(cell: f32) -> Self {
+        Self {
+            cell,
+            ..Self::default()
+        }
+    }
+
+    /// Adds a point.
+    pub fn insert(&mut self, p: Vec3) {
+        let k = (p / self.cell).floor().as_ivec3();
+        self.cells.entry(k).or_default().push(self.points.len() as u32);
+        self.points.push(p);
+    }
+
+    /// Whether a point lies strictly closer than `radius` (<= the cell side) to `p`.
+    pub fn any_closer(&self, p: Vec3, radius: f32) -> bool {
+        let r2 = radius * radius;
+        let c = (p / self.cell).floor().as_ivec3();
+        for z in -1..=1 {
+            for y in -1..=1 {
+                for x in -1..=1 {
+                    if let Some(list) = self.cells.get(&(c + IVec3::new(x, y, z)))
+                        && list.iter().any(|&i| self.points[i as usize].distance_squared(p) < r2)
+                    {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixture::Rng;
+
+    #[test]
+    fn thinning_keeps_one_valid_vertex_per_voxel_nearest_its_centre() {
+        let mut rng = Rng::new(9);
+        let points: Vec<Vec3> = (0..2000)
+            .map(|_| Vec3::new(rng.range(0.0, 4.0), rng.range(0.0, 4.0), rng.range(0.0, 1.0)))
+            .collect();
+        let valid: Vec<bool> = (0..points.len()).map(|i| i % 7 != 0).collect();
+        let kept = thin(&points, &valid, 1.0);
+        assert!(kept.windows(2).all(|w| w[0] < w[1]));
+        assert!(kept.iter().all(|&i| valid[i as usize]));
+        // Brute force: every voxel with a valid point has exactly its nearest-to-centre one.
+        let mut best: HashMap<IVec3, (f32, u32)> = HashMap::new();
+        for (i, p) in points.iter().enumerate().filter(|&(i, _)| valid[i]) {
+            let c = p.floor();
+            let d = p.distance_squared(c + 0.5);
+            let e = best.entry(c.as_ivec3()).or_insert((d, i as u32));
+            if d < e.0 {
+                *e = (d, i as u32);
+            }
+        }
+        let mut expected: Vec<u32> = best.values().map(|&(_, i)| i).collect();
+        expected.sort_unstable();
+        assert_eq!(kept, expected);
+        assert_eq!(thin(&points, &valid, 0.0).len(), valid.iter().filter(|&&v| v).count());
+    }
+
+    #[test]
+    fn grid_queries_find_exactly_the_points_within_the_radius() {
+        let mut rng = Rng::new(4);
+        let points: Vec<Vec3> = (0..3000)
+            .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
+            .collect();
+        let grid = PointGrid::new(&points, 0.7);
+        let mut growing = GrowingGrid::new(1.0);
+        for p in &points[..500] {
+            growing.insert(*p);
+        }
+        for q in 0..50 {
+            let p = Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0));
+            let r = 0.2 + 0.02 * q as f32;
+            let mut found = Vec::new();
+            grid.for_each_within(&points, p, r, |i, _| found.push(i));
+            found.sort_unstable();
+            let expected: Vec<u32> = (0..points.len() as u32)
+                .filter(|&i| points[i as usize].distance_squared(p) <= r * r)
+                .collect();
+            assert_eq!(found, expected);
+            let closer = points[..500].iter().any(|x| x.distance_squared(p) < r * r);
+            assert_eq!(growing.any_closer(p, r), closer);
+        }
+    }
+}

@@ -1,0 +1,267 @@
+//! The feature space at a ladder of scales, and the query that chooses its own scale, its
+//! separation and its number of matches (the paper fixes eps at 2.5% of the diagonal and
+//! names a multi-scale descriptor as future work, section 8; section 4.3 says the exemplar's
+//! size must match the heightmap's).
+//!
+//! A [`Level`] is one scale: eps, frames estimated at that scale
+//! ([`crate::frames::compute_frames_at_scale`]) and the *sources* whose heightmaps are cast.
+//! With [`Sampling::Thinned`] the sources are one vertex per voxel of [`SOURCE_SPACING`] eps,
+//! so that a scale's cost does not grow with eps (a disc holds eps² more triangles, and there
+//! are eps² fewer sources); with [`Sampling::Every`] every vertex is a source and the result is
+//! the paper's single-scale pipeline. The region blur then evaluates equation (5) at every
+//! vertex from the sources around it.
+//!
+//! A query ([`choose`]) looks at every level: the distances from the query to every vertex,
+//! the best non-overlapping regions in order (separation [`SEPARATION`] eps: a match's centre
+//! never inside another's disc), and where their distances jump ([`crate::query::gap_cut`]).
+//! The level whose jump stands out most is the query's scale: there the copies are far from
+//! everything else. The jump gives the number of matches and tau.
+
+use sample_mesh::{Mesh, VertexFaces};
+
+use crate::bvh::TriangleBvh;
+use crate::frames::{Frames, compute_frames_at_scale};
+use crate::heightmap::{self, Grid};
+use crate::query::{self, Cut, Selection};
+use crate::zernike::{Basis, Moments};
+use crate::{DescriptorError, chunk_vertices};
+
+/// The automatic ladder: eps as fractions of the bounding-box diagonal, from 0.3 to about 2
+/// times the paper's 2.5% in steps of 1.6 (a feature is never more than 1.26 times off the
+/// nearest rung).
+pub const LADDER: [f32; 5] = [0.0075, 0.012, 0.0192, 0.030_72, 0.049_152];
+
+/// Spacing of a thinned level's sources, in eps: about 80 sources in a disc of radius eps.
+pub const SOURCE_SPACING: f32 = 0.2;
+
+/// Spacing of the points the frames are estimated from, in eps.
+pub const FRAME_SPACING: f32 = 0.125;
+
+/// Radius of the neighbourhood the frames are estimated over, in eps.
+pub const FRAME_RADIUS: f32 = 0.5;
+
+/// Least distance between a match's centre and the query's or another match's, in eps: each
+/// centre lies outside every other's disc, so features packed at a pitch close to their own
+/// width are all found.
+pub const SEPARATION: f32 = 1.0;
+
+/// At most this many regions are ranked per level when looking for the jump.
+pub const MAX_RANKED: usize = 2000;
+
+/// Which vertices a level casts heightmaps at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampling {
+    /// Every vertex (the paper's pipeline).
+    Every,
+    /// One vertex per voxel of [`SOURCE_SPACING`] eps.
+    Thinned,
+}
+
+/// One scale of the feature space before its moments: eps, frames, and the sources.
+#[derive(Clone, Debug)]
+pub struct Level {
+    /// The radius in mesh units.
+    pub eps: f32,
+    /// Frames of every vertex, estimated at this scale.
+    pub frames: Frames,
+    /// The vertices heightmaps are cast at, ascending; empty: every vertex.
+    pub sources: Vec<u32>,
+}
+
+impl Level {
+    /// The frames and sources of one scale.
+    pub fn new(mesh: &Mesh, adjacency: &VertexFaces, eps: f32, sampling: Sampling) -> Result<Self, DescriptorError> {
+        if !(eps.is_finite() && eps > 0.0) {
+            return Err(DescriptorError::BadRadius(eps));
+        }
+        let positions = mesh.positions();
+        let has_faces: Vec<bool> = (0..positions.len()).map(|v| !adjacency.faces(v).is_empty()).collect();
+        let frame_points = crate::sampling::thin(positions, &has_faces, FRAME_SPACING * eps);
+        let frames = compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points);
+        let sources = match sampling {
+            Sampling::Every => Vec::new(),
+            Sampling::Thinned => {
+                let valid: Vec<bool> = (0..positions.len()).map(|v| frames.is_valid(v)).collect();
+                crate::sampling::thin(positions, &valid, SOURCE_SPACING * eps)
+            }
+        };
+        Ok(Self { eps, frames, sources })
+    }
+
+    /// The source vertices, every vertex when the list is empty.
+    pub fn source_list(&self) -> Vec<usize> {
+        if self.sources.is_empty() {
+            (0..self.frames.kind.len()).collect()
+        } else {
+            self.sources.iter().map(|&v| v as usize).collect()
+        }
+    }
+
+    /// How many sources.
+    pub fn source_count(&self) -> usize {
+        if self.sources.is_empty() {
+            self.frames.kind.len()
+        } else {
+            self.sources.len()
+        }
+    }
+
+    /// The Zernike moments of every source's heightmap (in source order), chunk by chunk;
+    /// `progress` gets the fraction done and stops the work when it returns false.
+    pub fn moments(
+        &self,
+        mesh: &Mesh,
+        bvh: &TriangleBvh,
+        resolution: usize,
+        signed_m0: bool,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Vec<Moments>, DescriptorError> {
+        if !(4..=128).contains(&resolution) {
+            return Err(DescriptorError::BadResolution(resolution));
+        }
+        let grid = Grid::new(resolution);
+        let basis = Basis::new(&grid);
+        let list = self.source_list();
+        let mut values = Vec::with_capacity(list.len());
+        let chunk = chunk_vertices(resolution);
+        for (c, part) in list.chunks(chunk).enumerate() {
+            let hm = heightmap::heightmaps_of(bvh, &grid, &self.frames, mesh.positions(), self.eps, part, true);
+            values.extend(basis.project(&hm, signed_m0));
+            if !progress(((c + 1) * chunk).min(list.len()) as f32 / list.len().max(1) as f32) {
+                return Err(DescriptorError::Cancelled);
+            }
+        }
+        Ok(values)
+    }
+
+    /// Equation (5) at every vertex from the sources' moments.
+    pub fn blur(
+        &self,
+        mesh: &Mesh,
+        moments: &[Moments],
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Vec<Moments>, DescriptorError> {
+        let positions = mesh.positions();
+        let out = if self.sources.is_empty() {
+            let valid: Vec<bool> = (0..positions.len()).map(|v| self.frames.is_valid(v)).collect();
+            crate::blur::region_blur_with_progress(positions, moments, &valid, self.eps, progress)
+        } else {
+            crate::blur::blur_from_sources(positions, &self.sources, moments, self.eps, progress)
+        };
+        out.ok_or(DescriptorError::Cancelled)
+    }
+}
+
+/// One level as a query sees it.
+#[derive(Clone, Copy)]
+pub struct View<'a> {
+    /// The radius in mesh units.
+    pub eps: f32,
+    /// Its frames.
+    pub frames: &'a Frames,
+    /// Its region descriptors, one per vertex.
+    pub descriptors: &'a [Moments],
+}
+
+/// What a query found at one level.
+#[derive(Clone, Debug)]
+pub struct LevelChoice {
+    /// Which level.
+    pub level: usize,
+    /// Its eps.
+    pub eps: f32,
+    /// Distances from the query to every vertex.
+    pub distances: Vec<f32>,
+    /// The best non-overlapping regions, best first (at most [`MAX_RANKED`]).
+    pub ranked: Vec<(u32, f32)>,
+    /// Where their distances jump, if there are two or more.
+    pub cut: Option<Cut>,
+}
+
+/// A jump of at least this score (the first region past it 1.5 times as far as the last one
+/// before it) is a clear one.
+pub const CLEAR_JUMP: f32 = 0.4;
+
+/// For every level: the distances, the ranked regions and their jump; and the index (into
+/// the returned list) of the level chosen: the finest whose jump is clear ([`CLEAR_JUMP`]),
+/// else the one whose jump scores highest (ties: the finer); then, climbing while each next
+/// level's clear jump picks out the same places ([`same_places`]), the last level where
+/// fewer matches stood for them (duplicates on one feature merged). That is the paper's
+/// "eps matched to the exemplar's size": finer rungs see part of the feature, and coarser
+/// rungs its surroundings too, which differ between copies. Levels where the query vertex has
+/// no descriptor are skipped; `None` when it has none anywhere.
+pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (Vec<LevelChoice>, Option<usize>) {
+    let mut levels = Vec::new();
+    for (i, view) in views.iter().enumerate() {
+        if !view.frames.is_valid(vertex) || !view.descriptors[vertex][0].is_finite() {
+            continue;
+        }
+        let distances = query::distances(view.descriptors, vertex);
+        let selection = Selection {
+            threshold: None,
+            k: Some(MAX_RANKED),
+            separation: SEPARATION * view.eps,
+        };
+        let ranked = query::select(positions, &distances, vertex, &selection);
+        let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
+        let cut = query::gap_cut(&sorted);
+        levels.push(LevelChoice {
+            level: i,
+            eps: view.eps,
+            distances,
+            ranked,
+            cut,
+        });
+    }
+    let clear = levels.iter().position(|l| l.cut.is_some_and(|c| c.score >= CLEAR_JUMP));
+    let best = clear.or_else(|| {
+        levels
+            .iter()
+            .enumerate()
+            .filter_map(|(k, l)| l.cut.map(|c| (k, c.score)))
+            .fold(None, |best: Option<(usize, f32)>, (k, s)| match best {
+                Some((_, b)) if b >= s => best,
+                _ => Some((k, s)),
+            })
+            .map(|(k, _)| k)
+    });
+    let best = best.map(|start| {
+        // Walk up while each next level finds the same places (see `same_places`), and keep
+        // the last level that merged some: with no merge there is no reason to see more.
+        let (mut k, mut kept) = (start, start);
+        while k + 1 < levels.len() && same_places(positions, vertex, &levels[k], &levels[k + 1]) {
+            k += 1;
+            let count = |l: &LevelChoice| l.cut.map_or(0, |c| c.count);
+            if count(&levels[k]) < count(&levels[kept]) {
+                kept = k;
+            }
+        }
+        kept
+    });
+    (levels, best)
+}
+
+/// Whether a coarser level's clear jump picks out the same places as a finer one's: every
+/// match of either lies within half the coarser eps of a match of the other (or of the
+/// query), and the coarser has no more matches. Then the feature is at least that large, and
+/// several matches of the finer level on one feature (the four corners of a square pin, the
+/// two sides of a flat one) become one: the feature's extent, not the finest scale that
+/// finds it, sets the separation.
+fn same_places(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coarse: &LevelChoice) -> bool {
+    let (Some(f), Some(c)) = (fine.cut, coarse.cut) else {
+        return false;
+    };
+    if c.score < CLEAR_JUMP || c.count > f.count {
+        return false;
+    }
+    let at = |list: &[(u32, f32)], n: usize| -> Vec<glam::Vec3> {
+        let mut p: Vec<glam::Vec3> = list[..n].iter().map(|&(v, _)| positions[v as usize]).collect();
+        p.push(positions[vertex]);
+        p
+    };
+    let (a, b) = (at(&fine.ranked, f.count), at(&coarse.ranked, c.count));
+    let r2 = 0.25 * coarse.eps * coarse.eps;
+    let covered =
+        |from: &[glam::Vec3], by: &[glam::Vec3]| from.iter().all(|p| by.iter().any(|q| p.distance_squared(*q) <= r2));
+    covered(&a, &b) && covered(&b, &a)
+}
