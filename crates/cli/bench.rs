@@ -24,8 +24,8 @@ pub(crate) struct BenchArgs {
     pub warm_runs: Option<usize>,
     /// Measure `sample watch` instead: this many saves.
     pub watch_saves: Option<usize>,
-    /// Measure retrieval instead: vertices per feature and the shared data folder.
-    pub retrieval: Option<(f32, PathBuf)>,
+    /// Measure retrieval instead: vertices per feature, the shared data folder, signed m = 0.
+    pub retrieval: Option<(f32, PathBuf, bool)>,
     /// The paper's single scale (a fraction of the diagonal) instead of the ladder.
     pub radius: Option<f32>,
 }
@@ -262,8 +262,8 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
     let say = |line: String| say!("{line}");
     let result = match (args.warm_runs, args.watch_saves) {
         _ if args.retrieval.is_some() => {
-            let (per_feature, data) = args.retrieval.clone().expect("checked");
-            crate::bench_retrieval::run(per_feature, &data, args.radius, &say)
+            let (per_feature, data, signed) = args.retrieval.clone().expect("checked");
+            crate::bench_retrieval::run(per_feature, &data, args.radius, signed, &say)
         }
         (Some(runs), _) => crate::bench_cache::warm_run(args.mesh.as_deref(), args.vertices, runs.max(1), &say),
         (None, Some(saves)) => {

@@ -59,8 +59,14 @@ fn parts() -> Vec<(&'static str, glam::Vec3, Truth)> {
 
 /// Runs the benchmark: `per_feature` vertices per feature disc for the generated family,
 /// `data` the shared data folder (skipped with a notice when absent), `exact` the paper's
-/// single scale at every vertex instead of the ladder.
-pub(crate) fn run(per_feature: f32, data: &Path, exact: Option<f32>, say: &dyn Fn(String)) -> Result<()> {
+/// single scale at every vertex instead of the ladder, `signed_m0` the moments' option.
+pub(crate) fn run(
+    per_feature: f32,
+    data: &Path,
+    exact: Option<f32>,
+    signed_m0: bool,
+    say: &dyn Fn(String),
+) -> Result<()> {
     let config = |diagonal: f32| Config {
         eps: exact.map(|f| f * diagonal),
         sampling: if exact.is_some() {
@@ -68,8 +74,11 @@ pub(crate) fn run(per_feature: f32, data: &Path, exact: Option<f32>, say: &dyn F
         } else {
             Sampling::Thinned
         },
-        ..Config::default()
+        signed_m0,
     };
+    if !signed_m0 {
+        say("m = 0 moments: magnitudes only".into());
+    }
     match exact {
         Some(f) => say(format!(
             "pipeline: single scale eps = {f} x diagonal, every vertex (the paper)"

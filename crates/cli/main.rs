@@ -95,6 +95,10 @@ enum Command {
         /// the diagonal, heightmaps at every vertex.
         #[arg(long)]
         radius: Option<f32>,
+        /// Magnitudes only for the m = 0 moments in the retrieval benchmark (the paper),
+        /// instead of their signed values.
+        #[arg(long)]
+        unsigned: bool,
     },
 }
 
@@ -119,6 +123,7 @@ fn main() -> ExitCode {
             per_feature,
             data,
             radius,
+            unsigned,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -126,7 +131,7 @@ fn main() -> ExitCode {
             matches,
             warm_runs: warm_run,
             watch_saves: watch_latency,
-            retrieval: retrieval.then_some((per_feature, data)),
+            retrieval: retrieval.then_some((per_feature, data, !unsigned)),
             radius,
         }),
     }

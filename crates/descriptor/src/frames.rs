@@ -43,6 +43,18 @@ impl Frames {
         self.kind[v] != FrameKind::Invalid
     }
 
+    /// Frames from one (normal, tangent, bitangent, kind) row per vertex.
+    fn from_rows(rows: Vec<(Vec3, Vec3, Vec3, FrameKind)>) -> Self {
+        let mut frames = Frames::default();
+        for (n, t, b, k) in rows {
+            frames.normal.push(n);
+            frames.tangent.push(t);
+            frames.bitangent.push(b);
+            frames.kind.push(k);
+        }
+        frames
+    }
+
     /// Number of vertices with each kind: (principal, fallback, invalid).
     pub fn counts(&self) -> (usize, usize, usize) {
         let count = |k| self.kind.iter().filter(|&&x| x == k).count();
@@ -102,14 +114,7 @@ pub fn compute_frames(mesh: &Mesh, adjacency: &VertexFaces) -> Frames {
             }
         })
         .collect();
-    let mut frames = Frames::default();
-    for (n, t, b, k) in per_vertex {
-        frames.normal.push(n);
-        frames.tangent.push(t);
-        frames.bitangent.push(b);
-        frames.kind.push(k);
-    }
-    frames
+    Frames::from_rows(per_vertex)
 }
 
 /// Normals of sources within this angle of a first estimate take part in the second pass of
@@ -122,8 +127,8 @@ const SAME_SIDE_COS: f32 = 0.5;
 /// one-ring's area-weighted normal; on a noisy scan that tilts every heightmap). For each
 /// vertex, the one-ring normals of the `sources` within `radius` are averaged with Gaussian
 /// weights (sigma = radius / 2): first those in the vertex's own hemisphere, then those within
-/// 60 degrees of that first average, so that the opposite side of a thin part never cancels
-/// the sum. The tangent is the direction in which those normals vary most (the leading
+/// 60 degrees of that first average (the normal), so that the opposite side of a thin part
+/// never cancels the sum. The tangent is the direction in which those normals vary most (the leading
 /// eigenvector of their covariance projected on the tangent plane), which is the direction of
 /// maximum curvature on a cylinder, a ridge or a rim. Vertices without a one-ring normal stay
 /// invalid; where the normals do not vary (flat, or isotropic) the deterministic basis of
@@ -143,33 +148,50 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
                 return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
             }
             let p = positions[v];
-            let average = |reference: Vec3, min_cos: f32| {
-                let mut sum = glam::DVec3::ZERO;
-                grid.for_each_within(&points, p, radius, |j, d2| {
-                    let n = normals[j as usize];
-                    if n.dot(reference) > min_cos {
-                        sum += n.as_dvec3() * f64::from((-d2 * inv_two_sigma2).exp());
-                    }
-                });
-                let n = sum.normalize_or_zero().as_vec3();
-                if n == Vec3::ZERO { reference } else { n }
+            // Pass 1: the sources in the vertex's own hemisphere.
+            let mut sum = glam::DVec3::ZERO;
+            grid.for_each_within(&points, p, radius, |j, d2| {
+                let n = normals[j as usize];
+                if n.dot(own) > 0.0 {
+                    sum += n.as_dvec3() * f64::from((-d2 * inv_two_sigma2).exp());
+                }
+            });
+            let first = match sum.normalize_or_zero().as_vec3() {
+                Vec3::ZERO => own,
+                n => n,
             };
-            let first = average(own, 0.0);
-            let n = average(first, SAME_SIDE_COS);
-            let (e1, e2) = fallback_basis(n);
-            // The normals' spread on the tangent plane, in the (e1, e2) basis.
-            let (mut a, mut b, mut c, mut total) = (0f64, 0f64, 0f64, 0f64);
+            // Pass 2: those within 60 degrees of the first average, with the second moments of
+            // their normals (world axes) for the tangent.
+            let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
             grid.for_each_within(&points, p, radius, |j, d2| {
                 let m = normals[j as usize];
-                if m.dot(n) > SAME_SIDE_COS {
+                if m.dot(first) > SAME_SIDE_COS {
                     let w = f64::from((-d2 * inv_two_sigma2).exp());
-                    let (x, y) = (f64::from(m.dot(e1)), f64::from(m.dot(e2)));
-                    a += w * x * x;
-                    b += w * x * y;
-                    c += w * y * y;
+                    let m = m.as_dvec3();
+                    sum += m * w;
+                    for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        moments[k] += w * v;
+                    }
                     total += w;
                 }
             });
+            let n = match sum.normalize_or_zero().as_vec3() {
+                Vec3::ZERO => first,
+                n => n,
+            };
+            let (e1, e2) = fallback_basis(n);
+            // The normals' spread on the tangent plane, in the (e1, e2) basis: u^T M v.
+            let [xx, xy, xz, yy, yz, zz] = moments;
+            let form = |u: glam::DVec3, v: glam::DVec3| {
+                u.x * (xx * v.x + xy * v.y + xz * v.z)
+                    + u.y * (xy * v.x + yy * v.y + yz * v.z)
+                    + u.z * (xz * v.x + yz * v.y + zz * v.z)
+            };
+            let (d1, d2) = (e1.as_dvec3(), e2.as_dvec3());
+            let (a, b, c) = (form(d1, d1), form(d1, d2), form(d2, d2));
             let half_diff = 0.5 * (a - c);
             let root = (half_diff * half_diff + b * b).sqrt();
             if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
@@ -187,14 +209,7 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
             (n, t1, n.cross(t1), FrameKind::Principal)
         })
         .collect();
-    let mut frames = Frames::default();
-    for (n, t, b, k) in per_vertex {
-        frames.normal.push(n);
-        frames.tangent.push(t);
-        frames.bitangent.push(b);
-        frames.kind.push(k);
-    }
-    frames
+    Frames::from_rows(per_vertex)
 }
 
 /// Relative spread `|l1 - l2| / (l1 + l2 + ...)` of the normals' tangent components below which

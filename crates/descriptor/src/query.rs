@@ -61,8 +61,8 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
     let sep = sel.separation;
     let sep2 = sep * sep;
     let mut kept: Vec<(u32, f32)> = Vec::new();
-    // The kept matches in a grid of cells as wide as the separation: one candidate's overlap
-    // test looks at the 27 cells around it, not at every match kept so far.
+    // The kept matches in a grid: one candidate's overlap test looks at the 8 cells around
+    // it, not at every match kept so far.
     let mut taken = (sep > 0.0 && sep.is_finite()).then(|| GrowingGrid::new(sep));
     let q = positions[query];
     for &(d, i) in &candidates {
@@ -74,7 +74,7 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
             continue;
         }
         if let Some(grid) = &mut taken {
-            if grid.any_closer(p, sep) {
+            if grid.any_closer(p) {
                 continue;
             }
             grid.insert(p);

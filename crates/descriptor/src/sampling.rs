@@ -94,48 +94,47 @@ impl PointGrid {
             }
         }
     }
-
-    /// Whether any point lies strictly closer than `radius` to `p`.
-    pub fn any_closer(&self, points: &[Vec3], p: Vec3, radius: f32) -> bool {
-        let mut found = false;
-        let r2 = radius * radius;
-        self.for_each_within(points, p, radius, |_, d2| found |= d2 < r2);
-        found
-    }
 }
 
 /// A grid that grows point by point: the kept matches of a greedy non-overlap selection.
+/// Cells are twice the radius asked about, so the points within the radius of any point lie
+/// in the 2 x 2 x 2 cells nearest it: eight lookups per question.
 #[derive(Default)]
 pub struct GrowingGrid {
-    cell: f32,
+    radius: f32,
     points: Vec<Vec3>,
     cells: HashMap<IVec3, Vec<u32>>,
 }
 
 impl GrowingGrid {
-    /// An empty grid with cells of side `cell` (> 0).
-    pub fn new(cell: f32) -> Self {
+    /// An empty grid for questions about distances below `radius` (> 0).
+    pub fn new(radius: f32) -> Self {
         Self {
-            cell,
+            radius,
             ..Self::default()
         }
     }
 
+    fn cell_of(&self, p: Vec3) -> Vec3 {
+        p / (2.0 * self.radius)
+    }
+
     /// Adds a point.
     pub fn insert(&mut self, p: Vec3) {
-        let k = (p / self.cell).floor().as_ivec3();
+        let k = self.cell_of(p).floor().as_ivec3();
         self.cells.entry(k).or_default().push(self.points.len() as u32);
         self.points.push(p);
     }
 
-    /// Whether a point lies strictly closer than `radius` (<= the cell side) to `p`.
-    pub fn any_closer(&self, p: Vec3, radius: f32) -> bool {
-        let r2 = radius * radius;
-        let c = (p / self.cell).floor().as_ivec3();
-        for z in -1..=1 {
-            for y in -1..=1 {
-                for x in -1..=1 {
-                    if let Some(list) = self.cells.get(&(c + IVec3::new(x, y, z)))
+    /// Whether a point lies strictly closer than the grid's radius to `p`.
+    pub fn any_closer(&self, p: Vec3) -> bool {
+        let r2 = self.radius * self.radius;
+        // The 2 x 2 x 2 block of cells around the corner nearest `p`: it holds the ball.
+        let lo = (self.cell_of(p) - 0.5).floor().as_ivec3();
+        for z in 0..2 {
+            for y in 0..2 {
+                for x in 0..2 {
+                    if let Some(list) = self.cells.get(&(lo + IVec3::new(x, y, z)))
                         && list.iter().any(|&i| self.points[i as usize].distance_squared(p) < r2)
                     {
                         return true;
@@ -185,7 +184,8 @@ mod tests {
             .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
             .collect();
         let grid = PointGrid::new(&points, 0.7);
-        let mut growing = GrowingGrid::new(1.0);
+        let growing_radius = 0.7;
+        let mut growing = GrowingGrid::new(growing_radius);
         for p in &points[..500] {
             growing.insert(*p);
         }
@@ -199,8 +199,9 @@ mod tests {
                 .filter(|&i| points[i as usize].distance_squared(p) <= r * r)
                 .collect();
             assert_eq!(found, expected);
-            let closer = points[..500].iter().any(|x| x.distance_squared(p) < r * r);
-            assert_eq!(growing.any_closer(p, r), closer);
+            let g = growing_radius;
+            let closer = points[..500].iter().any(|x| x.distance_squared(p) < g * g);
+            assert_eq!(growing.any_closer(p), closer);
         }
     }
 }

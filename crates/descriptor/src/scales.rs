@@ -17,6 +17,7 @@
 //! The level whose jump stands out most is the query's scale: there the copies are far from
 //! everything else. The jump gives the number of matches and tau.
 
+use rayon::prelude::*;
 use sample_mesh::{Mesh, VertexFaces};
 
 use crate::bvh::TriangleBvh;
@@ -191,28 +192,29 @@ pub const CLEAR_JUMP: f32 = 0.4;
 /// rungs its surroundings too, which differ between copies. Levels where the query vertex has
 /// no descriptor are skipped; `None` when it has none anywhere.
 pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (Vec<LevelChoice>, Option<usize>) {
-    let mut levels = Vec::new();
-    for (i, view) in views.iter().enumerate() {
-        if !view.frames.is_valid(vertex) || !view.descriptors[vertex][0].is_finite() {
-            continue;
-        }
-        let distances = query::distances(view.descriptors, vertex);
-        let selection = Selection {
-            threshold: None,
-            k: Some(MAX_RANKED),
-            separation: SEPARATION * view.eps,
-        };
-        let ranked = query::select(positions, &distances, vertex, &selection);
-        let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
-        let cut = query::gap_cut(&sorted);
-        levels.push(LevelChoice {
-            level: i,
-            eps: view.eps,
-            distances,
-            ranked,
-            cut,
-        });
-    }
+    let levels: Vec<LevelChoice> = views
+        .par_iter()
+        .enumerate()
+        .filter(|(_, view)| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite())
+        .map(|(i, view)| {
+            let distances = query::distances(view.descriptors, vertex);
+            let selection = Selection {
+                threshold: None,
+                k: Some(MAX_RANKED),
+                separation: SEPARATION * view.eps,
+            };
+            let ranked = query::select(positions, &distances, vertex, &selection);
+            let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
+            let cut = query::gap_cut(&sorted);
+            LevelChoice {
+                level: i,
+                eps: view.eps,
+                distances,
+                ranked,
+                cut,
+            }
+        })
+        .collect();
     let clear = levels.iter().position(|l| l.cut.is_some_and(|c| c.score >= CLEAR_JUMP));
     let best = clear.or_else(|| {
         levels
