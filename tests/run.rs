@@ -220,6 +220,8 @@ fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
         Duration::from_secs(300),
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("scale eps = "), "run reports the scale:\n{stdout}");
     let doc: serde_json::Value =
         serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
     assert!(

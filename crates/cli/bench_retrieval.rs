@@ -148,6 +148,19 @@ pub(crate) fn run(
         let query = nearest_vertex(&mesh, pick).context("an empty mesh")?;
         let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
         let result = space.query(&mesh, query)?;
+        if std::env::var_os("SAMPLE_BENCH_RUNGS").is_some() {
+            let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(), query);
+            for (k, l) in levels.iter().enumerate() {
+                let cut = l
+                    .cut
+                    .map_or("none".to_owned(), |c| format!("score {:.3} count {}", c.score, c.count));
+                say(format!(
+                    "    rung eps {:.4}: {cut}{}",
+                    l.eps,
+                    if Some(k) == best { " (chosen)" } else { "" }
+                ));
+            }
+        }
         let found: Vec<(u32, glam::Vec3)> = result.result.matches.iter().map(|m| (m.vertex, m.position)).collect();
         let s = match truth {
             Truth::Rows(rows) => {

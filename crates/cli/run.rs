@@ -132,6 +132,9 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
         if let Some(err) = &e.error {
             eprintln!("{}: node `{}` failed: {err}", args.graph.display(), e.node);
         }
+        if let Some(line) = matches_summary(&graph, &evaluation, &e.node) {
+            let _ = writeln!(out, "          {line}");
+        }
     }
     for w in &evaluation.warnings {
         eprintln!("warning: {w}");
@@ -150,6 +153,23 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
     } else {
         ExitCode::FAILURE
     }
+}
+
+/// For a node whose first output is a query's matches (when it was computed or read): the
+/// scale the query used, its tau and the number of matches, as a line under its row.
+pub(crate) fn matches_summary(graph: &Graph, evaluation: &Evaluation, node: &str) -> Option<String> {
+    let values = evaluation.outputs(graph.find(node)?)?;
+    let m = sample_engine::downcast::<sample_nodes::Matches>(values.first()?)?;
+    let tau = if m.tau.is_finite() {
+        format!("{:.4}", m.tau)
+    } else {
+        "none".to_owned()
+    };
+    Some(format!(
+        "scale eps = {:.4} (mesh units), tau = {tau}, {} matches",
+        m.eps,
+        m.matches.len()
+    ))
 }
 
 pub(crate) fn nodes(as_json: bool) -> ExitCode {

@@ -175,7 +175,7 @@ pub fn region_blur_with_progress(
     Some(out)
 }
 
-/// Receivers per parallel piece in [`blur_from_sources`] (and per progress report).
+/// Receivers per progress report (and cancellation check) in [`blur_from_sources`], over 8.
 const RECEIVER_CHUNK: usize = 4096;
 
 /// Equation (5) with the sums taken over a thinned set of `sources` (vertex indices, with
@@ -196,30 +196,31 @@ pub fn blur_from_sources(
     let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
     let grid = crate::sampling::PointGrid::new(&points, eps);
     let minus_inv_two_sigma2 = -2.0 / (eps * eps);
+    let r2 = eps * eps;
     let mut out = Vec::with_capacity(positions.len());
     for (c, chunk) in positions.chunks(RECEIVER_CHUNK * 8).enumerate() {
-        let part: Vec<Moments> = chunk
-            .par_chunks(RECEIVER_CHUNK / 4)
-            .flat_map_iter(|receivers| {
-                receivers.iter().map(|&p| {
-                    let mut sum = [0f64; MOMENTS];
-                    let mut total = 0f64;
-                    grid.for_each_within(&points, p, eps, |j, d2| {
-                        let w = f64::from((d2 * minus_inv_two_sigma2).exp());
-                        let z = &moments[j as usize];
-                        for q in 0..MOMENTS {
-                            sum[q] += w * f64::from(z[q]);
-                        }
-                        total += w;
-                    });
-                    if total > 0.0 {
-                        std::array::from_fn(|q| (sum[q] / total) as f32)
-                    } else {
-                        [f32::NAN; MOMENTS]
-                    }
-                })
-            })
-            .collect();
+        let part = grid.map_receivers(chunk, |i, candidates| {
+            let p = chunk[i];
+            let mut sum = [0f64; MOMENTS];
+            let mut total = 0f64;
+            for &j in candidates {
+                let d2 = points[j as usize].distance_squared(p);
+                if d2 > r2 {
+                    continue;
+                }
+                let w = f64::from((d2 * minus_inv_two_sigma2).exp());
+                let z = &moments[j as usize];
+                for q in 0..MOMENTS {
+                    sum[q] += w * f64::from(z[q]);
+                }
+                total += w;
+            }
+            if total > 0.0 {
+                std::array::from_fn(|q| (sum[q] / total) as f32)
+            } else {
+                [f32::NAN; MOMENTS]
+            }
+        });
         out.extend(part);
         if !progress(((c + 1) * RECEIVER_CHUNK * 8).min(positions.len()) as f32 / positions.len().max(1) as f32) {
             return None;

@@ -8,9 +8,36 @@
 //! in `docs/retrieval.md`) at a cost per scale that does not grow with eps.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use glam::{IVec3, Vec3};
 use rayon::prelude::*;
+
+/// A hasher for grid cells (three `i32`): a multiply and a rotate per coordinate, as FxHash
+/// does. The grids only look cells up (never iterate the map), so the hash's quality only
+/// sets the speed, and the standard SipHash was most of a lookup's time.
+#[derive(Default)]
+pub struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.write_u64(u64::from(i as u32));
+    }
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// A map from grid cells with [`CellHasher`].
+pub type CellMap<V> = HashMap<IVec3, V, BuildHasherDefault<CellHasher>>;
 
 /// One vertex per voxel of side `spacing`: the valid vertex nearest the voxel's centre (ties:
 /// the lower index), returned in ascending vertex order. Deterministic whatever the thread
@@ -46,7 +73,7 @@ pub struct PointGrid {
     /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell, then index.
     order: Vec<u32>,
     /// For each occupied cell, its range in `order`.
-    ranges: HashMap<IVec3, (u32, u32)>,
+    ranges: CellMap<(u32, u32)>,
 }
 
 impl PointGrid {
@@ -59,7 +86,7 @@ impl PointGrid {
             .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
             .collect();
         keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
-        let mut ranges = HashMap::with_capacity(keyed.len() / 4 + 1);
+        let mut ranges = CellMap::with_capacity_and_hasher(keyed.len() / 4 + 1, Default::default());
         let mut start = 0;
         for run in keyed.chunk_by(|a, b| a.0 == b.0) {
             ranges.insert(run[0].0, (start as u32, (start + run.len()) as u32));
@@ -96,6 +123,45 @@ impl PointGrid {
     }
 }
 
+impl PointGrid {
+    /// `f(i, candidates)` for every receiver `i`, in parallel, in receiver order: the
+    /// candidates are the points of the 27 cells around the receiver's cell, in the order of
+    /// [`PointGrid::for_each_within`] (cells in (z, y, x) order, then by index). With a radius
+    /// of at most the cell side, the candidates within it are exactly those
+    /// [`PointGrid::for_each_within`] visits, in the same order. Receivers are grouped by cell,
+    /// so the cell lookups are made once per occupied cell, not once per receiver.
+    pub fn map_receivers<T: Send>(&self, receivers: &[Vec3], f: impl Fn(usize, &[u32]) -> T + Sync) -> Vec<T> {
+        let mut keyed: Vec<(IVec3, u32)> = receivers
+            .par_iter()
+            .enumerate()
+            .map(|(i, &p)| ((p / self.cell).floor().as_ivec3(), i as u32))
+            .collect();
+        keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
+        let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
+        let mut out: Vec<(u32, T)> = runs
+            .par_iter()
+            .flat_map_iter(|run| {
+                let c = run[0].0;
+                let mut candidates = Vec::new();
+                for z in -1..=1 {
+                    for y in -1..=1 {
+                        for x in -1..=1 {
+                            if let Some(&(a, b)) = self.ranges.get(&(c + IVec3::new(x, y, z))) {
+                                candidates.extend_from_slice(&self.order[a as usize..b as usize]);
+                            }
+                        }
+                    }
+                }
+                run.iter()
+                    .map(|&(_, i)| (i, f(i as usize, &candidates)))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        out.par_sort_unstable_by_key(|&(i, _)| i);
+        out.into_iter().map(|(_, t)| t).collect()
+    }
+}
+
 /// A grid that grows point by point: the kept matches of a greedy non-overlap selection.
 /// Cells are twice the radius asked about, so the points within the radius of any point lie
 /// in the 2 x 2 x 2 cells nearest it: eight lookups per question.
@@ -103,7 +169,7 @@ impl PointGrid {
 pub struct GrowingGrid {
     radius: f32,
     points: Vec<Vec3>,
-    cells: HashMap<IVec3, Vec<u32>>,
+    cells: CellMap<Vec<u32>>,
 }
 
 impl GrowingGrid {
@@ -202,6 +268,22 @@ mod tests {
             let g = growing_radius;
             let closer = points[..500].iter().any(|x| x.distance_squared(p) < g * g);
             assert_eq!(growing.any_closer(p), closer);
+        }
+        // Receivers grouped by cell see the same points in the same order as one query each.
+        let receivers: Vec<Vec3> = (0..400)
+            .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
+            .collect();
+        let grouped = grid.map_receivers(&receivers, |i, candidates| {
+            candidates
+                .iter()
+                .copied()
+                .filter(|&j| points[j as usize].distance_squared(receivers[i]) <= 0.7f32 * 0.7)
+                .collect::<Vec<u32>>()
+        });
+        for (i, p) in receivers.iter().enumerate() {
+            let mut one = Vec::new();
+            grid.for_each_within(&points, *p, 0.7, |j, _| one.push(j));
+            assert_eq!(grouped[i], one, "receiver {i}");
         }
     }
 }
