@@ -167,6 +167,8 @@ fn a_plane_gives_zeros_and_misses_past_its_edge() {
     let corner = crate::vertex_heightmap(&mesh, &frames, &bvh, &grid, 0.3, 0).unwrap();
     let misses = corner.iter().filter(|&&h| h == MISS_HEIGHT).count();
     assert!((180..=200).contains(&misses), "{misses} misses");
+    // On the authors' side of the plane: against the normal, as if the surface fell away.
+    assert_eq!(MISS_HEIGHT, -1.5);
 }
 
 /// An icosphere subdivided `levels` times, radius 1.
@@ -317,19 +319,19 @@ fn feature_space(mesh: &Mesh, eps: f32) -> (Frames, TriangleBvh, Vec<crate::zern
     (frames, bvh, d)
 }
 
+/// Runs `f` on a pool of `threads` threads.
+fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
     let fixture = Fixture::generate(9, 3, 3, 20_000);
-    let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let (_, _, d) = feature_space(&fixture.mesh, 1.0);
-                d
-            })
-    };
+    let run = |threads| with_threads(threads, || feature_space(&fixture.mesh, 1.0).2);
     let (one, two) = (run(1), run(3));
     assert!(
         one.iter()
@@ -708,21 +710,29 @@ fn frames_at_scale_resist_noise_and_thin_plates() {
             "orthonormal, right-handed"
         );
     }
-    // A plate 0.02 thick (top and bottom faces, unwelded): the bottom's normals never cancel
-    // the top's.
+    // A thin wedge (top and bottom faces, unwelded, 0.02 apart at the centre, the bottom
+    // tilted by 20 degrees): the bottom's normals never enter the top's average, which would
+    // otherwise lean towards -x.
     let top = crate::frames::tests::grid_mesh(21, |_, _| 0.0);
     let mut positions = top.positions().to_vec();
     let n = positions.len() as u32;
-    positions.extend(top.positions().iter().map(|p| *p - Vec3::Z * 0.02));
+    let slope = 20f32.to_radians().tan();
+    positions.extend(top.positions().iter().map(|p| Vec3::new(p.x, p.y, -0.02 - slope * p.x)));
     let mut triangles = top.triangles().to_vec();
     triangles.extend(top.triangles().iter().map(|t| [t[0] + n, t[2] + n, t[1] + n]));
-    let plate = Mesh::new(positions, triangles).unwrap();
-    let adjacency = plate.vertex_faces();
-    let all: Vec<u32> = (0..plate.vertex_count() as u32).collect();
-    let f = crate::frames::compute_frames_at_scale(&plate, &adjacency, 0.5, &all);
+    let wedge = Mesh::new(positions, triangles).unwrap();
+    let adjacency = wedge.vertex_faces();
+    let all: Vec<u32> = (0..wedge.vertex_count() as u32).collect();
+    let f = crate::frames::compute_frames_at_scale(&wedge, &adjacency, 0.5, &all);
+    let ring = compute_frames(&wedge, &adjacency);
     let centre = 10 * 21 + 10;
     assert!((f.normal[centre] - Vec3::Z).length() < 1e-5, "{:?}", f.normal[centre]);
-    assert!((f.normal[centre + n as usize] + Vec3::Z).length() < 1e-5);
+    let bottom = centre + n as usize;
+    assert!(
+        (f.normal[bottom] - ring.normal[bottom]).length() < 1e-5,
+        "{:?}",
+        f.normal[bottom]
+    );
 }
 
 #[test]
@@ -771,16 +781,12 @@ fn the_jump_is_where_identical_copies_end_and_not_inside_float_noise() {
 fn the_multi_scale_feature_space_does_not_depend_on_the_thread_count() {
     let fixture = Fixture::generate(9, 3, 3, 12_000);
     let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let space =
-                    crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-                let q = space.query(&fixture.mesh, fixture.centre_vertex(0)).unwrap();
-                (space.descriptors, q)
-            })
+        with_threads(threads, || {
+            let space =
+                crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+            let q = space.query(&fixture.mesh, fixture.centre_vertex(0)).unwrap();
+            (space.descriptors, q)
+        })
     };
     let (one, two) = (run(1), run(3));
     let bits = |d: &Vec<Vec<crate::zernike::Moments>>| -> Vec<u32> {
