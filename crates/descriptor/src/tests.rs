@@ -485,32 +485,21 @@ fn report_options() {
     }
 }
 
-/// Prints the retrieval benchmark's generated family at full size (run with `--ignored
-/// --nocapture`; `sample bench --retrieval` prints it with the real parts).
-#[test]
-#[ignore]
-fn report_retrieval_family() {
-    let per_feature = std::env::var("PER_FEATURE")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(400.0);
-    for case in crate::retrieval::family(per_feature) {
-        let t = std::time::Instant::now();
-        let r = crate::retrieval::run_case(&case, &crate::retrieval::Config::default()).unwrap();
-        println!(
-            "{:14} {:6} v  fieldRP {:.3}  P {:.3}  R {:.3}  ({} matches of {} copies)  eps/feature {:.2} eps/diag {:.4}  {:.1} s",
-            case.name,
-            r.vertices,
-            r.scores.field_r_precision,
-            r.scores.precision,
-            r.scores.recall,
-            r.scores.matches,
-            r.scores.copies,
-            r.eps_over_feature,
-            r.eps_over_diagonal,
-            t.elapsed().as_secs_f64()
-        );
-    }
+/// A generated case from `SPEC=feature,noise,holes,per_feature,seed` (diagnostics).
+fn spec_case() -> Option<crate::retrieval::Case> {
+    let v: Vec<f32> = std::env::var("SPEC")
+        .ok()?
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    Some(crate::retrieval::Case {
+        name: "spec",
+        feature: v[0],
+        noise: v[1],
+        holes: v[2],
+        per_feature: v[3],
+        seed: v[4] as u64,
+    })
 }
 
 /// Per level of each generated case: the jump's score and count, and the scores the level
@@ -524,17 +513,9 @@ fn report_retrieval_levels() {
         .unwrap_or(200.0);
     let only = std::env::var("CASE").ok();
     let mut cases = crate::retrieval::family(per_feature);
-    // SPEC=feature,noise,holes,per_feature,seed adds a case of its own.
-    if let Ok(spec) = std::env::var("SPEC") {
-        let v: Vec<f32> = spec.split(',').map(|x| x.parse().unwrap()).collect();
-        cases = vec![crate::retrieval::Case {
-            name: "spec",
-            feature: v[0],
-            noise: v[1],
-            holes: v[2],
-            per_feature: v[3],
-            seed: v[4] as u64,
-        }];
+    // SPEC=feature,noise,holes,per_feature,seed runs a case of its own instead.
+    if let Some(case) = spec_case() {
+        cases = vec![case];
     }
     for case in cases {
         if only.as_deref().is_some_and(|o| o != case.name) {
@@ -605,19 +586,7 @@ fn report_retrieval_levels() {
 #[test]
 #[ignore]
 fn report_retrieval_fixed() {
-    let v: Vec<f32> = std::env::var("SPEC")
-        .unwrap()
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let case = crate::retrieval::Case {
-        name: "spec",
-        feature: v[0],
-        noise: v[1],
-        holes: v[2],
-        per_feature: v[3],
-        seed: v[4] as u64,
-    };
+    let case = spec_case().expect("SPEC=feature,noise,holes,per_feature,seed");
     let eps: f32 = std::env::var("EPS").unwrap().parse().unwrap();
     let config = crate::retrieval::Config {
         eps: Some(eps),
