@@ -143,15 +143,14 @@ fn run(args: &BenchArgs) -> Result<()> {
             .find(|&v| levels[0].frames.is_valid(v))
             .context("no valid vertex")?,
     };
+    // A view builds its level's vertex grid on first use; later queries reuse it.
+    let t = Instant::now();
     let views: Vec<View<'_>> = levels
         .iter()
         .zip(&descriptors)
-        .map(|(l, d)| View {
-            eps: l.eps,
-            frames: &l.frames,
-            descriptors: d,
-        })
+        .map(|(l, d)| l.view(mesh.positions(), d))
         .collect();
+    time("vertex grids (once per level)", t.elapsed().as_secs_f64());
     // The scale choice alone (distances, ranking and jump at every level): median of 21.
     let mut runs = Vec::new();
     for _ in 0..21 {

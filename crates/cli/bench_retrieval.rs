@@ -149,7 +149,7 @@ pub(crate) fn run(
         let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
         let result = space.query(&mesh, query)?;
         if std::env::var_os("SAMPLE_BENCH_RUNGS").is_some() {
-            let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(), query);
+            let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(&mesh), query);
             for (k, l) in levels.iter().enumerate() {
                 let cut = l
                     .cut

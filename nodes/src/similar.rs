@@ -94,11 +94,7 @@ impl NodeKind for Similar {
             .levels
             .iter()
             .zip(&d.levels)
-            .map(|(l, m)| View {
-                eps: l.eps,
-                frames: &l.frames,
-                descriptors: &m.values,
-            })
+            .map(|(l, m)| l.view(h.mesh.positions(), &m.values))
             .collect();
         let positive = |x: f64| (x > 0.0).then_some(x);
         let overrides = Overrides {

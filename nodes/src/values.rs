@@ -252,16 +252,13 @@ impl HeightmapField {
             if sources.iter().any(|&v| v as usize >= n) {
                 return Err("a source vertex is out of range".into());
             }
-            levels.push(Level {
-                eps,
-                frames: Frames {
-                    normal,
-                    tangent,
-                    bitangent,
-                    kind,
-                },
-                sources,
-            });
+            let frames = Frames {
+                normal,
+                tangent,
+                bitangent,
+                kind,
+            };
+            levels.push(Level::from_parts(eps, frames, sources));
         }
         let resolution = r.u32()? as usize;
         let bvh = decode_bvh(&mut r)?;

@@ -279,7 +279,7 @@ pub fn run_query(
         return Err(DescriptorError::NoDescriptor(q.vertex));
     }
     let distances = query::distances(descriptors, q.vertex);
-    let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection);
+    let selected = query::select(mesh.positions(), &distances, q.vertex, &q.selection, None);
     let matches = refine_matches(
         mesh,
         frames,
@@ -437,7 +437,7 @@ pub fn run_auto_query(
             ..selection
         };
         (
-            query::select(mesh.positions(), &chosen.distances, vertex, &selection),
+            query::select(mesh.positions(), &chosen.distances, vertex, &selection, Some(view.grid)),
             tau,
         )
     };

@@ -13,24 +13,45 @@ use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 use crate::heightmap::Grid;
-use crate::sampling::GrowingGrid;
+use crate::sampling::{GrowingGrid, PointGrid};
 use crate::zernike::{MOMENTS, Moments};
 
 /// Euclidean distance in feature space from descriptor `q` to every descriptor. Vertices
 /// without a descriptor (NaN) are at +infinity.
 pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
+    // Eight vertices at a time: eight independent sums in flight instead of one chain of 25
+    // dependent additions, each vertex's sum still taken in moment order (the same float).
+    const BLOCK: usize = 8;
     let zq = descriptors[q];
-    descriptors
-        .par_iter()
-        .map(|z| {
-            let mut s = 0f32;
-            for k in 0..MOMENTS {
-                let d = z[k] - zq[k];
-                s += d * d;
+    let finish = |s: f32| if s.is_nan() { f32::INFINITY } else { s.sqrt() };
+    let mut out = vec![0f32; descriptors.len()];
+    out.par_chunks_mut(1024)
+        .zip(descriptors.par_chunks(1024))
+        .for_each(|(out, zs)| {
+            let mut blocks = out.chunks_exact_mut(BLOCK).zip(zs.chunks_exact(BLOCK));
+            for (o, z) in &mut blocks {
+                let mut s = [0f32; BLOCK];
+                for k in 0..MOMENTS {
+                    for j in 0..BLOCK {
+                        let d = z[j][k] - zq[k];
+                        s[j] += d * d;
+                    }
+                }
+                for j in 0..BLOCK {
+                    o[j] = finish(s[j]);
+                }
             }
-            if s.is_nan() { f32::INFINITY } else { s.sqrt() }
-        })
-        .collect()
+            let done = out.len() / BLOCK * BLOCK;
+            for (o, z) in out[done..].iter_mut().zip(&zs[done..]) {
+                let mut s = 0f32;
+                for k in 0..MOMENTS {
+                    let d = z[k] - zq[k];
+                    s += d * d;
+                }
+                *o = finish(s);
+            }
+        });
+    out
 }
 
 /// Which vertices count as matches.
@@ -46,8 +67,17 @@ pub struct Selection {
 
 /// Matches in order of distance (ties by vertex index), each farther than `separation` from
 /// the query and from every match kept before it. With neither a threshold nor k, every
-/// non-overlapping vertex is a match.
-pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selection) -> Vec<(u32, f32)> {
+/// non-overlapping vertex is a match. `grid`, the vertices `positions` bucketed in cells of
+/// at least a third of the separation, makes the overlap test a flag per vertex (each kept
+/// match marks the vertices of its disc); without one, kept matches go into a grid of their
+/// own that each candidate looks around in. Both give the same matches.
+pub fn select(
+    positions: &[Vec3],
+    distances: &[f32],
+    query: usize,
+    sel: &Selection,
+    grid: Option<&PointGrid>,
+) -> Vec<(u32, f32)> {
     let tau = sel.threshold.unwrap_or(f32::INFINITY);
     // Sequential: a filter over 100k floats is faster than waking the pool for it.
     let mut candidates: Vec<(f32, u32)> = distances
@@ -60,25 +90,50 @@ pub fn select(positions: &[Vec3], distances: &[f32], query: usize, sel: &Selecti
     let limit = sel.k.unwrap_or(usize::MAX);
     let sep = sel.separation;
     let sep2 = sep * sep;
+    let q = positions[query];
     let mut kept: Vec<(u32, f32)> = Vec::new();
+    if !(sep > 0.0) {
+        kept.extend(candidates.iter().take(limit).map(|&(d, i)| (i, d)));
+        return kept;
+    }
+    // A disc looks at (2 sep / cell + 1)^3 cells: with coarser cells than a third of the
+    // separation that is cheaper than the per-candidate test only when few are kept.
+    if let Some(grid) = grid.filter(|g| g.cell() * 3.0 >= sep) {
+        // The same strict test as below, written from the kept side: `(a - b)^2` and
+        // `(b - a)^2` are the same float.
+        let mut blocked = vec![false; positions.len()];
+        let mark = |blocked: &mut [bool], p: Vec3| {
+            grid.for_each_within(positions, p, sep, |j, d2| {
+                if d2 < sep2 {
+                    blocked[j as usize] = true;
+                }
+            })
+        };
+        mark(&mut blocked, q);
+        for &(d, i) in &candidates {
+            if kept.len() >= limit {
+                break;
+            }
+            if blocked[i as usize] {
+                continue;
+            }
+            mark(&mut blocked, positions[i as usize]);
+            kept.push((i, d));
+        }
+        return kept;
+    }
     // The kept matches in a grid: one candidate's overlap test looks at the 8 cells around
     // it, not at every match kept so far.
-    let mut taken = (sep > 0.0 && sep.is_finite()).then(|| GrowingGrid::new(sep));
-    let q = positions[query];
+    let mut taken = GrowingGrid::new(sep);
     for &(d, i) in &candidates {
         if kept.len() >= limit {
             break;
         }
         let p = positions[i as usize];
-        if p.distance_squared(q) < sep2 {
+        if p.distance_squared(q) < sep2 || taken.any_closer(p) {
             continue;
         }
-        if let Some(grid) = &mut taken {
-            if grid.any_closer(p) {
-                continue;
-            }
-            grid.insert(p);
-        }
+        taken.insert(p);
         kept.push((i, d));
     }
     kept
@@ -400,26 +455,70 @@ mod tests {
             k: None,
             separation: 0.5,
         };
-        assert_eq!(select(&positions, &d, 0, &all).len(), 5);
+        assert_eq!(select(&positions, &d, 0, &all, None).len(), 5);
         let tau = Selection {
             threshold: Some(0.35),
             ..all
         };
         assert_eq!(
-            select(&positions, &d, 0, &tau).iter().map(|m| m.0).collect::<Vec<_>>(),
+            select(&positions, &d, 0, &tau, None)
+                .iter()
+                .map(|m| m.0)
+                .collect::<Vec<_>>(),
             [1, 2, 3]
         );
         let k2 = Selection { k: Some(2), ..all };
         assert_eq!(
-            select(&positions, &d, 0, &k2).iter().map(|m| m.0).collect::<Vec<_>>(),
+            select(&positions, &d, 0, &k2, None)
+                .iter()
+                .map(|m| m.0)
+                .collect::<Vec<_>>(),
             [1, 2]
         );
         // Separation 1.5: vertex 1 overlaps the query, 3 overlaps 2, 4 is kept after 2.
         let sep = Selection { separation: 1.5, ..all };
         assert_eq!(
-            select(&positions, &d, 0, &sep).iter().map(|m| m.0).collect::<Vec<_>>(),
+            select(&positions, &d, 0, &sep, None)
+                .iter()
+                .map(|m| m.0)
+                .collect::<Vec<_>>(),
             [2, 4]
         );
+    }
+
+    #[test]
+    fn marking_vertices_selects_what_testing_candidates_selects() {
+        let mut rng = crate::fixture::Rng::new(21);
+        let positions: Vec<Vec3> = (0..4000)
+            .map(|_| Vec3::new(rng.range(0.0, 10.0), rng.range(0.0, 10.0), rng.range(0.0, 0.5)))
+            .collect();
+        // Coarse distances: many ties, broken by index in both paths.
+        let d: Vec<f32> = (0..positions.len()).map(|_| (rng.range(0.0, 50.0)).floor()).collect();
+        let grid = PointGrid::new(&positions, 0.6);
+        for (separation, k) in [
+            (0.6, None),
+            (0.3, None),
+            (1.7, Some(40)),
+            (0.2, Some(3000)),
+            (0.0, Some(10)),
+        ] {
+            let sel = Selection {
+                threshold: Some(45.0),
+                k,
+                separation,
+            };
+            let by_candidate = select(&positions, &d, 7, &sel, None);
+            assert!(
+                by_candidate.len() > 3,
+                "separation {separation}: {} kept",
+                by_candidate.len()
+            );
+            assert_eq!(
+                select(&positions, &d, 7, &sel, Some(&grid)),
+                by_candidate,
+                "separation {separation}"
+            );
+        }
     }
 
     #[test]

@@ -162,16 +162,13 @@ impl FeatureSpace {
         })
     }
 
-    /// The levels as a query sees them.
-    pub fn views(&self) -> Vec<View<'_>> {
+    /// The levels as a query on `mesh` (the one the space was built on) sees them.
+    pub fn views(&self, mesh: &Mesh) -> Vec<View<'_>> {
+        let positions = mesh.positions();
         self.levels
             .iter()
             .zip(&self.descriptors)
-            .map(|(l, d)| View {
-                eps: l.eps,
-                frames: &l.frames,
-                descriptors: d,
-            })
+            .map(|(l, d)| l.view(positions, d))
             .collect()
     }
 
@@ -180,7 +177,7 @@ impl FeatureSpace {
         run_auto_query(
             mesh,
             &self.bvh,
-            &self.views(),
+            &self.views(mesh),
             16,
             vertex,
             &Overrides::default(),

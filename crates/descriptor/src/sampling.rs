@@ -68,6 +68,7 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
 }
 
 /// Points bucketed into cubic cells, for radius queries.
+#[derive(Debug)]
 pub struct PointGrid {
     cell: f32,
     /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell, then index.
@@ -97,6 +98,11 @@ impl PointGrid {
             order: keyed.into_iter().map(|(_, i)| i).collect(),
             ranges,
         }
+    }
+
+    /// The side of the cells.
+    pub fn cell(&self) -> f32 {
+        self.cell
     }
 
     /// Calls `visit(index, squared distance)` for every point within `radius` of `p`, cells in

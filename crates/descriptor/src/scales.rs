@@ -17,6 +17,8 @@
 //! The level whose jump stands out most is the query's scale: there the copies are far from
 //! everything else. The jump gives the number of matches and tau.
 
+use std::sync::{Arc, OnceLock};
+
 use rayon::prelude::*;
 use sample_mesh::{Mesh, VertexFaces};
 
@@ -24,6 +26,7 @@ use crate::bvh::TriangleBvh;
 use crate::frames::{Frames, compute_frames_at_scale};
 use crate::heightmap::{self, Grid};
 use crate::query::{self, Cut, Selection};
+use crate::sampling::PointGrid;
 use crate::zernike::{Basis, Moments};
 use crate::{DescriptorError, chunk_vertices};
 
@@ -67,9 +70,30 @@ pub struct Level {
     pub frames: Frames,
     /// The vertices heightmaps are cast at, ascending; empty: every vertex.
     pub sources: Vec<u32>,
+    /// The mesh's vertices in cells of [`SEPARATION`] eps, built on first use (see
+    /// [`Level::vertex_grid`]); not part of the level's value or its cache entry.
+    vertex_grid: OnceLock<Arc<PointGrid>>,
 }
 
 impl Level {
+    /// A level from its parts (a decoded cache entry).
+    pub fn from_parts(eps: f32, frames: Frames, sources: Vec<u32>) -> Self {
+        Self {
+            eps,
+            frames,
+            sources,
+            vertex_grid: OnceLock::new(),
+        }
+    }
+
+    /// The mesh's vertices (`positions`, the mesh this level was computed on) bucketed in
+    /// cells of the default separation: what a query's non-overlap test marks the vertices
+    /// around each kept match with. Built once per level and kept for every later query.
+    pub fn vertex_grid(&self, positions: &[glam::Vec3]) -> &PointGrid {
+        self.vertex_grid
+            .get_or_init(|| Arc::new(PointGrid::new(positions, SEPARATION * self.eps)))
+    }
+
     /// The frames and sources of one scale.
     pub fn new(mesh: &Mesh, adjacency: &VertexFaces, eps: f32, sampling: Sampling) -> Result<Self, DescriptorError> {
         if !(eps.is_finite() && eps > 0.0) {
@@ -86,7 +110,18 @@ impl Level {
                 crate::sampling::thin(positions, &valid, SOURCE_SPACING * eps)
             }
         };
-        Ok(Self { eps, frames, sources })
+        Ok(Self::from_parts(eps, frames, sources))
+    }
+
+    /// The level as a query sees it, with its region descriptors; `positions` are the
+    /// mesh's (see [`Level::vertex_grid`]).
+    pub fn view<'a>(&'a self, positions: &[glam::Vec3], descriptors: &'a [Moments]) -> View<'a> {
+        View {
+            eps: self.eps,
+            frames: &self.frames,
+            descriptors,
+            grid: self.vertex_grid(positions),
+        }
     }
 
     /// The source vertices, every vertex when the list is empty.
@@ -162,6 +197,8 @@ pub struct View<'a> {
     pub frames: &'a Frames,
     /// Its region descriptors, one per vertex.
     pub descriptors: &'a [Moments],
+    /// The mesh's vertices in cells of about the separation ([`Level::vertex_grid`]).
+    pub grid: &'a PointGrid,
 }
 
 /// What a query found at one level.
@@ -203,7 +240,7 @@ pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (V
                 k: Some(MAX_RANKED),
                 separation: SEPARATION * view.eps,
             };
-            let ranked = query::select(positions, &distances, vertex, &selection);
+            let ranked = query::select(positions, &distances, vertex, &selection, Some(view.grid));
             let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
             let cut = query::gap_cut(&sorted);
             LevelChoice {
