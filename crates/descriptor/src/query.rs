@@ -92,7 +92,7 @@ pub fn select(
     let sep2 = sep * sep;
     let q = positions[query];
     let mut kept: Vec<(u32, f32)> = Vec::new();
-    if !(sep > 0.0) {
+    if sep.is_nan() || sep <= 0.0 {
         kept.extend(candidates.iter().take(limit).map(|&(d, i)| (i, d)));
         return kept;
     }
