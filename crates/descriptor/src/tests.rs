@@ -527,7 +527,7 @@ fn report_retrieval_levels() {
         let space = crate::retrieval::FeatureSpace::build(mesh, &crate::retrieval::Config::default()).unwrap();
         let secs = t.elapsed().as_secs_f64();
         let q = crate::retrieval::query_feature(&fixture).unwrap();
-        let (levels, best) = crate::scales::choose(mesh.positions(), &space.views(&mesh), fixture.centres[q]);
+        let (levels, best) = crate::scales::choose(mesh.positions(), &space.views(mesh), fixture.centres[q]);
         println!("{} ({} vertices, {:.1} s)", case.name, mesh.vertex_count(), secs);
         if std::env::var("DUMP").is_ok() {
             for l in &levels {
