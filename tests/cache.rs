@@ -357,3 +357,36 @@ fn a_run_killed_at_any_moment_leaves_a_cache_that_reads_back_correctly() {
     let m = sample_mesh_io::load(&dir.path().join("out/mesh.ply")).unwrap();
     assert!(m.mesh.vertex_count() > 50_000);
 }
+
+/// Every spelling of the graph's path (relative with `..`, absolute, through a symbolic link to
+/// its folder) reaches the same cache entries: the second and later runs are all hits and
+/// write no new entry.
+#[test]
+fn the_cache_does_not_depend_on_how_a_path_is_spelled() {
+    let (dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let (code, statuses, out) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(with(&statuses, "cached").is_empty(), "{out}");
+    let entries = entry_files(&graphs.join(".sample-cache")).len();
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&graphs, dir.path().join("linked")).unwrap();
+    let mut spellings = vec![
+        graphs.join("..").join("graphs").join(".").join("similar.ron"),
+        graphs.canonicalize().unwrap().join("similar.ron"),
+    ];
+    if cfg!(unix) {
+        spellings.push(dir.path().join("linked").join("similar.ron"));
+    }
+    for spelling in spellings {
+        let (code, statuses, out) = run(&spelling, &[]);
+        assert_eq!(code, Some(0), "{}: {out}", spelling.display());
+        assert_eq!(with(&statuses, "cached"), ALL, "{}: {out}", spelling.display());
+        assert_eq!(
+            entry_files(&graphs.join(".sample-cache")).len(),
+            entries,
+            "{}: new entries",
+            spelling.display()
+        );
+    }
+}

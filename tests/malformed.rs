@@ -81,7 +81,14 @@ fn cases() -> Vec<(&'static str, Vec<u8>, Vec<&'static str>)> {
         ("draco.gltf", br#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"]}"#.to_vec(), vec!["not supported", "KHR_draco_mesh_compression"]),
         ("long.glb", glb_long, vec!["GLB header", "declares 4000000000 bytes"]),
         ("syntax.gltf", b"{\"asset\": {\"version\": \"2.0\"},\n  \"nodes\": [ }".to_vec(), vec!["JSON line 2"]),
-        ("empty.obj", Vec::new(), vec![]),
+        ("empty.obj", Vec::new(), vec!["no triangles"]),
+        ("whitespace.obj", b" \n\t\n  \r\n".to_vec(), vec!["no triangles"]),
+        ("comments.obj", b"# only\n# comments\n".to_vec(), vec!["no triangles"]),
+        (
+            "no_faces.obj",
+            b"o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\no other\nv 0 0 1\n".to_vec(),
+            vec!["4 vertices and no faces"],
+        ),
         ("empty.ply", Vec::new(), vec!["header"]),
         ("empty.stl", Vec::new(), vec!["header"]),
         ("empty.off", Vec::new(), vec!["empty file"]),
@@ -97,10 +104,6 @@ fn every_malformed_file_is_refused_with_file_place_and_problem() {
         let path = dir.path().join(name);
         std::fs::write(&path, &content).unwrap();
         match sample_mesh_io::load(&path) {
-            Ok(loaded) if name == "empty.obj" => {
-                // An empty OBJ is a valid file with nothing in it.
-                assert_eq!(loaded.mesh.vertex_count(), 0);
-            }
             Ok(_) => failures.push(format!("{name}: loaded")),
             Err(e) => {
                 let msg = e.to_string();
@@ -145,9 +148,6 @@ fn the_binary_exits_1_with_a_line_per_refusal() {
     let mut args = vec![std::ffi::OsString::from("info")];
     let mut refused = Vec::new();
     for (name, content, _) in cases() {
-        if name == "empty.obj" {
-            continue;
-        }
         let path = dir.path().join(name);
         std::fs::write(&path, &content).unwrap();
         args.push(path.clone().into_os_string());
@@ -165,5 +165,52 @@ fn the_binary_exits_1_with_a_line_per_refusal() {
             "no line for {}",
             Path::new(&p).display()
         );
+    }
+}
+
+/// A FIFO would block a read forever and `/dev/zero` never ends it: both are refused before a
+/// byte is read, as a mesh (`info`), through a symbolic link, and as a graph's mesh (`run`).
+#[cfg(unix)]
+#[test]
+fn special_files_are_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.obj");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    let zero = dir.path().join("zero.obj");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let mut files = vec![zero.clone()];
+    if made.is_ok_and(|s| s.success()) {
+        files.push(fifo);
+    } else {
+        println!("notice: mkfifo is unavailable: only /dev/zero is tried");
+    }
+    for file in &files {
+        let out = run_sample(&["info".as_ref(), file.as_os_str()], Duration::from_secs(20));
+        assert_eq!(out.status.code(), Some(1), "{}", file.display());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(&file.display().to_string()) && stderr.contains("not a regular file"),
+            "{stderr}"
+        );
+        let graph = dir.path().join("g.ron");
+        std::fs::write(
+            &graph,
+            format!(
+                "(format: 1, nodes: {{\"mesh\": (kind: \"load\", params: {{\"path\": {:?}}})}})",
+                file.display().to_string()
+            ),
+        )
+        .unwrap();
+        let out = run_sample(
+            &["run".as_ref(), graph.as_os_str(), "--no-cache".as_ref()],
+            Duration::from_secs(20),
+        );
+        assert_ne!(out.status.code(), Some(0));
+        let all = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(all.contains("not a regular file"), "{all}");
     }
 }

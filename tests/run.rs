@@ -259,3 +259,54 @@ fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
     assert_eq!(s.copies_found, 39, "every other pin: {s:?}");
     assert!(s.copies_at_spot >= 37, "at the query's spot: {s:?}");
 }
+
+/// `--threads` beyond the documented bound is refused at once (it used to spend 48 s starting
+/// 2000 threads on 2 cores, minutes for 100000).
+#[test]
+fn a_thread_count_beyond_the_bound_is_refused() {
+    let graph = root().join("graphs/similar.ron");
+    for (value, want) in [
+        ("100000", "outside 1..=256"),
+        ("0", "outside 1..=256"),
+        ("two", "not a whole number"),
+    ] {
+        let out = run_sample(
+            &["run".as_ref(), graph.as_os_str(), "--threads".as_ref(), value.as_ref()],
+            Duration::from_secs(20),
+        );
+        assert_eq!(out.status.code(), Some(2), "--threads {value}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(want), "--threads {value}: {stderr}");
+    }
+}
+
+/// A graph whose `save` names its own input mesh (spelled another way) is refused by `check`
+/// and by `run` before anything is written, and the mesh is left as it was.
+#[test]
+fn a_save_over_the_graphs_own_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("part.obj");
+    std::fs::copy(root().join("graphs/meshes/dip40.obj"), &mesh).unwrap();
+    let before = std::fs::read(&mesh).unwrap();
+    let graph = dir.path().join("g.ron");
+    std::fs::write(
+        &graph,
+        r#"(format: 1, nodes: {
+    "mesh": (kind: "load", params: {"path": "part.obj"}),
+    "out": (kind: "save", params: {"path": "./sub/../part.obj"}, inputs: {"mesh": "mesh"}),
+})"#,
+    )
+    .unwrap();
+    std::fs::create_dir(dir.path().join("sub")).unwrap();
+    for command in ["check", "run"] {
+        let out = run_sample(&[command.as_ref(), graph.as_os_str()], Duration::from_secs(60));
+        assert_eq!(out.status.code(), Some(2), "{command}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("node `out` would write") && stderr.contains("node `mesh` reads"),
+            "{command}: {stderr}"
+        );
+        assert!(stderr.starts_with(&graph.display().to_string()), "{command}: {stderr}");
+    }
+    assert_eq!(std::fs::read(&mesh).unwrap(), before);
+}

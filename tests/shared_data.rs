@@ -32,14 +32,14 @@ fn mesh_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// MANIFEST.tsv rows by path: (format, V).
-fn manifest(data: &Path) -> HashMap<String, (String, String)> {
+/// MANIFEST.tsv rows by path: (format, V, topology).
+fn manifest(data: &Path) -> HashMap<String, (String, String, String)> {
     let text = std::fs::read_to_string(data.join("MANIFEST.tsv")).unwrap();
     text.lines()
         .skip(1)
         .filter_map(|l| {
             let c: Vec<&str> = l.split('\t').collect();
-            (c.len() > 3).then(|| (c[0].to_owned(), (c[2].to_owned(), c[3].to_owned())))
+            (c.len() > 13).then(|| (c[0].to_owned(), (c[2].to_owned(), c[3].to_owned(), c[13].to_owned())))
         })
         .collect()
 }
@@ -68,11 +68,20 @@ fn every_valid_mesh_loads_with_the_files_vertex_count() {
             }
             continue;
         }
+        let row = rows.get(&rel);
         if let Some(err) = item.get("error") {
-            failures.push(format!("{rel}: {err}"));
+            // A file the MANIFEST says holds no triangles is refused, saying so.
+            let empty = row.is_some_and(|r| r.2.starts_with("no triangles"));
+            if !(empty
+                && err
+                    .as_str()
+                    .is_some_and(|e| e.contains("no triangles") || e.contains("no faces")))
+            {
+                failures.push(format!("{rel}: {err}"));
+            }
             continue;
         }
-        let Some((format, v)) = rows.get(&rel) else { continue };
+        let Some((format, v, _)) = row else { continue };
         if ["OBJ", "OFF", "PLY"].iter().any(|f| format.starts_with(f)) {
             checked_counts += 1;
             if item["vertices"].as_u64().map(|n| n.to_string()).as_deref() != Some(v.as_str()) {

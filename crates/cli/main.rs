@@ -67,8 +67,8 @@ enum Command {
         /// Vertices of the generated fixture.
         #[arg(long, default_value_t = 100_000)]
         vertices: usize,
-        /// Worker threads (default: one per core).
-        #[arg(long)]
+        /// Worker threads, 1 to 256 (default: one per core).
+        #[arg(long, value_parser = run::thread_count)]
         threads: Option<usize>,
         /// Matches to align in the query.
         #[arg(long, default_value_t = 60)]

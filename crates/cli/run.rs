@@ -16,6 +16,16 @@ pub(crate) use sample_nodes::registry;
 
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
 pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
+    // A FIFO would block the read forever and a device never end it.
+    if let Ok(meta) = std::fs::metadata(path)
+        && !meta.is_file()
+    {
+        eprintln!(
+            "{}: cannot read: not a regular file (a folder, FIFO or device)",
+            path.display()
+        );
+        return Err(ExitCode::from(2));
+    }
     let bytes = std::fs::read(path).map_err(|e| {
         eprintln!("{}: cannot read: {e}", path.display());
         ExitCode::from(2)
@@ -56,11 +66,28 @@ pub(crate) struct RunArgs {
     /// Also write one JSON object per node and line (node, kind, status, secs).
     #[arg(long, value_name = "FILE")]
     pub log_json: Option<PathBuf>,
-    /// Worker threads (default: one per core).
-    #[arg(long)]
+    /// Worker threads, 1 to 256 (default: one per core).
+    #[arg(long, value_parser = thread_count)]
     pub threads: Option<usize>,
     #[command(flatten)]
     pub cache: CacheArgs,
+}
+
+/// The most worker threads `--threads` accepts: far more than any core count this runs on,
+/// and few enough that a typo (`--threads 100000`) is refused instead of spending minutes
+/// starting threads that only wait.
+pub(crate) const MAX_THREADS: usize = 256;
+
+/// Parses `--threads`: a whole number from 1 to [`MAX_THREADS`].
+pub(crate) fn thread_count(s: &str) -> Result<usize, String> {
+    let n: usize = s.trim().parse().map_err(|_| format!("`{s}` is not a whole number"))?;
+    if !(1..=MAX_THREADS).contains(&n) {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        return Err(format!(
+            "{n} is outside 1..={MAX_THREADS} (this machine has {cores} cores)"
+        ));
+    }
+    Ok(n)
 }
 
 /// Sets the worker thread count once per process.

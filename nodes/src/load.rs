@@ -50,7 +50,7 @@ impl NodeKind for Load {
     }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
         let p = path(params)?;
-        let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
+        let bytes = sample_mesh_io::read_regular_file(std::path::Path::new(p)).map_err(|e| e.to_string())?;
         let fp = fingerprint_of(&bytes[..]);
         // Kept (one file per path, replaced on the next read) for `eval` to parse.
         let mut read = self.read.lock().unwrap_or_else(|e| e.into_inner());

@@ -58,11 +58,7 @@ pub(crate) fn png(image: &RgbImage) -> Result<Vec<u8>, String> {
 
 /// The texture file a node reads, for `sample watch`.
 pub(crate) fn texture_reads(params: &Params) -> Vec<std::path::PathBuf> {
-    params
-        .text("texture")
-        .filter(|t| !t.is_empty())
-        .map(|t| vec![t.into()])
-        .unwrap_or_default()
+    crate::save::named_file(params, "texture")
 }
 
 /// The texture file's content, for the cache key of a node that reads it.
@@ -70,7 +66,7 @@ pub(crate) fn texture_fingerprint(params: &Params) -> Result<Option<Fingerprint>
     match params.text("texture").filter(|t| !t.is_empty()) {
         None => Ok(None),
         Some(p) => {
-            let bytes = std::fs::read(p).map_err(|e| format!("{p}: {e}"))?;
+            let bytes = sample_mesh_io::read_regular_file(std::path::Path::new(p)).map_err(|e| e.to_string())?;
             Ok(Some(fingerprint_of(&bytes[..])))
         }
     }
@@ -151,6 +147,9 @@ impl NodeKind for Render {
     }
     fn has_effects(&self) -> bool {
         true
+    }
+    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        crate::save::target_path(params)
     }
     fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
         crate::render::texture_reads(params)

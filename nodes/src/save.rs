@@ -31,6 +31,20 @@ fn path_param() -> ParamSpec {
     }
 }
 
+/// The file a path parameter names (none when it is empty), without touching the disk.
+pub(crate) fn named_file(params: &Params, name: &str) -> Vec<std::path::PathBuf> {
+    params
+        .text(name)
+        .filter(|p| !p.is_empty())
+        .map(|p| vec![p.into()])
+        .unwrap_or_default()
+}
+
+/// The file a writing node's `path` names.
+pub(crate) fn target_path(params: &Params) -> Vec<std::path::PathBuf> {
+    named_file(params, "path")
+}
+
 pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, String> {
     let p = params
         .text("path")
@@ -60,6 +74,9 @@ impl NodeKind for Save {
     }
     fn has_effects(&self) -> bool {
         true
+    }
+    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        target_path(params)
     }
     fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
         crate::render::texture_reads(params)
@@ -106,6 +123,9 @@ impl NodeKind for SaveMatches {
     }
     fn has_effects(&self) -> bool {
         true
+    }
+    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        target_path(params)
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<Matches>(&inputs[0]).ok_or("input `matches` has the wrong type")?;

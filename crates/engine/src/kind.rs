@@ -201,6 +201,12 @@ pub trait NodeKind: Send + Sync {
         Vec::new()
     }
 
+    /// The files the node writes: a graph that writes one of the files it reads is refused
+    /// before it runs (it would overwrite its own input, then chase it under `watch`).
+    fn writes(&self, _params: &Params) -> Vec<std::path::PathBuf> {
+        Vec::new()
+    }
+
     /// True for kinds that act outside the process (writing a file): a cached result is
     /// loaded and its values' [`crate::PortValue::still_valid`] checked before it is trusted.
     fn has_effects(&self) -> bool {

@@ -399,10 +399,54 @@ pub fn prepare(
             }
         }
     }
-    match Graph::build(&file.spec, registry) {
-        Ok(g) => Ok((file, g)),
-        Err(errors) => Err(errors.iter().map(|e| file.locate(e).to_string()).collect()),
+    let graph = Graph::build(&file.spec, registry)
+        .map_err(|errors| errors.iter().map(|e| file.locate(e).to_string()).collect::<Vec<_>>())?;
+    let overwrites = inputs_overwritten(&file, &graph);
+    if overwrites.is_empty() {
+        Ok((file, graph))
+    } else {
+        Err(overwrites)
     }
+}
+
+/// A node that writes a file another node reads (a `save` over the graph's own mesh): the run
+/// would destroy its input and, under `watch`, read its own output back forever.
+fn inputs_overwritten(file: &GraphFile, graph: &Graph) -> Vec<String> {
+    let mut read: Vec<(PathBuf, &str)> = Vec::new();
+    for &i in graph.order() {
+        let node = graph.node(i);
+        read.extend(
+            node.kind
+                .reads(&node.params)
+                .iter()
+                .map(|p| (sample_engine::eval::canonical(p), node.id.as_str())),
+        );
+    }
+    let mut problems = Vec::new();
+    for &i in graph.order() {
+        let node = graph.node(i);
+        for written in node.kind.writes(&node.params) {
+            let target = sample_engine::eval::canonical(&written);
+            if let Some((_, reader)) = read.iter().find(|(r, _)| *r == target) {
+                let (line, column) = file.position_of(&node.id, Some("path"));
+                problems.push(
+                    FileError {
+                        path: file.path.clone(),
+                        line,
+                        column,
+                        message: format!(
+                            "node `{}` would write {}, which node `{reader}` reads: choose another path \
+                             (refusing to overwrite the graph's own input)",
+                            node.id,
+                            written.display()
+                        ),
+                    }
+                    .to_string(),
+                );
+            }
+        }
+    }
+    problems
 }
 
 #[cfg(test)]

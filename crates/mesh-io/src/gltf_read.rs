@@ -204,7 +204,8 @@ fn load_buffers(root: &Root, bin: Option<&[u8]>, model_dir: &Path) -> Parse<Vec<
             Some(uri) if uri.starts_with("data:") => decode_data_uri(uri).map_err(|m| malformed(&place, m))?,
             Some(uri) => {
                 let path = confine(model_dir, &percent_decode(uri), &place)?;
-                std::fs::read(&path).map_err(|e| malformed(&place, format!("cannot read `{uri}`: {e}")))?
+                crate::text::read_regular_file(&path)
+                    .map_err(|e| malformed(&place, format!("cannot read `{uri}`: {e}")))?
             }
         };
         let declared = b.byte_length.0;

@@ -28,6 +28,7 @@ use sample_mesh::Mesh;
 
 pub use error::LoadError;
 pub use format::Format;
+pub use text::read_regular_file;
 pub use write::{SaveError, SaveOptions, save, write_atomically};
 
 /// A mesh as loaded from a file, with what the loader had to say about it.
@@ -49,7 +50,7 @@ pub const MAX_DECOMPRESSED_BYTES: u64 = 8 << 30;
 
 /// Loads a mesh, choosing the format from the extension and the content.
 pub fn load(path: &Path) -> Result<Loaded, LoadError> {
-    let bytes = text::read_file(path)?;
+    let bytes = text::read_regular_file(path)?;
     load_bytes(path, &bytes)
 }
 
@@ -93,6 +94,16 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, LoadError> {
     let format = raw.format.unwrap_or(format);
     let texture = raw.texture.clone();
     let (mesh, more) = raw.into_mesh().map_err(|p| p.at(path))?;
+    // Every stage works on triangles: an empty file, one of comments or whitespace, or a glTF
+    // scene without meshes would otherwise fail three nodes later as "eps = 0" (vertices
+    // without faces are refused while the mesh is assembled).
+    if mesh.triangle_count() == 0 {
+        return Err(LoadError::Malformed {
+            path: path.to_owned(),
+            place: "faces".into(),
+            message: "no triangles: the file holds no vertices and no faces, nothing to process".into(),
+        });
+    }
     warnings.extend(more);
     Ok(Loaded {
         mesh,

@@ -7,7 +7,10 @@ use std::path::Path;
 
 use crate::LoadError;
 
-pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, LoadError> {
+/// Reads a whole file that must be a regular one (a symbolic link to one is): a FIFO would
+/// block forever and a device such as `/dev/zero` never ends, so both are refused, with the
+/// path, before a byte is read.
+pub fn read_regular_file(path: &Path) -> Result<Vec<u8>, LoadError> {
     let io = |source| LoadError::Io {
         path: path.to_owned(),
         source,
@@ -19,7 +22,38 @@ pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, LoadError> {
             message: "this is a folder, not a mesh file".into(),
         });
     }
+    if !meta.is_file() {
+        return Err(LoadError::Unsupported {
+            path: path.to_owned(),
+            message: format!(
+                "this is {}, not a regular file: refused before reading",
+                special_kind(&meta)
+            ),
+        });
+    }
     std::fs::read(path).map_err(io)
+}
+
+#[cfg(unix)]
+fn special_kind(meta: &std::fs::Metadata) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    let t = meta.file_type();
+    if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "a special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_kind(_: &std::fs::Metadata) -> &'static str {
+    "a special file"
 }
 
 /// Decompresses gzip content (by magic bytes), refusing to expand past the limit.
