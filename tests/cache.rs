@@ -390,3 +390,41 @@ fn the_cache_does_not_depend_on_how_a_path_is_spelled() {
         );
     }
 }
+
+/// What a killed run leaves (temporary files beside the outputs and in the cache) is removed
+/// by the next run once stale, never while fresh (a live writer's); `cache clear` removes the
+/// cache's temporary files whatever their age.
+#[test]
+fn stale_temporary_files_are_swept_by_the_next_run_and_by_cache_clear() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let (code, _, out) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{out}");
+    let aged = |path: &Path, age: Duration| {
+        std::fs::write(path, b"partial").unwrap();
+        let f = std::fs::File::options().write(true).open(path).unwrap();
+        f.set_modified(std::time::SystemTime::now() - age).unwrap();
+    };
+    let old_output = graphs.join("out/.sample-tmp-killed");
+    let fresh_output = graphs.join("out/.sample-tmp-live");
+    let old_entry = graphs.join(".sample-cache/v1/tmp/killed.tmp");
+    let fresh_entry = graphs.join(".sample-cache/v1/tmp/live.tmp");
+    let stale = sample_mesh_io::STALE_TEMPORARY * 2;
+    aged(&old_output, stale);
+    aged(&old_entry, stale);
+    aged(&fresh_output, Duration::ZERO);
+    aged(&fresh_entry, Duration::ZERO);
+    let (code, _, out) = run(&graph, &[]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(!old_output.exists() && !old_entry.exists(), "stale files kept");
+    assert!(
+        fresh_output.exists() && fresh_entry.exists(),
+        "a live writer's files removed"
+    );
+    let out = run_sample(
+        &["cache".as_ref(), "clear".as_ref(), graph.as_os_str()],
+        Duration::from_secs(60),
+    );
+    assert_eq!(out.status.code(), Some(0));
+    assert!(!fresh_entry.exists(), "cache clear kept a temporary file");
+}

@@ -101,6 +101,27 @@ pub(crate) fn set_threads(threads: Option<usize>) -> Result<(), ExitCode> {
     Ok(())
 }
 
+/// Removes what killed runs left beside the graph's outputs (stale temporary files).
+pub(crate) fn sweep_output_folders(graph: &Graph) {
+    let mut dirs: Vec<std::path::PathBuf> = graph
+        .order()
+        .iter()
+        .flat_map(|&i| {
+            let node = graph.node(i);
+            node.kind.writes(&node.params)
+        })
+        .filter_map(|p| {
+            p.parent()
+                .map(|d| if d.as_os_str().is_empty() { Path::new(".") } else { d }.to_owned())
+        })
+        .collect();
+    dirs.sort();
+    dirs.dedup();
+    for dir in dirs {
+        sample_mesh_io::sweep_stale_temporaries(&dir);
+    }
+}
+
 /// An engine on the graph's cache (or in memory with `--no-cache`).
 pub(crate) fn engine(args: &RunArgs) -> Engine {
     match args.cache.open(&args.graph) {
@@ -137,6 +158,7 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
         Ok(x) => x,
         Err(code) => return code,
     };
+    sweep_output_folders(&graph);
     let mut engine = engine(args);
     let (bars, progress) = Bars::new(false);
     let opts = RunOptions {

@@ -41,7 +41,8 @@ const PREFIX: usize = 16;
 /// Headers are small; a larger length is corruption.
 const MAX_HEADER: u32 = 1 << 20;
 /// Temporary files older than this are from a writer that died and are removed.
-const STALE_TMP: Duration = Duration::from_secs(3600);
+/// (A live writer's file changes all the time: it streams one entry.)
+const STALE_TMP: Duration = Duration::from_secs(300);
 /// The default size bound.
 pub const DEFAULT_LIMIT: u64 = 4 << 30;
 
@@ -229,8 +230,14 @@ impl DiskCache {
         s
     }
 
-    /// Removes every entry; returns how many files were removed.
+    /// Removes every entry and every temporary file (a writer that is still running loses
+    /// that one entry); returns how many entries were removed.
     pub fn clear(&self) -> Result<usize, String> {
+        if let Ok(dir) = fs::read_dir(self.root.join("tmp")) {
+            for e in dir.flatten() {
+                let _ = fs::remove_file(e.path());
+            }
+        }
         let mut n = 0;
         for (path, _, _) in self.entry_files() {
             match fs::remove_file(&path) {

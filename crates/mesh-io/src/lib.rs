@@ -29,7 +29,9 @@ use sample_mesh::Mesh;
 pub use error::LoadError;
 pub use format::Format;
 pub use text::read_regular_file;
-pub use write::{SaveError, SaveOptions, save, write_atomically};
+pub use write::{
+    STALE_TEMPORARY, SaveError, SaveOptions, TEMPORARY_PREFIX, save, sweep_stale_temporaries, write_atomically,
+};
 
 /// A mesh as loaded from a file, with what the loader had to say about it.
 #[derive(Clone, Debug)]

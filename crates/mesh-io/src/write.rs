@@ -101,6 +101,36 @@ fn relative_to(file: &Path, dir: &Path) -> String {
     }
 }
 
+/// The prefix of the temporary files [`write_atomically`] writes beside their target.
+pub const TEMPORARY_PREFIX: &str = ".sample-tmp-";
+
+/// A temporary file not modified for this long was left by a writer that died (a write
+/// streams its bytes, so a live one's file changes all the time).
+pub const STALE_TEMPORARY: std::time::Duration = std::time::Duration::from_secs(300);
+
+/// Removes the temporary files of [`write_atomically`] in `dir` that are stale (see
+/// [`STALE_TEMPORARY`]): what a killed run left beside its outputs. Returns how many.
+pub fn sweep_stale_temporaries(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let ours = e.file_name().to_string_lossy().starts_with(TEMPORARY_PREFIX);
+        let stale = e
+            .metadata()
+            .ok()
+            .filter(|m| m.is_file())
+            .and_then(|m| m.modified().ok())
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > STALE_TEMPORARY);
+        if ours && stale && std::fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Writes `bytes` to `path` through a temporary file in the same folder, synced, then renamed
 /// into place: a crash never leaves a half-written file where a good one was.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SaveError> {
@@ -118,7 +148,7 @@ pub(crate) fn atomic_write(path: &Path, body: impl FnOnce(&mut dyn Write) -> io:
         _ => Path::new("."),
     };
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".sample-tmp-");
+    builder.prefix(TEMPORARY_PREFIX);
     // A new file gets the usual 0644 (less the umask), a replaced one keeps its mode, rather
     // than the temporary file's private 0600.
     #[cfg(unix)]
