@@ -99,6 +99,9 @@ pub struct Engine {
     store: Option<Arc<dyn Store>>,
     /// Seconds spent reading and decoding values from the store in the current evaluation.
     decode_secs: f64,
+    /// Nodes logged as cached whose entry turned out unusable when their values were needed,
+    /// and the seconds their recomputation took: their log lines are corrected at the end.
+    recomputed: Vec<(NodeIndex, f64)>,
 }
 
 /// The outcome of one evaluation.
@@ -379,7 +382,9 @@ impl Engine {
                 for (from, _) in graph.node(i).inputs.clone() {
                     self.materialize(graph, from, slots, opts, warnings)?;
                 }
+                let t = Instant::now();
                 let e = self.compute(graph, i, slots, opts)?;
+                self.recomputed.push((i, t.elapsed().as_secs_f64()));
                 if e.fingerprints != fps {
                     return Err(format!(
                         "`{id}` recomputed to a result other than the one its cache entry records: \
@@ -462,6 +467,7 @@ impl Engine {
         let mut warnings = Vec::new();
         let mut used: HashSet<Fingerprint> = HashSet::new();
         self.decode_secs = 0.0;
+        self.recomputed.clear();
         for nodes in levels {
             let entry = |i: NodeIndex, start: Instant, status, error| {
                 let node = graph.node(i);
@@ -630,6 +636,17 @@ impl Engine {
             warnings.extend(failed_writes);
             let mut level_log: Vec<LogEntry> = nodes.iter().filter_map(|i| level_log.remove(i)).collect();
             log.append(&mut level_log);
+        }
+        // A cached node recomputed because its entry was unusable says so, with its time.
+        for (i, secs) in std::mem::take(&mut self.recomputed) {
+            let id = &graph.node(i).id;
+            if let Some(e) = log
+                .iter_mut()
+                .find(|e: &&mut LogEntry| e.node == *id && e.status == Status::Cached)
+            {
+                e.status = Status::Computed;
+                e.secs += secs;
+            }
         }
         for (&i, slot) in &slots {
             self.previous

@@ -477,6 +477,9 @@ fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
             "{:?}",
             e.warnings
         );
+        // Its log line says it was computed, not cached.
+        let s_line = e.log.iter().find(|l| l.node == "s").expect("s is logged");
+        assert_eq!(s_line.status, Status::Computed, "{:?}", e.log);
         // The entry was rewritten with the right value.
         let entries = store.entries.lock().unwrap();
         assert_eq!(num(&decode_num(&entries[&s_key][0].1).unwrap()), 7.0);
