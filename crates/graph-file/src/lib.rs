@@ -359,7 +359,8 @@ pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), String> {
         .ok_or_else(|| format!("`{s}`: expected NODE.PARAM=VALUE"))?;
     let v: ron::Value = ron::from_str(value)
         .map_err(|e| format!("`{s}`: `{value}` is not a RON literal ({}); quote strings", e.code))?;
-    Ok((node.to_owned(), param.to_owned(), param_value(&v)?))
+    let value = param_value(&v).map_err(|e| format!("`{s}`: parameter `{target}`: {e}"))?;
+    Ok((node.to_owned(), param.to_owned(), value))
 }
 
 /// Parses a graph file's bytes, applies `--set` overrides, resolves paths against the file's

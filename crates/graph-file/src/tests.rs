@@ -105,4 +105,7 @@ fn overrides_are_ron_literals() {
     assert_eq!(parse_override("s.k=7").unwrap().2, ParamValue::Int(7));
     assert!(parse_override("s.path=a.obj").unwrap_err().contains("quote strings"));
     assert!(parse_override("nodot=1").is_err());
+    // A value out of range names the parameter it was meant for.
+    let e = parse_override("hm.radius=1e999").unwrap_err();
+    assert!(e.contains("parameter `hm.radius`") && e.contains("not a finite number"), "{e}");
 }
