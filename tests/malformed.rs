@@ -90,6 +90,17 @@ fn cases() -> Vec<(&'static str, Vec<u8>, Vec<&'static str>)> {
             vec!["4 vertices and no faces"],
         ),
         ("empty.ply", Vec::new(), vec!["header"]),
+        (
+            "version.ply",
+            b"ply\nformat ascii 9.9\nelement vertex 0\nend_header\n".to_vec(),
+            vec!["header line 2", "format version `9.9`"],
+        ),
+        (
+            "twice.ply",
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float x\nend_header\n0 0 0\n"
+                .to_vec(),
+            vec!["header line 6", "property `x` is declared twice"],
+        ),
         ("empty.stl", Vec::new(), vec!["header"]),
         ("empty.off", Vec::new(), vec!["empty file"]),
         ("empty.glb", Vec::new(), vec!["JSON"]),

@@ -107,5 +107,8 @@ fn overrides_are_ron_literals() {
     assert!(parse_override("nodot=1").is_err());
     // A value out of range names the parameter it was meant for.
     let e = parse_override("hm.radius=1e999").unwrap_err();
-    assert!(e.contains("parameter `hm.radius`") && e.contains("not a finite number"), "{e}");
+    assert!(
+        e.contains("parameter `hm.radius`") && e.contains("not a finite number"),
+        "{e}"
+    );
 }

@@ -186,6 +186,8 @@ fn split_header(bytes: &[u8]) -> Parse<(String, usize, usize, Vec<String>)> {
     let mut pos = 0;
     let mut lines = 0;
     let mut warnings = Vec::new();
+    // The property names of the element being declared.
+    let mut properties: Vec<String> = Vec::new();
     loop {
         if pos > MAX_HEADER_BYTES {
             return Err(malformed("header", "no `end_header` in the first MiB"));
@@ -197,7 +199,27 @@ fn split_header(bytes: &[u8]) -> Parse<(String, usize, usize, Vec<String>)> {
         let line = line.trim();
         pos += end + 1;
         lines += 1;
-        let keyword = line.split_whitespace().next().unwrap_or("");
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let keyword = words.first().copied().unwrap_or("");
+        let place = || format!("header line {lines}");
+        match keyword {
+            "format" if words.get(2).is_some_and(|v| !matches!(*v, "1.0" | "1")) => {
+                return Err(malformed(
+                    place(),
+                    format!("format version `{}`: only PLY 1.0 is defined", words[2]),
+                ));
+            }
+            "element" => properties.clear(),
+            // `property list <count> <item> <name>` or `property <type> <name>`: the name last.
+            "property" if words.len() >= 3 => {
+                let name = words[words.len() - 1].to_owned();
+                if properties.contains(&name) {
+                    return Err(malformed(place(), format!("property `{name}` is declared twice")));
+                }
+                properties.push(name);
+            }
+            _ => {}
+        }
         match keyword {
             "" => continue,
             "ply" | "format" | "element" | "property" | "end_header" | "comment" | "obj_info" => {
