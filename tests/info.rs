@@ -77,6 +77,11 @@ fn text_output_names_every_statistic() {
         "non-manifold",
         "degenerate",
         "diagonal",
+        "isolated vertices",
+        "duplicate positions",
+        "duplicate faces",
+        "inconsistent edges",
+        "non-manifold vertices",
     ] {
         assert!(text.contains(word), "missing {word} in\n{text}");
     }
@@ -92,4 +97,30 @@ fn missing_file_and_usage_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/file.ply"));
     let out = run_sample(&["info".as_ref()], Duration::from_secs(30));
     assert_eq!(out.status.code(), Some(2), "clap's usage error");
+}
+
+/// An exact duplicate face, a face wound the other way and two sheets touching at one vertex
+/// each have a count in `info` (and the first two a warning): none of them looks clean.
+#[test]
+fn duplicate_faces_flipped_winding_and_bowties_are_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("messy.obj");
+    // A square of two triangles, the second wound the wrong way; face 1 again; and a
+    // triangle touching the square at vertex 4 only.
+    std::fs::write(
+        &mesh,
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 2 1 0\nv 1 2 0\nf 1 2 3\nf 2 3 4\nf 1 2 3\nf 4 5 6\n",
+    )
+    .unwrap();
+    let (json, out) = info_json(&[&mesh]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let item = &json[0];
+    assert_eq!(item["duplicate_faces"], 1, "{item}");
+    assert!(item["inconsistent_edges"].as_u64().unwrap() >= 1, "{item}");
+    assert_eq!(item["nonmanifold_vertices"], 1, "{item}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("duplicate faces") && stderr.contains("wound"),
+        "{stderr}"
+    );
 }

@@ -16,6 +16,19 @@ fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
         .bounding_box()
         .map(|b| json!([b.min.to_array(), b.max.to_array()]))
         .unwrap_or(Value::Null);
+    let mut warnings = loaded.warnings.clone();
+    if stats.duplicate_faces > 0 {
+        warnings.push(format!(
+            "{} duplicate faces (the same three vertices as another face): their edges look closed",
+            stats.duplicate_faces
+        ));
+    }
+    if stats.inconsistent_edges > 0 {
+        warnings.push(format!(
+            "{} edges whose two faces run along them the same way (a face wound the other way round, or a duplicate)",
+            stats.inconsistent_edges
+        ));
+    }
     let value = json!({
         "path": path.display().to_string(),
         "format": loaded.format.to_string(),
@@ -27,6 +40,9 @@ fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
         "degenerate_faces": stats.degenerate_faces,
         "isolated_vertices": stats.isolated_vertices,
         "duplicate_positions": stats.duplicate_positions,
+        "duplicate_faces": stats.duplicate_faces,
+        "inconsistent_edges": stats.inconsistent_edges,
+        "nonmanifold_vertices": stats.nonmanifold_vertices,
         "bbox": bbox,
         "diagonal": mesh.diagonal(),
         "normals": mesh.normals().is_some(),
@@ -34,9 +50,9 @@ fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
         "colors": mesh.colors().is_some(),
         "fields": mesh.fields().keys().collect::<Vec<_>>(),
         "texture": loaded.texture.as_ref().map(|t| t.display().to_string()),
-        "warnings": loaded.warnings,
+        "warnings": warnings,
     });
-    Ok((value, loaded.warnings.clone()))
+    Ok((value, warnings))
 }
 
 pub(crate) fn run(files: &[PathBuf], as_json: bool) -> ExitCode {
@@ -88,7 +104,7 @@ fn text(v: &Value) -> String {
         attrs.push(&field_text);
     }
     format!(
-        "{path}\n  format            {format}\n  vertices          {vertices}\n  faces             {faces}\n  bounding box      {min} .. {max}\n  diagonal          {diag}\n  components        {components}\n  boundary edges    {boundary}\n  non-manifold edges {nonmanifold}\n  degenerate faces  {degenerate}\n  attributes        {attrs}",
+        "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}",
         path = v["path"].as_str().unwrap_or(""),
         format = v["format"].as_str().unwrap_or(""),
         vertices = v["vertices"],
@@ -100,6 +116,11 @@ fn text(v: &Value) -> String {
         boundary = v["boundary_edges"],
         nonmanifold = v["nonmanifold_edges"],
         degenerate = v["degenerate_faces"],
+        nm_vertices = v["nonmanifold_vertices"],
+        inconsistent = v["inconsistent_edges"],
+        dup_faces = v["duplicate_faces"],
+        isolated = v["isolated_vertices"],
+        dup_positions = v["duplicate_positions"],
         attrs = if attrs.is_empty() {
             "none".to_owned()
         } else {

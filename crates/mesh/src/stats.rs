@@ -22,6 +22,15 @@ pub struct MeshStats {
     pub degenerate_faces: usize,
     /// Vertices whose position equals that of an earlier vertex exactly.
     pub duplicate_positions: usize,
+    /// Faces with the same three vertices as an earlier face (in any order): the pair makes
+    /// its edges look closed.
+    pub duplicate_faces: usize,
+    /// Edges shared by exactly two faces that run along it the same way: one of the two is
+    /// wound the other way round (flipped normals).
+    pub inconsistent_edges: usize,
+    /// Vertices whose faces form more than one fan (faces joined through edges at the
+    /// vertex): a bowtie, two sheets touching at a point.
+    pub nonmanifold_vertices: usize,
 }
 
 /// Relative height below which a triangle counts as having zero area: the area over the
@@ -41,20 +50,22 @@ pub fn is_degenerate(t: [u32; 3], [a, b, c]: [Vec3; 3]) -> bool {
     twice_area <= DEGENERATE_RELATIVE_HEIGHT * longest
 }
 
+/// The root of `x` in a union-find forest (with path halving).
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let up = parent[parent[x as usize] as usize];
+        parent[x as usize] = up;
+        x = up;
+    }
+    x
+}
+
 pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
     let tris = mesh.triangles();
     let n = mesh.vertex_count();
 
     // Components by union-find over vertices.
     let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(parent: &mut [u32], mut x: u32) -> u32 {
-        while parent[x as usize] != x {
-            let up = parent[parent[x as usize] as usize];
-            parent[x as usize] = up;
-            x = up;
-        }
-        x
-    }
     let mut used = vec![false; n];
     for t in tris {
         for &v in t {
@@ -77,25 +88,39 @@ pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
         }
     }
 
-    // Edges: sort the undirected keys, then count run lengths.
-    let mut edges: Vec<u64> = tris
+    // Edges: sort the undirected keys (with the direction each face runs along them), then
+    // count run lengths.
+    let mut edges: Vec<(u64, bool)> = tris
         .par_iter()
         .flat_map_iter(|t| {
             [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]
                 .into_iter()
                 .filter(|(a, b)| a != b)
-                .map(|(a, b)| (u64::from(a.min(b)) << 32) | u64::from(a.max(b)))
+                .map(|(a, b)| ((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), a < b))
         })
         .collect();
     edges.par_sort_unstable();
-    let (mut boundary_edges, mut nonmanifold_edges) = (0, 0);
-    for run in edges.chunk_by(|a, b| a == b) {
+    let (mut boundary_edges, mut nonmanifold_edges, mut inconsistent_edges) = (0, 0, 0);
+    for run in edges.chunk_by(|a, b| a.0 == b.0) {
         match run.len() {
             1 => boundary_edges += 1,
-            2 => {}
+            2 => inconsistent_edges += usize::from(run[0].1 == run[1].1),
             _ => nonmanifold_edges += 1,
         }
     }
+
+    let mut faces: Vec<[u32; 3]> = tris
+        .par_iter()
+        .map(|t| {
+            let mut k = *t;
+            k.sort_unstable();
+            k
+        })
+        .collect();
+    faces.par_sort_unstable();
+    let duplicate_faces = faces.windows(2).filter(|w| w[0] == w[1]).count();
+
+    let nonmanifold_vertices = nonmanifold_vertex_count(mesh);
 
     let degenerate_faces = (0..tris.len())
         .into_par_iter()
@@ -117,7 +142,43 @@ pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
         nonmanifold_edges,
         degenerate_faces,
         duplicate_positions,
+        duplicate_faces,
+        inconsistent_edges,
+        nonmanifold_vertices,
     }
+}
+
+/// Vertices around which the faces form more than one fan: faces are joined when they share
+/// an edge at the vertex (the vertex and one more), and a manifold vertex has one group.
+fn nonmanifold_vertex_count(mesh: &Mesh) -> usize {
+    let adjacency = mesh.vertex_faces();
+    let tris = mesh.triangles();
+    (0..mesh.vertex_count())
+        .into_par_iter()
+        .filter(|&v| {
+            let faces = adjacency.faces(v);
+            if faces.len() < 2 {
+                return false;
+            }
+            // The other two corners of each face, sorted: faces listed under one corner share
+            // the edge from the vertex to it. Union-find over the faces (d log d, so a cone's
+            // apex with thousands of faces is no problem).
+            let mut corners: Vec<(u32, u32)> = Vec::with_capacity(2 * faces.len());
+            for (k, &f) in faces.iter().enumerate() {
+                let t = tris[f as usize];
+                corners.extend(t.iter().filter(|&&x| x as usize != v).map(|&x| (x, k as u32)));
+            }
+            corners.sort_unstable();
+            let mut parent: Vec<u32> = (0..faces.len() as u32).collect();
+            for run in corners.chunk_by(|a, b| a.0 == b.0) {
+                for w in run.windows(2) {
+                    let (a, b) = (find(&mut parent, w[0].1), find(&mut parent, w[1].1));
+                    parent[a.max(b) as usize] = a.min(b);
+                }
+            }
+            (0..faces.len() as u32).any(|k| find(&mut parent, k) != 0)
+        })
+        .count()
 }
 
 #[cfg(test)]
@@ -140,7 +201,7 @@ mod tests {
             Vec3::new(9.0, 9.0, 9.0),
         ];
         let t = vec![[0, 1, 2], [1, 3, 2], [1, 2, 4], [5, 6, 7]];
-        let m = Mesh::new(p, t).unwrap();
+        let m = Mesh::new(p.clone(), t).unwrap();
         let s = m.stats();
         assert_eq!(s.components, 2);
         assert_eq!(s.isolated_vertices, 1);
@@ -149,5 +210,30 @@ mod tests {
         assert_eq!(s.boundary_edges, 9);
         assert_eq!(s.degenerate_faces, 1);
         assert_eq!(s.duplicate_positions, 0);
+        assert_eq!(
+            (s.duplicate_faces, s.inconsistent_edges, s.nonmanifold_vertices),
+            (0, 0, 0)
+        );
+    }
+
+    #[test]
+    fn duplicate_faces_flipped_winding_and_bowties_are_counted() {
+        // A square of two triangles, the second flipped; the first again, reordered; and a
+        // triangle touching the square at vertex 3 only (a bowtie).
+        let p = vec![
+            Vec3::ZERO,
+            Vec3::X,
+            Vec3::Y,
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(2.0, 1.0, 0.0),
+            Vec3::new(1.0, 2.0, 0.0),
+        ];
+        let t = vec![[0, 1, 2], [1, 2, 3], [2, 0, 1], [3, 4, 5]];
+        let s = Mesh::new(p, t).unwrap().stats();
+        assert_eq!(s.duplicate_faces, 1);
+        // 1-2 runs 1->2 in both [0, 1, 2] and [1, 2, 3] (and the duplicate makes it
+        // non-manifold); 0-1 and 2-0 run the same way in the face and its duplicate.
+        assert_eq!(s.inconsistent_edges, 2);
+        assert_eq!(s.nonmanifold_vertices, 1);
     }
 }
