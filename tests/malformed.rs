@@ -75,6 +75,14 @@ fn cases() -> Vec<(&'static str, Vec<u8>, Vec<&'static str>)> {
         }, vec!["face 0", "vertex index 9 out of range"]),
         ("wrong_type.gltf", gltf("", &tri, r#"{"bufferView":0,"componentType":5123,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}"#), vec!["accessors[0]", "componentType"]),
         ("nan.gltf", gltf("", &floats(&[0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 1.0, 0.0]), pos_accessor), vec!["vertex 1", "non-finite"]),
+        (
+            "zero_scale.gltf",
+            String::from_utf8(gltf("", &tri, pos_accessor))
+                .unwrap()
+                .replace(r#""nodes":[{"mesh":0}]"#, r#""nodes":[{"mesh":0,"scale":[1,0,1]}]"#)
+                .into_bytes(),
+            vec!["nodes[0]", "`scale` [1.0, 0.0, 1.0]", "collapse"],
+        ),
         ("outside.gltf", br#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":4,"uri":"../../../../etc/passwd"}]}"#.to_vec(), vec!["buffers[0]", "leaves the model's folder"]),
         ("absolute.gltf", br#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":4,"uri":"/etc/passwd"}]}"#.to_vec(), vec!["buffers[0]", "absolute"]),
         ("loop.gltf", br#"{"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],"nodes":[{"children":[1]},{"children":[0]}]}"#.to_vec(), vec!["nodes[0]", "loop"]),
@@ -224,4 +232,43 @@ fn special_files_are_refused_before_reading() {
         );
         assert!(all.contains("not a regular file"), "{all}");
     }
+}
+
+/// What loads but is suspect says so: stored normals of zero length, and a triangle strip
+/// too short to make a triangle (beside a primitive that does).
+#[test]
+fn zero_normals_and_empty_strips_are_warned() {
+    let floats = |v: &[f32]| v.iter().flat_map(|f| f.to_le_bytes()).collect::<Vec<u8>>();
+    let mut data = floats(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    data.extend(floats(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]));
+    data.extend([0u8, 0, 0, 0]);
+    let json = format!(
+        r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],
+        "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0,"NORMAL":1}}}},
+                                  {{"attributes":{{"POSITION":0}},"indices":2,"mode":5}}]}}],
+        "buffers":[{{"byteLength":{len},"uri":"data:application/octet-stream;base64,{b64}"}}],
+        "bufferViews":[{{"buffer":0,"byteLength":36}},{{"buffer":0,"byteOffset":36,"byteLength":36}},
+                       {{"buffer":0,"byteOffset":72,"byteLength":4}}],
+        "accessors":[{{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}},
+                     {{"bufferView":1,"componentType":5126,"count":3,"type":"VEC3"}},
+                     {{"bufferView":2,"componentType":5125,"count":1,"type":"SCALAR"}}]}}"#,
+        len = data.len(),
+        b64 = base64::engine::general_purpose::STANDARD.encode(&data),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("suspect.gltf");
+    std::fs::write(&path, json).unwrap();
+    let loaded = sample_mesh_io::load(&path).unwrap();
+    assert_eq!(loaded.mesh.triangle_count(), 1);
+    let warned = |what: &str| loaded.warnings.iter().any(|w| w.contains(what));
+    assert!(
+        warned("primitives[0]: 1 of 3 NORMAL values have zero length"),
+        "{:?}",
+        loaded.warnings
+    );
+    assert!(
+        warned("primitives[1]: a TriangleStrip of 1 indices makes no triangle"),
+        "{:?}",
+        loaded.warnings
+    );
 }

@@ -473,7 +473,19 @@ fn decode_primitive(
         Some(i) => {
             let v = view(root, buffers, i, &[Type::Vec3], &[F32], "NORMAL")?;
             same_count(&v, "NORMAL")?;
-            Some(vec3s(&v))
+            let normals = vec3s(&v);
+            let bad = normals
+                .iter()
+                .filter(|q| !(q.is_finite() && q.length_squared() > 1e-12))
+                .count();
+            if bad > 0 {
+                warnings.push(format!(
+                    "{place}: {bad} of {} NORMAL values have zero length or are not finite \
+                     (sample estimates its own normals from the faces)",
+                    normals.len()
+                ));
+            }
+            Some(normals)
         }
         None => None,
     };
@@ -543,6 +555,12 @@ fn decode_primitive(
         }
         Mode::TriangleStrip => strip(&indices, None, &mut triangles),
         _ => fan(&indices, &mut triangles),
+    }
+    if mode != Mode::Triangles && indices.len() < 3 {
+        warnings.push(format!(
+            "{place}: a {mode:?} of {} indices makes no triangle",
+            indices.len()
+        ));
     }
     for (f, t) in triangles.iter().enumerate() {
         if let Some(&bad) = t.iter().find(|&&i| i as usize >= n) {
@@ -626,7 +644,19 @@ fn merge_scene(root: &Root, buffers: &[Vec<u8>]) -> Parse<RawMesh> {
         if *visits > MAX_NODE_VISITS {
             return Err(malformed(place, format!("more than {MAX_NODE_VISITS} node instances")));
         }
-        let world = parent * local_matrix(n);
+        let local = local_matrix(n);
+        // A zero scale (or a singular matrix) would flatten the mesh to a plane, a line or a
+        // point, with no normal to speak of; say which node's transform does it.
+        let det = local.determinant();
+        if !local.is_finite() || det == 0.0 || !det.is_finite() {
+            let what = match (n.matrix, n.scale) {
+                (Some(_), _) => "its `matrix` is singular or not finite".to_owned(),
+                (None, Some(s)) => format!("its `scale` {s:?} has a zero or non-finite factor"),
+                (None, None) => "its transform is not finite".to_owned(),
+            };
+            return Err(malformed(place, format!("{what}: the mesh would collapse")));
+        }
+        let world = parent * local;
         if let Some(m) = n.mesh {
             let mesh = root
                 .meshes
