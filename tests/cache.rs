@@ -242,8 +242,24 @@ fn corrupt_entries_are_recomputed_with_correct_results() {
             std::fs::write(p, b).unwrap();
         }
         // The edit makes `similar` read the upstream values, so corrupt payloads are read.
-        let (code, _, log) = run(&graph, &["--set", &set]);
+        let (code, statuses, log) = run(&graph, &["--set", &set]);
         assert_eq!(code, Some(0), "{what}: {log}");
+        // A node whose entry was unusable says `computed`, not `cached`.
+        let unusable: Vec<&str> = log
+            .lines()
+            .filter(|l| l.contains("cache entry unusable"))
+            .filter_map(|l| l.split('`').nth(1))
+            .collect();
+        if what == "flipped in the payload" {
+            assert!(!unusable.is_empty(), "{what}: no entry found unusable: {log}");
+        }
+        for node in unusable {
+            assert_eq!(
+                statuses.get(node).map(String::as_str),
+                Some("computed"),
+                "{what}: {node}: {log}"
+            );
+        }
         assert_eq!(
             outputs(&graphs),
             reference,

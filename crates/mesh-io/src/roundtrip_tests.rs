@@ -135,5 +135,9 @@ fn fuzz_regressions_replay() {
     }
     println!("replayed {replayed} fuzz regressions");
     // The folder moved or emptied would otherwise pass with nothing replayed.
-    assert!(replayed >= 5, "only {replayed} fuzz regressions found under {}", root.display());
+    assert!(
+        replayed >= 5,
+        "only {replayed} fuzz regressions found under {}",
+        root.display()
+    );
 }
