@@ -199,6 +199,10 @@ fn special_files_are_refused_before_reading() {
     std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
     let mut files = vec![zero.clone()];
     if made.is_ok_and(|s| s.success()) {
+        // As the graph file itself, too.
+        let out = run_sample(&["check".as_ref(), fifo.as_os_str()], Duration::from_secs(20));
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("not a regular file"));
         files.push(fifo);
     } else {
         println!("notice: mkfifo is unavailable: only /dev/zero is tried");

@@ -14,20 +14,24 @@ use crate::progress::Bars;
 
 pub(crate) use sample_nodes::registry;
 
-/// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
-pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
-    // A FIFO would block the read forever and a device never end it.
+/// A graph file's bytes; a FIFO (which would block the read forever) or a device (which
+/// would never end it) is refused first.
+pub(crate) fn read_graph(path: &Path) -> Result<Vec<u8>, String> {
     if let Ok(meta) = std::fs::metadata(path)
         && !meta.is_file()
     {
-        eprintln!(
+        return Err(format!(
             "{}: cannot read: not a regular file (a folder, FIFO or device)",
             path.display()
-        );
-        return Err(ExitCode::from(2));
+        ));
     }
-    let bytes = std::fs::read(path).map_err(|e| {
-        eprintln!("{}: cannot read: {e}", path.display());
+    std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))
+}
+
+/// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
+pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
+    let bytes = read_graph(path).map_err(|e| {
+        eprintln!("{e}");
         ExitCode::from(2)
     })?;
     prepare(path, bytes, sets, registry).map_err(|errors| {

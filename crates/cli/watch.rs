@@ -27,7 +27,7 @@ use notify_debouncer_full::{DebounceEventResult, new_debouncer};
 use sample_engine::{CancelToken, Engine, Evaluation, Fingerprint, Graph, RunOptions, Status, fingerprint_of};
 use serde_json::json;
 
-use crate::run::{RunArgs, engine, prepare, registry, set_threads};
+use crate::run::{RunArgs, engine, prepare, read_graph, registry, set_threads};
 
 /// `sample watch` options: those of `run`, and how to report.
 #[derive(clap::Args, Clone, Debug)]
@@ -235,9 +235,8 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
             && !stopping
             && let Some(trigger) = pending.take()
         {
-            let bytes = std::fs::read(&graph_path);
-            let outcome = match bytes {
-                Err(e) => Err(vec![format!("{}: cannot read: {e}", graph_path.display())]),
+            let outcome = match read_graph(&graph_path) {
+                Err(e) => Err(vec![e]),
                 Ok(bytes) => {
                     w.files.insert(graph_path.clone(), Some(fingerprint_of(&bytes[..])));
                     prepare(&graph_path, bytes, &w.args.run.sets, &registry)
