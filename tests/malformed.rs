@@ -92,6 +92,7 @@ fn cases() -> Vec<(&'static str, Vec<u8>, Vec<&'static str>)> {
         ("empty.obj", Vec::new(), vec!["no triangles"]),
         ("whitespace.obj", b" \n\t\n  \r\n".to_vec(), vec!["no triangles"]),
         ("comments.obj", b"# only\n# comments\n".to_vec(), vec!["no triangles"]),
+        ("objects.obj", b"o first\ng part\no second\n".to_vec(), vec!["no triangles"]),
         (
             "no_faces.obj",
             b"o part\nv 0 0 0\nv 1 0 0\nv 0 1 0\no other\nv 0 0 1\n".to_vec(),

@@ -310,3 +310,24 @@ fn a_save_over_the_graphs_own_input_is_refused() {
     }
     assert_eq!(std::fs::read(&mesh).unwrap(), before);
 }
+
+/// A `--set` value that is not a finite number names the parameter, on the command line.
+#[test]
+fn a_non_finite_override_names_its_parameter() {
+    let graph = root().join("graphs/similar.ron");
+    let out = run_sample(
+        &[
+            "check".as_ref(),
+            graph.as_os_str(),
+            "--set".as_ref(),
+            "heightmap.radius=1e999".as_ref(),
+        ],
+        Duration::from_secs(20),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("heightmap.radius") && stderr.contains("not a finite number"),
+        "{stderr}"
+    );
+}
