@@ -204,6 +204,22 @@ fn special_files_are_refused_before_reading() {
         let out = run_sample(&["check".as_ref(), fifo.as_os_str()], Duration::from_secs(20));
         assert_eq!(out.status.code(), Some(2));
         assert!(String::from_utf8_lossy(&out.stderr).contains("not a regular file"));
+        // As the graph `sample edit` opens (in a thread: a regression would block, not fail).
+        let (tx, rx) = std::sync::mpsc::channel();
+        let graph = fifo.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(sample_graph_file::read(&graph).map(|_| ()).map_err(|e| e.to_string()));
+        });
+        let read = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("reading a FIFO graph returned");
+        assert!(read.is_err_and(|e| e.contains("not a regular file")));
+        // As an OBJ's material library: the mesh loads, the library is refused with a warning.
+        let obj = dir.path().join("with_pipe.obj");
+        std::fs::write(&obj, "mtllib pipe.obj\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+        let out = run_sample(&["info".as_ref(), obj.as_os_str()], Duration::from_secs(20));
+        assert_eq!(out.status.code(), Some(0));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("not a regular file"));
         files.push(fifo);
     } else {
         println!("notice: mkfifo is unavailable: only /dev/zero is tried");

@@ -254,6 +254,15 @@ pub fn parse(path: &Path, text: &str) -> Result<GraphFile, FileError> {
 
 /// Reads and parses a graph file.
 pub fn read(path: &Path) -> Result<GraphFile, FileError> {
+    // A FIFO would block the read forever and a device never end it.
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+        return Err(FileError {
+            path: path.to_owned(),
+            line: 1,
+            column: 1,
+            message: "cannot read: not a regular file (a folder, FIFO or device)".into(),
+        });
+    }
     let bytes = std::fs::read(path).map_err(|e| FileError {
         path: path.to_owned(),
         line: 1,

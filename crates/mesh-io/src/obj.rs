@@ -268,10 +268,13 @@ fn per_vertex<T: Copy + Default>(
 fn texture_from_mtl(model_dir: &Path, lib: &str, line: usize) -> Result<Option<std::path::PathBuf>, String> {
     let place = format!("line {line}: mtllib");
     let path = confine(model_dir, lib, &place).map_err(|e| format!("{}", e.at(Path::new(lib))))?;
-    let Ok(file) = std::fs::File::open(&path) else {
+    if !path.exists() {
         return Err(format!("material library `{lib}` (line {line}) not found"));
-    };
-    let (materials, _) = tobj::load_mtl_buf(&mut std::io::BufReader::new(file))
+    }
+    // A regular file only: a FIFO named as the library would block the read forever.
+    let bytes =
+        crate::text::read_regular_file(&path).map_err(|e| format!("material library `{lib}` (line {line}): {e}"))?;
+    let (materials, _) = tobj::load_mtl_buf(&mut std::io::Cursor::new(bytes))
         .map_err(|e| format!("material library `{lib}` (line {line}): {e}"))?;
     let mtl_dir = path.parent().unwrap_or(model_dir);
     for m in materials {
