@@ -331,3 +331,25 @@ fn a_non_finite_override_names_its_parameter() {
         "{stderr}"
     );
 }
+
+/// A value of the wrong kind or out of range is described in words, not as a Rust type.
+#[test]
+fn a_bad_parameter_value_is_described_in_words() {
+    let graph = root().join("graphs/similar.ron");
+    for (set, want) in [
+        ("similar.k=3.5", "expected a whole number, 0 to 1000000, found 3.5"),
+        ("similar.threshold=-1", "-1 is less than 0, the least allowed"),
+    ] {
+        let out = run_sample(
+            &["check".as_ref(), graph.as_os_str(), "--set".as_ref(), set.as_ref()],
+            Duration::from_secs(20),
+        );
+        assert_eq!(out.status.code(), Some(2), "{set}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(want), "{set}: {stderr}");
+        assert!(
+            !stderr.contains("Int {") && !stderr.contains("Float {"),
+            "{set}: {stderr}"
+        );
+    }
+}

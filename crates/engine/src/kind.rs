@@ -110,7 +110,7 @@ impl ParamSpec {
                 if (min..=max).contains(&i) {
                     Ok(value.clone())
                 } else {
-                    Err(format!("{i} is outside {min}..={max}"))
+                    Err(out_of_range(*i as f64, *min as f64, *max as f64))
                 }
             }
             (ParamKind::Float { min, max }, ParamValue::Float(_) | ParamValue::Int(_)) => {
@@ -122,11 +122,42 @@ impl ParamSpec {
                 if x.is_finite() && x >= *min && x <= *max {
                     Ok(ParamValue::Float(x))
                 } else {
-                    Err(format!("{x} is outside {min}..={max}"))
+                    Err(out_of_range(x, *min, *max))
                 }
             }
-            (kind, v) => Err(format!("expected {kind:?}, found {v}")),
+            (kind, v) => Err(format!("expected {}, found {v}", describe(kind))),
         }
+    }
+}
+
+/// A range in words: `0 to 1000000`, or `0 or more` when the top is a sentinel (1e15 and up).
+fn range(min: f64, max: f64) -> String {
+    if max >= 1e15 {
+        format!("{min} or more")
+    } else {
+        format!("{min} to {max}")
+    }
+}
+
+/// Why `x` is refused by a range check.
+fn out_of_range(x: f64, min: f64, max: f64) -> String {
+    if !x.is_finite() {
+        format!("{x} is not a finite number")
+    } else if x < min {
+        format!("{x} is less than {min}, the least allowed")
+    } else {
+        format!("{x} is more than {max}, the most allowed")
+    }
+}
+
+/// What a parameter of this kind takes, in words (not the Rust type).
+fn describe(kind: &ParamKind) -> String {
+    match kind {
+        ParamKind::Bool => "true or false".into(),
+        ParamKind::Int { min, max } => format!("a whole number, {}", range(*min as f64, *max as f64)),
+        ParamKind::Float { min, max } => format!("a number, {}", range(*min, *max)),
+        ParamKind::Text => "a string (quoted)".into(),
+        ParamKind::Path => "a path (a quoted string)".into(),
     }
 }
 
@@ -337,8 +368,13 @@ mod tests {
             doc: "",
         };
         assert!(p.check(&ParamValue::Int(5)).is_ok());
-        assert!(p.check(&ParamValue::Int(11)).unwrap_err().contains("outside"));
-        assert!(p.check(&ParamValue::Text("x".into())).is_err());
+        assert_eq!(
+            p.check(&ParamValue::Int(11)).unwrap_err(),
+            "11 is more than 10, the most allowed"
+        );
+        // In words, not the Rust type.
+        let e = p.check(&ParamValue::Float(3.5)).unwrap_err();
+        assert_eq!(e, "expected a whole number, 1 to 10, found 3.5");
         let f = ParamSpec {
             name: "t",
             kind: ParamKind::Float { min: 0.0, max: 1.0 },
@@ -347,5 +383,13 @@ mod tests {
         };
         assert_eq!(f.check(&ParamValue::Int(1)), Ok(ParamValue::Float(1.0)));
         assert!(f.check(&ParamValue::Float(f64::NAN)).is_err());
+        let g = ParamSpec {
+            kind: ParamKind::Float { min: 0.0, max: 1e30 },
+            ..f
+        };
+        assert_eq!(
+            g.check(&ParamValue::Float(-1.0)).unwrap_err(),
+            "-1 is less than 0, the least allowed"
+        );
     }
 }

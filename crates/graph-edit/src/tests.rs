@@ -64,7 +64,7 @@ fn wires_and_parameters_follow_the_engines_rules() {
     assert!(err.contains("cycle"), "{err}");
     // Parameters: range and type checked.
     let err = doc.set_param("similar", "k", ParamValue::Int(-1)).unwrap_err();
-    assert!(err.contains("outside"), "{err}");
+    assert!(err.contains("less than 0, the least allowed"), "{err}");
     assert!(doc.set_param("similar", "kk", ParamValue::Int(1)).is_err());
     assert!(doc.add_node("no_such_kind", (0.0, 0.0)).is_err());
     builds(&doc);
