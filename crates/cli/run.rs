@@ -14,18 +14,9 @@ use crate::progress::Bars;
 
 pub(crate) use sample_nodes::registry;
 
-/// A graph file's bytes; a FIFO (which would block the read forever) or a device (which
-/// would never end it) is refused first.
+/// A graph file's bytes, refused unless it is a regular file ([`sample_graph_file::read_bytes`]).
 pub(crate) fn read_graph(path: &Path) -> Result<Vec<u8>, String> {
-    if let Ok(meta) = std::fs::metadata(path)
-        && !meta.is_file()
-    {
-        return Err(format!(
-            "{}: cannot read: not a regular file (a folder, FIFO or device)",
-            path.display()
-        ));
-    }
-    std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))
+    sample_graph_file::read_bytes(path).map_err(|e| e.to_string())
 }
 
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
@@ -230,7 +221,7 @@ pub(crate) fn nodes(as_json: bool) -> ExitCode {
     let mut out = std::io::stdout().lock();
     let mut all = Vec::new();
     for k in reg.kinds() {
-        let ports = |ps: Vec<sample_engine::PortSpec>| {
+        let ports = |ps: &[sample_engine::PortSpec]| {
             ps.iter()
                 .map(|p| json!({"name": p.name, "type": p.ty, "doc": p.doc}))
                 .collect::<Vec<_>>()

@@ -55,16 +55,6 @@ fn content(path: &Path) -> Content {
     std::fs::read(path).ok().map(|b| fingerprint_of(&b[..]))
 }
 
-/// An absolute path with its folder canonicalized, so that it compares equal to the paths
-/// notify reports for the watched folder.
-fn normalized(path: &Path) -> PathBuf {
-    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
-    match (absolute.parent(), absolute.file_name()) {
-        (Some(dir), Some(name)) => dir.canonicalize().unwrap_or_else(|_| dir.to_owned()).join(name),
-        _ => absolute,
-    }
-}
-
 struct Watch {
     args: WatchArgs,
     graph_path: PathBuf,
@@ -187,7 +177,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
     if let Err(code) = set_threads(args.run.threads) {
         return code;
     }
-    let graph_path = normalized(&args.run.graph);
+    let graph_path = sample_engine::paths::canonical_folder(&args.run.graph);
     let log = match &args.run.log_json {
         None => None,
         Some(p) => match std::fs::OpenOptions::new().create(true).append(true).open(p) {
@@ -251,7 +241,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
                 }
                 Ok((_, graph)) => {
                     for file in reads(&graph) {
-                        w.track(normalized(&file), &mut debouncer);
+                        w.track(sample_engine::paths::canonical_folder(&file), &mut debouncer);
                     }
                     w.evaluation += 1;
                     let mut engine = engine_slot.take().expect("no evaluation is running");

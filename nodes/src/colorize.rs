@@ -4,9 +4,10 @@
 use std::sync::Arc;
 
 use glam::Vec3;
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
 use crate::MeshValue;
+use crate::port_type;
 
 pub(crate) struct Colorize;
 
@@ -29,40 +30,34 @@ impl NodeKind for Colorize {
             doc: "Vertex colours from a scalar field: blue = low (similar) to red = high (dissimilar).",
             inputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "a mesh with the field",
             }],
             outputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the mesh with colours",
             }],
             params: vec![
-                ParamSpec {
-                    name: "field",
-                    kind: ParamKind::Text,
-                    default: ParamValue::Text("distance".into()),
-                    doc: "the field to colour by",
-                },
-                ParamSpec {
-                    name: "rank",
-                    kind: ParamKind::Bool,
-                    default: ParamValue::Bool(true),
-                    doc: "colour by rank (distance order, as the paper's figures) instead of by value",
-                },
+                ParamSpec::text("field", "distance", "the field to colour by"),
+                ParamSpec::bool(
+                    "rank",
+                    true,
+                    "colour by rank (distance order, as the paper's figures) instead of by value",
+                ),
             ],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
-        let name = params.text("field").unwrap_or("distance");
+        let name = params.text("field")?;
         let f = m
             .mesh
             .field(name)
             .ok_or_else(|| format!("the mesh has no field `{name}`"))?;
         let finite: Vec<usize> = (0..f.len()).filter(|&i| f[i].is_finite()).collect();
         let mut t = vec![f32::NAN; f.len()];
-        if params.bool("rank") {
+        if params.bool("rank")? {
             let mut order = finite.clone();
             order.sort_by(|&a, &b| f[a].total_cmp(&f[b]).then(a.cmp(&b)));
             let n = order.len().max(2) - 1;

@@ -5,9 +5,10 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::edits::{Profile, difference, procedural};
 
+use crate::port_type;
 use crate::{ExemplarValue, FieldKind, FieldValue, MeshValue, PortValue};
 
 pub(crate) struct Displace;
@@ -16,7 +17,7 @@ pub(crate) struct EditDifference;
 fn exemplar_port() -> PortSpec {
     PortSpec {
         name: "exemplar",
-        ty: "Exemplar",
+        ty: port_type::EXEMPLAR,
         doc: "from `exemplar`",
     }
 }
@@ -24,7 +25,7 @@ fn exemplar_port() -> PortSpec {
 fn field_port() -> PortSpec {
     PortSpec {
         name: "displacement",
-        ty: "Field",
+        ty: port_type::FIELD,
         doc: "displacement vectors in the exemplar's frame",
     }
 }
@@ -38,30 +39,29 @@ impl NodeKind for Displace {
             inputs: vec![exemplar_port()],
             outputs: vec![field_port()],
             params: vec![
-                ParamSpec {
-                    name: "shape",
-                    kind: ParamKind::Text,
-                    default: ParamValue::Text("gaussian".into()),
-                    doc: "`gaussian` (a bump, or a dent with a negative height) or `crater`",
-                },
-                ParamSpec {
-                    name: "radius",
-                    kind: ParamKind::Float { min: 0.01, max: 10.0 },
-                    default: ParamValue::Float(0.8),
-                    doc: "the edit's radius, as a fraction of the exemplar's radius",
-                },
-                ParamSpec {
-                    name: "height",
-                    kind: ParamKind::Float { min: -10.0, max: 10.0 },
-                    default: ParamValue::Float(0.3),
-                    doc: "the edit's height, in eps (negative: inwards)",
-                },
+                ParamSpec::text(
+                    "shape",
+                    "gaussian",
+                    "`gaussian` (a bump, or a dent with a negative height) or `crater`",
+                ),
+                ParamSpec::float(
+                    "radius",
+                    0.8,
+                    0.01..=10.0,
+                    "the edit's radius, as a fraction of the exemplar's radius",
+                ),
+                ParamSpec::float(
+                    "height",
+                    0.3,
+                    -10.0..=10.0,
+                    "the edit's height, in eps (negative: inwards)",
+                ),
             ],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
-        let profile = match params.text("shape").unwrap_or("gaussian") {
+        let profile = match params.text("shape")? {
             "gaussian" => Profile::Gaussian,
             "crater" => Profile::Crater,
             other => {
@@ -70,8 +70,8 @@ impl NodeKind for Displace {
                 ));
             }
         };
-        let radius = params.float("radius").unwrap_or(0.8) as f32 * e.radius;
-        let height = params.float("height").unwrap_or(0.3) as f32 * e.eps;
+        let radius = params.float("radius")? as f32 * e.radius;
+        let height = params.float("height")? as f32 * e.eps;
         let normals = e.mesh.area_weighted_normals(&e.mesh.vertex_faces());
         Ok(vec![Arc::new(FieldValue {
             kind: FieldKind::Displacement,
@@ -91,7 +91,7 @@ impl NodeKind for EditDifference {
                 exemplar_port(),
                 PortSpec {
                     name: "edited",
-                    ty: "Mesh",
+                    ty: port_type::MESH,
                     doc: "the edited copy (same vertices as the exemplar's mesh)",
                 },
             ],

@@ -5,18 +5,19 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::patch::patch;
 use sample_propagate::transfer::Frame;
 
 use sample_descriptor::scales::Level;
 
-use crate::{ExemplarValue, HeightmapField, Matches};
+use crate::port_type;
+use crate::{ExemplarValue, FramesValue, Matches};
 
 pub(crate) struct Exemplar;
 
 /// The local frame of a vertex at the scale a query chose.
-pub(crate) fn vertex_frame(h: &HeightmapField, level: &Level, v: usize) -> Result<Frame, String> {
+pub(crate) fn vertex_frame(h: &FramesValue, level: &Level, v: usize) -> Result<Frame, String> {
     let frames = &level.frames;
     if !frames.is_valid(v) {
         return Err(format!(
@@ -40,35 +41,35 @@ impl NodeKind for Exemplar {
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
-                    ty: "Heightmaps",
+                    ty: port_type::FRAMES,
                     doc: "the mesh with its frames and eps",
                 },
                 PortSpec {
                     name: "matches",
-                    ty: "Matches",
+                    ty: port_type::MATCHES,
                     doc: "from `similar`: its query is the exemplar's centre",
                 },
             ],
             outputs: vec![PortSpec {
                 name: "exemplar",
-                ty: "Exemplar",
+                ty: port_type::EXEMPLAR,
                 doc: "the patch with its frame",
             }],
-            params: vec![ParamSpec {
-                name: "radius",
-                kind: ParamKind::Float { min: 0.01, max: 100.0 },
-                default: ParamValue::Float(2.0),
-                doc: "geodesic radius, in eps of the scale the query chose; 2: the region a region descriptor sums up (heightmaps of radius eps around every vertex within eps)",
-            }],
+            params: vec![ParamSpec::float(
+                "radius",
+                2.0,
+                0.01..=100.0,
+                "geodesic radius, in eps of the scale the query chose; 2: the region a region descriptor sums up (heightmaps of radius eps around every vertex within eps)",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
         let centre = m.query as usize;
         let level = h.level(m.level as usize)?;
         let frame = vertex_frame(h, level, centre)?;
-        let radius = params.float("radius").unwrap_or(2.0) as f32 * level.eps;
+        let radius = params.float("radius")? as f32 * level.eps;
         let p = patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
             .map_err(|e| format!("exemplar at vertex {centre}: {e}"))?;
         let boundary = p

@@ -4,8 +4,9 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
+use crate::port_type;
 use crate::{ExemplarValue, FieldKind, FieldValue, MeshValue, PortValue};
 
 pub(crate) struct ExemplarField;
@@ -19,26 +20,25 @@ impl NodeKind for ExemplarField {
             inputs: vec![
                 PortSpec {
                     name: "exemplar",
-                    ty: "Exemplar",
+                    ty: port_type::EXEMPLAR,
                     doc: "from `exemplar`",
                 },
                 PortSpec {
                     name: "mesh",
-                    ty: "Mesh",
+                    ty: port_type::MESH,
                     doc: "a mesh with the same vertices carrying the attribute (e.g. a painted copy)",
                 },
             ],
             outputs: vec![PortSpec {
                 name: "field",
-                ty: "Field",
+                ty: port_type::FIELD,
                 doc: "the attribute on the patch",
             }],
-            params: vec![ParamSpec {
-                name: "field",
-                kind: ParamKind::Text,
-                default: ParamValue::Text("colors".into()),
-                doc: "`colors` for the vertex colours, or the name of a scalar field",
-            }],
+            params: vec![ParamSpec::text(
+                "field",
+                "colors",
+                "`colors` for the vertex colours, or the name of a scalar field",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
@@ -51,7 +51,7 @@ impl NodeKind for ExemplarField {
                 e.mesh.vertex_count()
             ));
         }
-        let name = params.text("field").unwrap_or("colors");
+        let name = params.text("field")?;
         let (kind, values) = if name == "colors" {
             let c = m.mesh.colors().ok_or("the mesh has no vertex colours")?;
             let values = e

@@ -6,20 +6,12 @@
 use std::sync::Arc;
 
 use sample_descriptor::fixture::{Fixture as Planted, Shape};
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value};
 
 use crate::MeshValue;
+use crate::port_type;
 
 pub(crate) struct Fixture;
-
-fn int(name: &'static str, default: i64, min: i64, max: i64, doc: &'static str) -> ParamSpec {
-    ParamSpec {
-        name,
-        kind: ParamKind::Int { min, max },
-        default: ParamValue::Int(default),
-        doc,
-    }
-}
 
 impl NodeKind for Fixture {
     fn spec(&self) -> KindSpec {
@@ -30,20 +22,20 @@ impl NodeKind for Fixture {
             inputs: vec![],
             outputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the surface, with a `centre` field (1 at key centres, 2 at distractor centres)",
             }],
             params: vec![
-                int("seed", 7, 0, i64::MAX, "the random seed"),
-                int("keys", 8, 0, 10_000, "copies of the key shape"),
-                int("distractors", 8, 0, 10_000, "other shapes"),
-                int("vertices", 25_000, 16, 50_000_000, "about this many vertices"),
+                ParamSpec::int("seed", 7, 0..=i64::MAX, "the random seed"),
+                ParamSpec::int("keys", 8, 0..=10_000, "copies of the key shape"),
+                ParamSpec::int("distractors", 8, 0..=10_000, "other shapes"),
+                ParamSpec::int("vertices", 25_000, 16..=50_000_000, "about this many vertices"),
             ],
         }
     }
     fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let p = |n| params.int(n).unwrap_or(0) as usize;
-        let f = Planted::generate(p("seed") as u64, p("keys"), p("distractors"), p("vertices"));
+        let p = |n| params.int(n).map(|v| v as usize);
+        let f = Planted::generate(p("seed")? as u64, p("keys")?, p("distractors")?, p("vertices")?);
         let mut mesh = f.mesh;
         let mut centre = vec![0f32; mesh.vertex_count()];
         for (k, feature) in f.features.iter().enumerate() {

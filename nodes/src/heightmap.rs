@@ -9,11 +9,10 @@ use std::sync::Arc;
 
 use sample_descriptor::Radius;
 use sample_descriptor::scales::{LADDER, Level, Sampling};
-use sample_engine::{
-    Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
-};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
 
-use crate::{HeightmapField, MeshValue};
+use crate::port_type;
+use crate::{FramesValue, MeshValue};
 
 pub(crate) struct Heightmap;
 
@@ -25,39 +24,29 @@ impl NodeKind for Heightmap {
             doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 5 scales, or one given `radius`.",
             inputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the mesh",
             }],
             outputs: vec![PortSpec {
                 name: "heightmaps",
-                ty: "Heightmaps",
+                ty: port_type::FRAMES,
                 doc: "BVH, grid, and per scale eps, frames and sources",
             }],
             params: vec![
-                ParamSpec {
-                    name: "radius",
-                    kind: ParamKind::Float { min: 0.0, max: 1e9 },
-                    default: ParamValue::Float(0.0),
-                    doc: "eps: 0 chooses it per query from a ladder of scales (0.75% to 4.9% of the diagonal); otherwise a fraction of the bounding-box diagonal (the paper: 0.025), or a length with `absolute`, cast at every vertex",
-                },
-                ParamSpec {
-                    name: "absolute",
-                    kind: ParamKind::Bool,
-                    default: ParamValue::Bool(false),
-                    doc: "read `radius` as a length in mesh units",
-                },
-                ParamSpec {
-                    name: "resolution",
-                    kind: ParamKind::Int { min: 4, max: 128 },
-                    default: ParamValue::Int(16),
-                    doc: "heightmap cells per side",
-                },
+                ParamSpec::float(
+                    "radius",
+                    0.0,
+                    0.0..=1e9,
+                    "eps: 0 chooses it per query from a ladder of scales (0.75% to 4.9% of the diagonal); otherwise a fraction of the bounding-box diagonal (the paper: 0.025), or a length with `absolute`, cast at every vertex",
+                ),
+                ParamSpec::bool("absolute", false, "read `radius` as a length in mesh units"),
+                ParamSpec::int("resolution", 16, 4..=128, "heightmap cells per side"),
             ],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` is not a mesh")?;
-        let r = params.float("radius").unwrap_or(0.0) as f32;
+        let r = params.float("radius")? as f32;
         let diagonal = m.mesh.diagonal();
         let (ladder, sampling) = if r == 0.0 {
             (
@@ -65,7 +54,7 @@ impl NodeKind for Heightmap {
                 Sampling::Thinned,
             )
         } else {
-            let radius = if params.bool("absolute") {
+            let radius = if params.bool("absolute")? {
                 Radius::Absolute(r)
             } else {
                 Radius::Relative(r)
@@ -75,7 +64,7 @@ impl NodeKind for Heightmap {
                 Sampling::Every,
             )
         };
-        let resolution = params.int("resolution").unwrap_or(16) as usize;
+        let resolution = params.int("resolution")? as usize;
         let adjacency = m.mesh.vertex_faces();
         let mut levels = Vec::with_capacity(ladder.len());
         for (i, eps) in ladder.iter().enumerate() {
@@ -83,7 +72,7 @@ impl NodeKind for Heightmap {
             ctx.progress((i + 1) as f32 / ladder.len() as f32);
             ctx.check()?;
         }
-        Ok(vec![Arc::new(HeightmapField::new(
+        Ok(vec![Arc::new(FramesValue::new(
             m.mesh.clone(),
             m.fingerprint(),
             levels,

@@ -2,8 +2,8 @@
 //! code (`sample-mesh-io`, `sample-descriptor`) to the engine. [`register_all`] is the one
 //! explicit registration; nothing registers itself before `main`.
 //!
-//! Port types: `Mesh` (a mesh with its fields), `Heightmaps` (a mesh with its frames, BVH, eps
-//! and grid: heightmaps are cast chunk by chunk where they are consumed, never all stored),
+//! Port types: `Mesh` (a mesh with its fields), `Frames` (a mesh with its BVH and, per scale, eps,
+//! frames and sources: heightmaps are cast chunk by chunk where they are consumed, never all stored),
 //! `Moments` (per-vertex descriptors), `Matches` (a query's result), `Exemplar` (a disc patch
 //! with its frame), `Field` (values on the exemplar patch), `Written` (a saved file).
 
@@ -11,6 +11,7 @@ mod colorize;
 mod displace;
 mod exemplar;
 mod exemplar_field;
+mod files;
 mod fixture;
 mod heightmap;
 mod load;
@@ -31,7 +32,28 @@ use sample_engine::Registry;
 
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
-pub use values::{HeightmapField, LevelMoments, Matches, MeshValue, MomentsValue, Written};
+pub use values::{FramesValue, LevelMoments, Matches, MeshValue, MomentsValue, Written};
+
+/// The catalogue's port types: a wire joins an output and an input of one type, and a cached
+/// value is decoded by its type.
+pub mod port_type {
+    /// A mesh with its fields ([`crate::MeshValue`]).
+    pub const MESH: &str = "Mesh";
+    /// A mesh with its triangle BVH and, per scale, eps, local frames and the vertices
+    /// heightmaps are cast at ([`crate::FramesValue`]); the heightmaps themselves are cast where
+    /// they are consumed.
+    pub const FRAMES: &str = "Frames";
+    /// Per-vertex descriptors, per scale ([`crate::MomentsValue`]).
+    pub const MOMENTS: &str = "Moments";
+    /// A query's result ([`crate::Matches`]).
+    pub const MATCHES: &str = "Matches";
+    /// A disc patch with its frame ([`crate::ExemplarValue`]).
+    pub const EXEMPLAR: &str = "Exemplar";
+    /// Values on an exemplar's patch ([`crate::FieldValue`]).
+    pub const FIELD: &str = "Field";
+    /// A file a node wrote ([`crate::Written`]).
+    pub const WRITTEN: &str = "Written";
+}
 
 /// A registry holding the whole catalogue.
 pub fn registry() -> Registry {

@@ -6,11 +6,10 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use sample_engine::{
-    Context, Fingerprint, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, fingerprint_of,
-};
+use sample_engine::{Context, Fingerprint, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, fingerprint_of};
 
 use crate::MeshValue;
+use crate::port_type;
 
 /// The load kind, holding the bytes last read for each path until they are parsed.
 #[derive(Default)]
@@ -19,8 +18,7 @@ pub(crate) struct Load {
 }
 
 fn path(params: &Params) -> Result<&str, String> {
-    params
-        .text("path")
+    Some(params.text("path")?)
         .filter(|p| !p.is_empty())
         .ok_or_else(|| "parameter `path` is empty".to_owned())
 }
@@ -34,15 +32,10 @@ impl NodeKind for Load {
             inputs: vec![],
             outputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the mesh, vertices as in the file",
             }],
-            params: vec![ParamSpec {
-                name: "path",
-                kind: ParamKind::Path,
-                default: ParamValue::Path(String::new()),
-                doc: "the mesh file, relative to the graph file",
-            }],
+            params: vec![ParamSpec::path("path", "the mesh file, relative to the graph file")],
         }
     }
     fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use sample_engine::{Context, KindSpec, NodeKind, PortSpec, Value, downcast};
 use sample_propagate::mvc::mean_value_uvs;
 
+use crate::port_type;
 use crate::{ExemplarValue, FieldKind, FieldValue, PortValue};
 
 pub(crate) struct Parameterize;
@@ -19,12 +20,12 @@ impl NodeKind for Parameterize {
             doc: "UVs on the exemplar patch by Floater's mean value coordinates (boundary on the unit circle).",
             inputs: vec![PortSpec {
                 name: "exemplar",
-                ty: "Exemplar",
+                ty: port_type::EXEMPLAR,
                 doc: "from `exemplar`",
             }],
             outputs: vec![PortSpec {
                 name: "uv",
-                ty: "Field",
+                ty: port_type::FIELD,
                 doc: "UVs in the unit disc per patch vertex",
             }],
             params: vec![],

@@ -8,11 +8,12 @@
 use std::sync::Arc;
 
 use glam::{Vec2, Vec3};
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::transfer::{PlaneLocator, Source, Target, assign, interpolate};
 
 use crate::exemplar::vertex_frame;
-use crate::{ExemplarValue, FieldKind, FieldValue, HeightmapField, Matches, MeshValue, PortValue};
+use crate::port_type;
+use crate::{ExemplarValue, FieldKind, FieldValue, FramesValue, Matches, MeshValue, PortValue};
 
 pub(crate) struct Propagate;
 
@@ -25,40 +26,39 @@ impl NodeKind for Propagate {
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
-                    ty: "Heightmaps",
+                    ty: port_type::FRAMES,
                     doc: "the mesh with its frames",
                 },
                 PortSpec {
                     name: "exemplar",
-                    ty: "Exemplar",
+                    ty: port_type::EXEMPLAR,
                     doc: "from `exemplar`",
                 },
                 PortSpec {
                     name: "field",
-                    ty: "Field",
+                    ty: port_type::FIELD,
                     doc: "from `parameterize`, `displace` or `edit_difference`",
                 },
                 PortSpec {
                     name: "matches",
-                    ty: "Matches",
+                    ty: port_type::MATCHES,
                     doc: "from `similar`",
                 },
             ],
             outputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the mesh with the field applied, and `region` and `fallback` fields",
             }],
-            params: vec![ParamSpec {
-                name: "exemplar_too",
-                kind: ParamKind::Bool,
-                default: ParamValue::Bool(true),
-                doc: "apply the field on the exemplar region as well",
-            }],
+            params: vec![ParamSpec::bool(
+                "exemplar_too",
+                true,
+                "apply the field on the exemplar region as well",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let e = downcast::<ExemplarValue>(&inputs[1]).ok_or("input `exemplar` has the wrong type")?;
         let f = downcast::<FieldValue>(&inputs[2]).ok_or("input `field` has the wrong type")?;
         let m = downcast::<Matches>(&inputs[3]).ok_or("input `matches` has the wrong type")?;
@@ -71,7 +71,7 @@ impl NodeKind for Propagate {
         let mesh = &h.mesh;
         let level = h.level(m.level as usize)?;
         let mut targets = Vec::new();
-        if params.bool("exemplar_too") {
+        if params.bool("exemplar_too")? {
             targets.push(Target {
                 centre: m.query,
                 frame: e.frame,

@@ -5,9 +5,10 @@ use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
 use sample_descriptor::blur::standardize;
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
-use crate::{HeightmapField, LevelMoments, MomentsValue};
+use crate::port_type;
+use crate::{FramesValue, LevelMoments, MomentsValue};
 
 pub(crate) struct RegionBlur;
 
@@ -20,30 +21,29 @@ impl NodeKind for RegionBlur {
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
-                    ty: "Heightmaps",
+                    ty: port_type::FRAMES,
                     doc: "for the positions and eps",
                 },
                 PortSpec {
                     name: "moments",
-                    ty: "Moments",
+                    ty: port_type::MOMENTS,
                     doc: "from `zernike`",
                 },
             ],
             outputs: vec![PortSpec {
                 name: "descriptors",
-                ty: "Moments",
+                ty: port_type::MOMENTS,
                 doc: "the feature space, R^25 per vertex and scale",
             }],
-            params: vec![ParamSpec {
-                name: "standardize",
-                kind: ParamKind::Bool,
-                default: ParamValue::Bool(false),
-                doc: "scale each dimension by its standard deviation over the mesh",
-            }],
+            params: vec![ParamSpec::bool(
+                "standardize",
+                false,
+                "scale each dimension by its standard deviation over the mesh",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<MomentsValue>(&inputs[1]).ok_or("input `moments` has the wrong type")?;
         if m.levels.len() != h.levels.len() {
             return Err(format!(
@@ -73,7 +73,7 @@ impl NodeKind for RegionBlur {
                     DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
                     e => e.to_string(),
                 })?;
-            if params.bool("standardize") {
+            if params.bool("standardize")? {
                 standardize(&mut d);
             }
             levels.push(LevelMoments {

@@ -3,59 +3,17 @@
 
 use std::sync::Arc;
 
-use sample_engine::{
-    Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, PortValue, Value, downcast,
-};
+use sample_engine::{Context, KindSpec, NodeKind, Params, PortSpec, PortValue, Value, downcast};
 use serde_json::json;
 
+use crate::files::{
+    path_param, png, target, target_path, texture, texture_fingerprint, texture_param, texture_reads, written_port,
+};
+use crate::port_type;
 use crate::{Matches, MeshValue, Written};
 
 pub(crate) struct Save;
 pub(crate) struct SaveMatches;
-
-/// The output both save kinds have: the file they wrote.
-pub(crate) fn written_port() -> PortSpec {
-    PortSpec {
-        name: "file",
-        ty: "Written",
-        doc: "the file written",
-    }
-}
-
-fn path_param() -> ParamSpec {
-    ParamSpec {
-        name: "path",
-        kind: ParamKind::Path,
-        default: ParamValue::Path(String::new()),
-        doc: "the output file, relative to the graph file",
-    }
-}
-
-/// The file a path parameter names (none when it is empty), without touching the disk.
-pub(crate) fn named_file(params: &Params, name: &str) -> Vec<std::path::PathBuf> {
-    params
-        .text(name)
-        .filter(|p| !p.is_empty())
-        .map(|p| vec![p.into()])
-        .unwrap_or_default()
-}
-
-/// The file a writing node's `path` names.
-pub(crate) fn target_path(params: &Params) -> Vec<std::path::PathBuf> {
-    named_file(params, "path")
-}
-
-pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, String> {
-    let p = params
-        .text("path")
-        .filter(|p| !p.is_empty())
-        .ok_or("parameter `path` is empty")?;
-    let p = std::path::PathBuf::from(p);
-    if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    Ok(p)
-}
 
 impl NodeKind for Save {
     fn spec(&self) -> KindSpec {
@@ -65,11 +23,11 @@ impl NodeKind for Save {
             doc: "Writes a mesh: .ply (every field as a float property), .obj (with MTL and texture when UV-mapped), or .glb.",
             inputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "what to write",
             }],
             outputs: vec![written_port()],
-            params: vec![path_param(), crate::render::texture_param()],
+            params: vec![path_param(), texture_param()],
         }
     }
     fn has_effects(&self) -> bool {
@@ -79,10 +37,10 @@ impl NodeKind for Save {
         target_path(params)
     }
     fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
-        crate::render::texture_reads(params)
+        texture_reads(params)
     }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
-        crate::render::texture_fingerprint(params)
+        texture_fingerprint(params)
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
@@ -92,7 +50,7 @@ impl NodeKind for Save {
         // its MTL references.
         let is_obj = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"));
         if is_obj && m.mesh.uvs().is_some() {
-            let png = crate::render::png(&crate::render::texture(params)?)?;
+            let png = png(&texture(params)?)?;
             let stem = path
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
@@ -114,7 +72,7 @@ impl NodeKind for SaveMatches {
             doc: "Writes a query's matches as JSON: query, eps (the scale used, mesh units), tau, and per match vertex, distance, position, angle (radians) and angle_degrees, mirrored.",
             inputs: vec![PortSpec {
                 name: "matches",
-                ty: "Matches",
+                ty: port_type::MATCHES,
                 doc: "from `similar`",
             }],
             outputs: vec![written_port()],

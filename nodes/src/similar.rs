@@ -7,9 +7,10 @@ use std::sync::Arc;
 
 use sample_descriptor::scales::View;
 use sample_descriptor::{Overrides, run_auto_query};
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
-use crate::{HeightmapField, Matches, MeshValue, MomentsValue};
+use crate::port_type;
+use crate::{FramesValue, Matches, MeshValue, MomentsValue};
 
 pub(crate) struct Similar;
 
@@ -22,66 +23,58 @@ impl NodeKind for Similar {
             inputs: vec![
                 PortSpec {
                     name: "heightmaps",
-                    ty: "Heightmaps",
+                    ty: port_type::FRAMES,
                     doc: "frames and BVH, for alpha",
                 },
                 PortSpec {
                     name: "descriptors",
-                    ty: "Moments",
+                    ty: port_type::MOMENTS,
                     doc: "from `region_blur`",
                 },
             ],
             outputs: vec![
                 PortSpec {
                     name: "matches",
-                    ty: "Matches",
+                    ty: port_type::MATCHES,
                     doc: "best first, with angle and mirrored",
                 },
                 PortSpec {
                     name: "distances",
-                    ty: "Mesh",
+                    ty: port_type::MESH,
                     doc: "the mesh with a `distance` field",
                 },
             ],
             params: vec![
-                ParamSpec {
-                    name: "query",
-                    kind: ParamKind::Int {
-                        min: 0,
-                        max: u32::MAX as i64,
-                    },
-                    default: ParamValue::Int(0),
-                    doc: "the exemplar's centre vertex",
-                },
-                ParamSpec {
-                    name: "threshold",
-                    kind: ParamKind::Float { min: 0.0, max: 1e30 },
-                    default: ParamValue::Float(0.0),
-                    doc: "keep matches closer than this in feature space (tau); 0: where the sorted distances jump",
-                },
-                ParamSpec {
-                    name: "k",
-                    kind: ParamKind::Int { min: 0, max: 1_000_000 },
-                    default: ParamValue::Int(0),
-                    doc: "keep at most this many matches; 0: as many as lie before the jump (or below `threshold`)",
-                },
-                ParamSpec {
-                    name: "separation",
-                    kind: ParamKind::Float { min: 0.0, max: 1e3 },
-                    default: ParamValue::Float(0.0),
-                    doc: "minimum distance between matches and the query, in eps; 0: 1 eps (no match's centre inside another's disc)",
-                },
-                ParamSpec {
-                    name: "angle_step",
-                    kind: ParamKind::Float { min: 0.01, max: 90.0 },
-                    default: ParamValue::Float(1.0),
-                    doc: "rotation step of the alpha search, degrees",
-                },
+                ParamSpec::int("query", 0, 0..=u32::MAX as i64, "the exemplar's centre vertex"),
+                ParamSpec::float(
+                    "threshold",
+                    0.0,
+                    0.0..=1e30,
+                    "keep matches closer than this in feature space (tau); 0: where the sorted distances jump",
+                ),
+                ParamSpec::int(
+                    "k",
+                    0,
+                    0..=1_000_000,
+                    "keep at most this many matches; 0: as many as lie before the jump (or below `threshold`)",
+                ),
+                ParamSpec::float(
+                    "separation",
+                    0.0,
+                    0.0..=1e3,
+                    "minimum distance between matches and the query, in eps; 0: 1 eps (no match's centre inside another's disc)",
+                ),
+                ParamSpec::float(
+                    "angle_step",
+                    1.0,
+                    0.01..=90.0,
+                    "rotation step of the alpha search, degrees",
+                ),
             ],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let d = downcast::<MomentsValue>(&inputs[1]).ok_or("input `descriptors` has the wrong type")?;
         if d.levels.len() != h.levels.len() {
             return Err(format!(
@@ -98,12 +91,12 @@ impl NodeKind for Similar {
             .collect();
         let positive = |x: f64| (x > 0.0).then_some(x);
         let overrides = Overrides {
-            threshold: params.float("threshold").and_then(positive).map(|t| t as f32),
-            k: params.int("k").filter(|&k| k > 0).map(|k| k as usize),
-            separation: params.float("separation").and_then(positive).map(|s| s as f32),
+            threshold: positive(params.float("threshold")?).map(|t| t as f32),
+            k: Some(params.int("k")?).filter(|&k| k > 0).map(|k| k as usize),
+            separation: positive(params.float("separation")?).map(|s| s as f32),
         };
-        let query = params.int("query").unwrap_or(0) as usize;
-        let angle_step = (params.float("angle_step").unwrap_or(1.0) as f32).to_radians();
+        let query = params.int("query")? as usize;
+        let angle_step = (params.float("angle_step")? as f32).to_radians();
         let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
             .map_err(|e| e.to_string())?;
         let mut mesh = (*h.mesh).clone();

@@ -5,9 +5,10 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
 use crate::MeshValue;
+use crate::port_type;
 
 pub(crate) struct Subdivide;
 
@@ -19,25 +20,25 @@ impl NodeKind for Subdivide {
             doc: "Midpoint subdivision (each triangle into four), `levels` times; original vertices keep their indices.",
             inputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the mesh",
             }],
             outputs: vec![PortSpec {
                 name: "mesh",
-                ty: "Mesh",
+                ty: port_type::MESH,
                 doc: "the subdivided mesh (normals and UVs dropped)",
             }],
-            params: vec![ParamSpec {
-                name: "levels",
-                kind: ParamKind::Int { min: 0, max: 6 },
-                default: ParamValue::Int(1),
-                doc: "how many times (faces grow 4x each)",
-            }],
+            params: vec![ParamSpec::int(
+                "levels",
+                1,
+                0..=6,
+                "how many times (faces grow 4x each)",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
-        let levels = params.int("levels").unwrap_or(1);
+        let levels = params.int("levels")?;
         let mut mesh = (*m.mesh).clone();
         for _ in 0..levels {
             ctx.check()?;

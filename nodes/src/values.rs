@@ -5,6 +5,8 @@ use std::hash::{Hash, Hasher};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use crate::port_type;
+
 use glam::{Vec2, Vec3};
 use sample_descriptor::Match;
 use sample_descriptor::bvh::{BvhNodeParts, BvhParts, Dropped, TriangleBvh};
@@ -105,11 +107,11 @@ fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
 
 /// Registers how every value type of the catalogue is read back from the persistent cache.
 pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), String> {
-    registry.register_decoder("Mesh", MeshValue::decode)?;
-    registry.register_decoder("Heightmaps", HeightmapField::decode)?;
-    registry.register_decoder("Moments", MomentsValue::decode)?;
-    registry.register_decoder("Matches", Matches::decode)?;
-    registry.register_decoder("Written", Written::decode)?;
+    registry.register_decoder(port_type::MESH, MeshValue::decode)?;
+    registry.register_decoder(port_type::FRAMES, FramesValue::decode)?;
+    registry.register_decoder(port_type::MOMENTS, MomentsValue::decode)?;
+    registry.register_decoder(port_type::MATCHES, Matches::decode)?;
+    registry.register_decoder(port_type::WRITTEN, Written::decode)?;
     Ok(())
 }
 
@@ -172,7 +174,7 @@ impl PortValue for MeshValue {
 
 /// What heightmaps are cast from: the mesh, its BVH, the grid, and one [`Level`] per scale
 /// (eps, frames estimated at that scale, the source vertices).
-pub struct HeightmapField {
+pub struct FramesValue {
     /// The mesh.
     pub mesh: Arc<Mesh>,
     /// Its fingerprint (frames and BVH follow from it).
@@ -185,12 +187,12 @@ pub struct HeightmapField {
     pub levels: Vec<Level>,
 }
 
-impl std::fmt::Debug for HeightmapField {
+impl std::fmt::Debug for FramesValue {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let eps: Vec<f32> = self.levels.iter().map(|l| l.eps).collect();
         write!(
             f,
-            "HeightmapField({} vertices, eps {:?}, {}x{})",
+            "FramesValue({} vertices, eps {:?}, {}x{})",
             self.mesh.vertex_count(),
             eps,
             self.resolution,
@@ -199,7 +201,7 @@ impl std::fmt::Debug for HeightmapField {
     }
 }
 
-impl HeightmapField {
+impl FramesValue {
     /// The BVH of a mesh with its levels and the grid.
     pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, levels: Vec<Level>, resolution: usize) -> Self {
         let bvh = TriangleBvh::build(&mesh);
@@ -343,7 +345,7 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
     })
 }
 
-impl PortValue for HeightmapField {
+impl PortValue for FramesValue {
     fn fingerprint(&self) -> Fingerprint {
         // Frames and sources follow from the mesh, eps and the sampling (the kinds' versions
         // name the estimators).

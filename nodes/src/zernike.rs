@@ -4,9 +4,10 @@
 use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
-use sample_engine::{Context, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
-use crate::{HeightmapField, LevelMoments, MomentsValue};
+use crate::port_type;
+use crate::{FramesValue, LevelMoments, MomentsValue};
 
 pub(crate) struct Zernike;
 
@@ -18,25 +19,24 @@ impl NodeKind for Zernike {
             doc: "Heightmaps cast at every scale's sources, projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
             inputs: vec![PortSpec {
                 name: "heightmaps",
-                ty: "Heightmaps",
+                ty: port_type::FRAMES,
                 doc: "from `heightmap`",
             }],
             outputs: vec![PortSpec {
                 name: "moments",
-                ty: "Moments",
+                ty: port_type::MOMENTS,
                 doc: "25 values per source vertex, per scale",
             }],
-            params: vec![ParamSpec {
-                name: "signed_m0",
-                kind: ParamKind::Bool,
-                default: ParamValue::Bool(true),
-                doc: "keep the sign of the m = 0 moments, so that a bump and the same dent differ (false: magnitudes only, as the paper)",
-            }],
+            params: vec![ParamSpec::bool(
+                "signed_m0",
+                true,
+                "keep the sign of the m = 0 moments, so that a bump and the same dent differ (false: magnitudes only, as the paper)",
+            )],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
-        let h = downcast::<HeightmapField>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let signed_m0 = params.bool("signed_m0");
+        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let signed_m0 = params.bool("signed_m0")?;
         let count = h.levels.len().max(1) as f32;
         let mut levels = Vec::with_capacity(h.levels.len());
         for (i, level) in h.levels.iter().enumerate() {

@@ -15,7 +15,8 @@ use egui_snarl::ui::{SnarlStyle, SnarlWidget};
 use sample_engine::{ParamValue, Status, Value, downcast};
 use sample_graph_edit::{Clipboard, Document};
 use sample_mesh::Mesh;
-use sample_nodes::{HeightmapField, Matches, MeshValue, MomentsValue};
+use sample_nodes::port_type;
+use sample_nodes::{FramesValue, Matches, MeshValue, MomentsValue};
 use sample_render::Camera;
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
@@ -311,7 +312,7 @@ impl Editor {
         let n = self.doc.node(node)?;
         n.params.get(name).cloned().or_else(|| {
             let kind = self.doc.registry().get(&n.kind)?;
-            kind.params().into_iter().find(|p| p.name == name).map(|p| p.default)
+            kind.param(name).map(|p| p.default.clone())
         })
     }
 
@@ -619,7 +620,7 @@ impl Editor {
         let kind = self.doc.registry().get(&n.kind)?;
         let outputs = kind.outputs();
         // A similar node's mesh output is its distance field.
-        outputs.iter().position(|o| o.ty == "Mesh")
+        outputs.iter().position(|o| o.ty == port_type::MESH)
     }
 
     /// The mesh outputs a 3D view can show: (node, output index, label).
@@ -630,7 +631,7 @@ impl Editor {
                 continue;
             };
             for (k, o) in kind.outputs().iter().enumerate() {
-                if o.ty == "Mesh" {
+                if o.ty == port_type::MESH {
                     out.push((n.id.clone(), k, format!("{}.{}", n.id, o.name)));
                 }
             }
@@ -914,7 +915,7 @@ impl Editor {
                 ui.label("heightmap");
                 let field = self
                     .input_value(&similar, "heightmaps")
-                    .and_then(|v| Some((downcast::<HeightmapField>(v)?, v.fingerprint().0)));
+                    .and_then(|v| Some((downcast::<FramesValue>(v)?, v.fingerprint().0)));
                 match field {
                     Some((field, fp)) => {
                         if self

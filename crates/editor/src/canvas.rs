@@ -14,6 +14,7 @@ use egui_snarl::ui::{PinInfo, PinWireInfo, SnarlPin, SnarlStyle, SnarlViewer};
 use egui_snarl::{InPin, InPinId, NodeId, OutPin, OutPinId, Snarl};
 use sample_engine::{ParamKind, ParamSpec, ParamValue};
 use sample_graph_edit::Document;
+use sample_nodes::port_type;
 
 /// A node on the canvas: the document's node id.
 #[derive(Clone, Debug, PartialEq)]
@@ -71,13 +72,13 @@ fn seconds(s: f64) -> String {
 /// A port type's colour: fixed for the catalogue's types, hashed for others.
 pub fn type_color(ty: &str) -> Color32 {
     match ty {
-        "Mesh" => Color32::from_rgb(90, 170, 255),
-        "Heightmaps" => Color32::from_rgb(240, 170, 60),
-        "Moments" => Color32::from_rgb(200, 120, 255),
-        "Matches" => Color32::from_rgb(255, 100, 120),
-        "Exemplar" => Color32::from_rgb(100, 220, 160),
-        "Field" => Color32::from_rgb(230, 230, 90),
-        "Written" => Color32::from_rgb(170, 170, 170),
+        port_type::MESH => Color32::from_rgb(90, 170, 255),
+        port_type::FRAMES => Color32::from_rgb(240, 170, 60),
+        port_type::MOMENTS => Color32::from_rgb(200, 120, 255),
+        port_type::MATCHES => Color32::from_rgb(255, 100, 120),
+        port_type::EXEMPLAR => Color32::from_rgb(100, 220, 160),
+        port_type::FIELD => Color32::from_rgb(230, 230, 90),
+        port_type::WRITTEN => Color32::from_rgb(170, 170, 170),
         _ => {
             let h = ty
                 .bytes()
@@ -173,7 +174,7 @@ pub struct Viewer<'a> {
 impl Viewer<'_> {
     fn kind_of(&self, node: &NodeView) -> Option<sample_engine::KindSpec> {
         let n = self.doc.node(&node.id)?;
-        Some(self.doc.registry().get(&n.kind)?.spec())
+        Some(self.doc.registry().get(&n.kind)?.spec().clone())
     }
 
     fn report(&mut self, r: Result<(), String>) {
@@ -433,7 +434,7 @@ impl SnarlViewer<NodeView> for Viewer<'_> {
         let id = snarl[node].id.clone();
         let has_mesh = self
             .kind_of(&snarl[node])
-            .is_some_and(|k| k.outputs.iter().any(|o| o.ty == "Mesh"));
+            .is_some_and(|k| k.outputs.iter().any(|o| o.ty == port_type::MESH));
         if has_mesh && ui.button("Show in 3D view").clicked() {
             self.view_request = Some(id.clone());
             ui.close();

@@ -4,13 +4,13 @@
 
 use egui::{Color32, Pos2, Rect, Sense, Stroke, Ui, Vec2};
 use sample_descriptor::heightmap::{Grid, LocalFrame, MISS, heightmap};
-use sample_nodes::HeightmapField;
+use sample_nodes::FramesValue;
 
 use crate::view3d::blue_to_red;
 
 /// One vertex's heightmap at a level of the field, in eps units, or `None` where the vertex
 /// has no frame.
-pub fn vertex_heightmap(field: &HeightmapField, level: usize, v: usize) -> Option<(Grid, Vec<f32>)> {
+pub fn vertex_heightmap(field: &FramesValue, level: usize, v: usize) -> Option<(Grid, Vec<f32>)> {
     if v >= field.mesh.vertex_count() {
         return None;
     }

@@ -12,7 +12,7 @@
 
 use std::collections::{HashMap, HashSet};
 use std::hash::Hash;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -146,45 +146,13 @@ impl Evaluation {
     }
 }
 
-/// The one spelling of a path that keys use, so that `graphs/a.obj`, `./graphs/a.obj`,
-/// `x/../graphs/a.obj`, an absolute path or a symbolic link to the file all give the same key:
-/// the canonical path when the file exists, else its canonical folder and its name (an output
-/// not written yet), else the absolute path with `.` and `..` resolved by hand.
-pub fn canonical(p: &Path) -> PathBuf {
-    if let Ok(c) = p.canonicalize() {
-        return c;
-    }
-    if let (Some(dir), Some(name)) = (p.parent(), p.file_name()) {
-        let dir = if dir.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            dir
-        };
-        if let Ok(c) = dir.canonicalize() {
-            return c.join(name);
-        }
-    }
-    let absolute = std::path::absolute(p).unwrap_or_else(|_| p.to_owned());
-    let mut out = PathBuf::new();
-    for c in absolute.components() {
-        match c {
-            std::path::Component::CurDir => {}
-            std::path::Component::ParentDir => {
-                out.pop();
-            }
-            c => out.push(c),
-        }
-    }
-    out
-}
-
 fn hash_param(h: &mut FingerprintHasher, v: &ParamValue) {
     match v {
         ParamValue::Bool(b) => (0u8, b).hash(h),
         ParamValue::Int(i) => (1u8, i).hash(h),
         ParamValue::Float(x) => (2u8, x.to_bits()).hash(h),
         ParamValue::Text(s) => (3u8, s).hash(h),
-        ParamValue::Path(s) => (4u8, canonical(Path::new(s))).hash(h),
+        ParamValue::Path(s) => (4u8, crate::paths::canonical(Path::new(s))).hash(h),
     }
 }
 
@@ -259,7 +227,7 @@ impl Engine {
         };
         let declared = graph.node(i).kind.outputs();
         match store.lookup(key) {
-            Some(outs) if outs.len() == declared.len() && outs.iter().zip(&declared).all(|(o, d)| o.ty == d.ty) => {
+            Some(outs) if outs.len() == declared.len() && outs.iter().zip(declared).all(|(o, d)| o.ty == d.ty) => {
                 Found::Disk(key, outs.into_iter().map(|o| o.fingerprint).collect())
             }
             _ => Found::Miss(key),

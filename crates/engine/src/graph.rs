@@ -9,7 +9,7 @@ use std::sync::Arc;
 use petgraph::algo::toposort;
 use petgraph::stable_graph::{NodeIndex, StableDiGraph};
 
-use crate::kind::{NodeKind, ParamValue, Params, PortSpec, Registry, can_connect, output_index, suggest};
+use crate::kind::{Kind, ParamValue, Params, PortSpec, Registry, can_connect, output_index, suggest};
 
 /// A reference to an output: `"node"` (its only output) or `"node.port"`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -167,7 +167,7 @@ pub struct Node {
     /// Its id.
     pub id: String,
     /// Its kind.
-    pub kind: Arc<dyn NodeKind>,
+    pub kind: Arc<Kind>,
     /// Every parameter, defaults filled in.
     pub params: Params,
     /// For each input port in declaration order: the node and output index feeding it.
@@ -188,7 +188,7 @@ impl Graph {
         let mut errors = Vec::new();
         let mut graph = StableDiGraph::new();
         let mut by_id = BTreeMap::new();
-        let mut kinds: Vec<Option<Arc<dyn NodeKind>>> = Vec::new();
+        let mut kinds: Vec<Option<Arc<Kind>>> = Vec::new();
         for n in &spec.nodes {
             if by_id.contains_key(&n.id) {
                 errors.push(GraphError::DuplicateId(n.id.clone()));
@@ -206,7 +206,7 @@ impl Graph {
             };
             let mut params = Params::default();
             let declared = kind.params();
-            for p in &declared {
+            for p in declared {
                 params.0.insert(p.name.to_owned(), p.default.clone());
             }
             for (name, value) in &n.params {
@@ -254,7 +254,7 @@ impl Graph {
                 }
             }
             let mut resolved = Vec::new();
-            for port in &ports {
+            for port in ports {
                 let Some(r) = n.inputs.get(port.name) else {
                     errors.push(GraphError::MissingInput {
                         node: n.id.clone(),
@@ -329,7 +329,7 @@ fn resolve(
     };
     let source = &graph[from];
     let outputs = source.kind.outputs();
-    let index = match (output_index(&outputs, r.port.as_deref()), &r.port) {
+    let index = match (output_index(outputs, r.port.as_deref()), &r.port) {
         (Some(i), _) => i,
         (None, None) => {
             return Err(GraphError::AmbiguousOutput {

@@ -100,6 +100,57 @@ pub struct ParamSpec {
 }
 
 impl ParamSpec {
+    /// A boolean parameter.
+    pub fn bool(name: &'static str, default: bool, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Bool,
+            default: ParamValue::Bool(default),
+            doc,
+        }
+    }
+    /// An integer parameter in `range`.
+    pub fn int(name: &'static str, default: i64, range: std::ops::RangeInclusive<i64>, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Int {
+                min: *range.start(),
+                max: *range.end(),
+            },
+            default: ParamValue::Int(default),
+            doc,
+        }
+    }
+    /// A number parameter in `range`.
+    pub fn float(name: &'static str, default: f64, range: std::ops::RangeInclusive<f64>, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Float {
+                min: *range.start(),
+                max: *range.end(),
+            },
+            default: ParamValue::Float(default),
+            doc,
+        }
+    }
+    /// A text parameter.
+    pub fn text(name: &'static str, default: &str, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Text,
+            default: ParamValue::Text(default.to_owned()),
+            doc,
+        }
+    }
+    /// A path parameter, empty unless a graph sets it.
+    pub fn path(name: &'static str, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Path,
+            default: ParamValue::Path(String::new()),
+            doc,
+        }
+    }
     /// Checks a value against the kind and range; integers are accepted where numbers are.
     pub fn check(&self, value: &ParamValue) -> Result<ParamValue, String> {
         match (&self.kind, value) {
@@ -166,31 +217,59 @@ fn describe(kind: &ParamKind) -> String {
 pub struct Params(pub BTreeMap<String, ParamValue>);
 
 impl Params {
-    /// A boolean parameter (false when absent or of another type).
-    pub fn bool(&self, name: &str) -> bool {
-        matches!(self.0.get(name), Some(ParamValue::Bool(true)))
+    /// A boolean parameter.
+    pub fn bool(&self, name: &str) -> Result<bool, UndeclaredParam> {
+        match self.0.get(name) {
+            Some(ParamValue::Bool(b)) => Ok(*b),
+            _ => Err(UndeclaredParam::new(name, "a boolean")),
+        }
     }
     /// An integer parameter.
-    pub fn int(&self, name: &str) -> Option<i64> {
+    pub fn int(&self, name: &str) -> Result<i64, UndeclaredParam> {
         match self.0.get(name) {
-            Some(ParamValue::Int(i)) => Some(*i),
-            _ => None,
+            Some(ParamValue::Int(i)) => Ok(*i),
+            _ => Err(UndeclaredParam::new(name, "a whole number")),
         }
     }
     /// A number parameter.
-    pub fn float(&self, name: &str) -> Option<f64> {
+    pub fn float(&self, name: &str) -> Result<f64, UndeclaredParam> {
         match self.0.get(name) {
-            Some(ParamValue::Float(x)) => Some(*x),
-            Some(ParamValue::Int(i)) => Some(*i as f64),
-            _ => None,
+            Some(ParamValue::Float(x)) => Ok(*x),
+            Some(ParamValue::Int(i)) => Ok(*i as f64),
+            _ => Err(UndeclaredParam::new(name, "a number")),
         }
     }
     /// A text or path parameter.
-    pub fn text(&self, name: &str) -> Option<&str> {
+    pub fn text(&self, name: &str) -> Result<&str, UndeclaredParam> {
         match self.0.get(name) {
-            Some(ParamValue::Text(s) | ParamValue::Path(s)) => Some(s),
-            _ => None,
+            Some(ParamValue::Text(s) | ParamValue::Path(s)) => Ok(s),
+            _ => Err(UndeclaredParam::new(name, "text")),
         }
+    }
+}
+
+/// A kind read a parameter its spec does not declare (or declares with another type). Graphs
+/// fill every declared parameter with its default, so this is a defect in the kind: it fails
+/// the node with this message rather than fall back on a second, hidden default.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("parameter `{name}` is not declared as {expected} by its node kind")]
+pub struct UndeclaredParam {
+    name: String,
+    expected: &'static str,
+}
+
+impl UndeclaredParam {
+    fn new(name: &str, expected: &'static str) -> Self {
+        Self {
+            name: name.to_owned(),
+            expected,
+        }
+    }
+}
+
+impl From<UndeclaredParam> for String {
+    fn from(e: UndeclaredParam) -> String {
+        e.to_string()
     }
 }
 
@@ -243,30 +322,82 @@ pub trait NodeKind: Send + Sync {
     fn has_effects(&self) -> bool {
         false
     }
+}
 
+/// A registered kind: its declaration, read once when it is registered, beside its behaviour.
+/// The evaluator's hot loop reads ids, versions and ports from here, never rebuilding them.
+pub struct Kind {
+    spec: KindSpec,
+    behaviour: Arc<dyn NodeKind>,
+}
+
+impl fmt::Debug for Kind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Kind")
+            .field("id", &self.spec.id)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Kind {
+    /// Reads a behaviour's declaration once.
+    pub fn new(behaviour: Arc<dyn NodeKind>) -> Self {
+        Self {
+            spec: behaviour.spec(),
+            behaviour,
+        }
+    }
+    /// The whole declaration.
+    pub fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
     /// The stable id.
-    fn id(&self) -> &'static str {
-        self.spec().id
+    pub fn id(&self) -> &'static str {
+        self.spec.id
     }
     /// The version.
-    fn version(&self) -> u32 {
-        self.spec().version
+    pub fn version(&self) -> u32 {
+        self.spec.version
     }
     /// The doc line.
-    fn doc(&self) -> &'static str {
-        self.spec().doc
+    pub fn doc(&self) -> &'static str {
+        self.spec.doc
     }
     /// The input ports.
-    fn inputs(&self) -> Vec<PortSpec> {
-        self.spec().inputs
+    pub fn inputs(&self) -> &[PortSpec] {
+        &self.spec.inputs
     }
     /// The output ports.
-    fn outputs(&self) -> Vec<PortSpec> {
-        self.spec().outputs
+    pub fn outputs(&self) -> &[PortSpec] {
+        &self.spec.outputs
     }
     /// The parameters.
-    fn params(&self) -> Vec<ParamSpec> {
-        self.spec().params
+    pub fn params(&self) -> &[ParamSpec] {
+        &self.spec.params
+    }
+    /// The declared parameter with a name.
+    pub fn param(&self, name: &str) -> Option<&ParamSpec> {
+        self.spec.params.iter().find(|p| p.name == name)
+    }
+    /// See [`NodeKind::eval`].
+    pub fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        self.behaviour.eval(inputs, params, ctx)
+    }
+    /// See [`NodeKind::external_fingerprint`].
+    pub fn external_fingerprint(&self, params: &Params) -> Result<Option<crate::Fingerprint>, String> {
+        self.behaviour.external_fingerprint(params)
+    }
+    /// See [`NodeKind::reads`].
+    pub fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        self.behaviour.reads(params)
+    }
+    /// See [`NodeKind::writes`].
+    pub fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        self.behaviour.writes(params)
+    }
+    /// See [`NodeKind::has_effects`].
+    pub fn has_effects(&self) -> bool {
+        self.behaviour.has_effects()
     }
 }
 
@@ -274,7 +405,7 @@ pub trait NodeKind: Send + Sync {
 /// cache.
 #[derive(Clone, Default)]
 pub struct Registry {
-    kinds: BTreeMap<&'static str, Arc<dyn NodeKind>>,
+    kinds: BTreeMap<&'static str, Arc<Kind>>,
     decoders: BTreeMap<&'static str, Decoder>,
 }
 
@@ -285,9 +416,10 @@ impl Registry {
     }
 
     /// Adds a kind; two kinds with one id are a programming error and refused.
-    pub fn register(&mut self, kind: Arc<dyn NodeKind>) -> Result<(), String> {
+    pub fn register(&mut self, behaviour: Arc<dyn NodeKind>) -> Result<(), String> {
+        let kind = Kind::new(behaviour);
         let id = kind.id();
-        if self.kinds.insert(id, kind).is_some() {
+        if self.kinds.insert(id, Arc::new(kind)).is_some() {
             return Err(format!("node kind `{id}` registered twice"));
         }
         Ok(())
@@ -308,12 +440,12 @@ impl Registry {
     }
 
     /// The kind with an id.
-    pub fn get(&self, id: &str) -> Option<&Arc<dyn NodeKind>> {
+    pub fn get(&self, id: &str) -> Option<&Arc<Kind>> {
         self.kinds.get(id)
     }
 
     /// Every kind, by id.
-    pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn NodeKind>> {
+    pub fn kinds(&self) -> impl Iterator<Item = &Arc<Kind>> {
         self.kinds.values()
     }
 
@@ -357,6 +489,20 @@ mod tests {
         assert_eq!(suggest("hieghtmap", ids.iter().copied()), Some("heightmap"));
         assert_eq!(suggest("zernik", ids.iter().copied()), Some("zernike"));
         assert_eq!(suggest("render", ids.iter().copied()), None);
+    }
+
+    #[test]
+    fn a_parameter_its_kind_does_not_declare_fails_the_node_with_no_hidden_default() {
+        let none = Params::default();
+        assert_eq!(
+            none.float("radius").unwrap_err().to_string(),
+            "parameter `radius` is not declared as a number by its node kind"
+        );
+        let mut some = Params::default();
+        some.0.insert("radius".into(), ParamValue::Int(2));
+        assert_eq!(some.float("radius"), Ok(2.0));
+        assert!(some.text("radius").is_err(), "declared with another type");
+        assert!(some.bool("radius").is_err());
     }
 
     #[test]

@@ -11,6 +11,7 @@ pub mod context;
 pub mod eval;
 pub mod graph;
 pub mod kind;
+pub mod paths;
 pub mod store;
 pub mod value;
 
@@ -18,7 +19,8 @@ pub use context::{CancelToken, Context, ProgressSink};
 pub use eval::{Engine, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
 pub use kind::{
-    KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, can_connect, output_index,
+    Kind, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, UndeclaredParam,
+    can_connect, output_index,
 };
 pub use store::{Store, StoredOutput};
 pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};

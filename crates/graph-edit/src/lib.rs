@@ -359,7 +359,7 @@ impl Document {
             .get(&target.kind)
             .ok_or_else(|| format!("unknown kind `{}`", target.kind))?;
         let outputs = out_kind.outputs();
-        let out = match (output_index(&outputs, r.port.as_deref()), &r.port) {
+        let out = match (output_index(outputs, r.port.as_deref()), &r.port) {
             (Some(i), _) => &outputs[i],
             (None, None) => return Err(format!("`{}` has several outputs: name one", r.node)),
             (None, Some(p)) => return Err(format!("`{}` has no output `{p}`", r.node)),
@@ -417,7 +417,7 @@ impl Document {
             .ok_or_else(|| format!("unknown kind `{}`", n.kind))?;
         let spec = kind
             .params()
-            .into_iter()
+            .iter()
             .find(|p| p.name == name)
             .ok_or_else(|| format!("`{}` has no parameter `{name}`", n.kind))?;
         let value = spec.check(&value).map_err(|e| format!("`{node}.{name}`: {e}"))?;
@@ -457,7 +457,7 @@ impl Document {
     /// Which output of its source node a reference names (see [`output_index`]).
     pub fn source_output(&self, r: &PortRef) -> Option<usize> {
         let kind = self.registry.get(&self.node(&r.node)?.kind)?;
-        output_index(&kind.outputs(), r.port.as_deref())
+        output_index(kind.outputs(), r.port.as_deref())
     }
 
     /// Removes the wire into `node`'s input `port`.

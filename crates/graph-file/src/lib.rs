@@ -254,7 +254,12 @@ pub fn parse(path: &Path, text: &str) -> Result<GraphFile, FileError> {
 
 /// Reads and parses a graph file.
 pub fn read(path: &Path) -> Result<GraphFile, FileError> {
-    // A FIFO would block the read forever and a device never end it.
+    parse_bytes(path, read_bytes(path)?)
+}
+
+/// A graph file's bytes, refused unless it is a regular file (a FIFO would block the read
+/// forever and a device never end it). `run`, `check`, `watch` and `edit` all read through it.
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, FileError> {
     if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
         return Err(FileError {
             path: path.to_owned(),
@@ -263,13 +268,12 @@ pub fn read(path: &Path) -> Result<GraphFile, FileError> {
             message: "cannot read: not a regular file (a folder, FIFO or device)".into(),
         });
     }
-    let bytes = std::fs::read(path).map_err(|e| FileError {
+    std::fs::read(path).map_err(|e| FileError {
         path: path.to_owned(),
         line: 1,
         column: 1,
         message: format!("cannot read: {e}"),
-    })?;
-    parse_bytes(path, bytes)
+    })
 }
 
 /// Parses a graph file's bytes (already read, as `sample watch` does once they settle).
@@ -429,14 +433,14 @@ fn inputs_overwritten(file: &GraphFile, graph: &Graph) -> Vec<String> {
             node.kind
                 .reads(&node.params)
                 .iter()
-                .map(|p| (sample_engine::eval::canonical(p), node.id.as_str())),
+                .map(|p| (sample_engine::paths::canonical(p), node.id.as_str())),
         );
     }
     let mut problems = Vec::new();
     for &i in graph.order() {
         let node = graph.node(i);
         for written in node.kind.writes(&node.params) {
-            let target = sample_engine::eval::canonical(&written);
+            let target = sample_engine::paths::canonical(&written);
             if let Some((_, reader)) = read.iter().find(|(r, _)| *r == target) {
                 let (line, column) = file.position_of(&node.id, Some("path"));
                 problems.push(
