@@ -3,7 +3,7 @@
 //! recomputes them; their dependants' cache keys, made of fingerprints, still hit).
 
 use std::any::Any;
-use std::hash::{Hash, Hasher};
+use std::hash::Hash;
 use std::sync::Arc;
 
 use sample_engine::value::FingerprintHasher;
@@ -47,14 +47,12 @@ impl ExemplarValue {
         mesh_fp.hash(&mut h);
         patch.vertices.hash(&mut h);
         patch.triangles.hash(&mut h);
-        for v in [radius, eps]
+        let frame_words = [radius, eps]
             .into_iter()
             .chain(frame.origin.to_array())
             .chain(frame.tangent.to_array())
-            .chain(frame.normal.to_array())
-        {
-            h.write_u32(v.to_bits());
-        }
+            .chain(frame.normal.to_array());
+        crate::values::words(&mut h, frame_words.map(f32::to_bits));
         Self {
             mesh,
             mesh_fp,
@@ -117,9 +115,7 @@ impl PortValue for FieldValue {
         let mut h = FingerprintHasher::default();
         self.kind.hash(&mut h);
         self.exemplar.hash(&mut h);
-        for v in &self.values {
-            h.write_u32(v.to_bits());
-        }
+        crate::values::words(&mut h, self.values.iter().map(|v| v.to_bits()));
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {

@@ -21,9 +21,14 @@ use sample_mesh::Mesh;
 /// Hashes floats by their bits, a block of bytes at a time (the hasher is fastest on long
 /// writes).
 fn floats(h: &mut FingerprintHasher, values: impl Iterator<Item = f32>) {
+    words(h, values.map(f32::to_bits));
+}
+
+/// Hashes 32-bit words as little-endian bytes, a block at a time.
+pub(crate) fn words(h: &mut FingerprintHasher, values: impl Iterator<Item = u32>) {
     let mut block = Vec::with_capacity(4096);
     for v in values {
-        block.extend_from_slice(&v.to_bits().to_le_bytes());
+        block.extend_from_slice(&v.to_le_bytes());
         if block.len() == 4096 {
             h.write(&block);
             block.clear();
@@ -128,9 +133,7 @@ impl MeshValue {
     pub fn new(mesh: Mesh) -> Self {
         let mut h = FingerprintHasher::default();
         floats(&mut h, mesh.positions().iter().flat_map(|p| p.to_array()));
-        for t in mesh.triangles() {
-            t.hash(&mut h);
-        }
+        words(&mut h, mesh.triangles().iter().flatten().copied());
         if let Some(n) = mesh.normals() {
             floats(&mut h, n.iter().flat_map(|p| p.to_array()));
         }

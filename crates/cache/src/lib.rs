@@ -34,7 +34,7 @@ use sample_engine::value::FingerprintHasher;
 use sample_engine::{Fingerprint, Store, StoredOutput};
 
 /// The on-disk format version: entries of another version are ignored.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 const MAGIC: &[u8; 8] = b"SMPLCACH";
 /// Bytes before the header: magic, format, header length.
 const PREFIX: usize = 16;

@@ -186,35 +186,15 @@ pub fn gap_cut(sorted: &[f32]) -> Option<Cut> {
 }
 
 /// Sorts distances with their vertices, given in vertex order, by (distance, vertex) as
-/// `f32::total_cmp` orders the distances: a stable least-significant-digit radix sort on the
-/// distances' bits (flipped so that unsigned order is `total_cmp`'s), three passes of 11 bits.
-/// On a real scan the non-overlap rule looks at thousands of candidates before it has 60
-/// matches, so sorting them all in linear time beats repeated partial selections.
-fn sort_by_distance(items: &mut Vec<(f32, u32)>) {
+/// `f32::total_cmp` orders the distances: radsort's stable radix sort on the distances (which
+/// orders floats as `total_cmp` does; stability keeps vertex order among equal distances). On a
+/// real scan the non-overlap rule looks at thousands of candidates before it has 60 matches,
+/// so sorting them all in linear time beats repeated partial selections. Measured against the
+/// hand-written three-pass radix sort it replaced: 1.6 ms for both at 100k, 20-23 ms against
+/// 24 ms at 1M (docs/performance.md).
+fn sort_by_distance(items: &mut [(f32, u32)]) {
     debug_assert!(items.windows(2).all(|w| w[0].1 < w[1].1));
-    const BITS: u32 = 11;
-    let key = |d: f32| {
-        let b = d.to_bits();
-        if b >> 31 == 1 { !b } else { b | 1 << 31 }
-    };
-    let mut other = vec![(0f32, 0u32); items.len()];
-    for pass in 0..32u32.div_ceil(BITS) {
-        let digit = |d: f32| ((key(d) >> (pass * BITS)) & ((1 << BITS) - 1)) as usize;
-        let mut counts = vec![0usize; 1 << BITS];
-        for &(d, _) in items.iter() {
-            counts[digit(d)] += 1;
-        }
-        let mut start = 0;
-        for c in counts.iter_mut() {
-            (*c, start) = (start, start + *c);
-        }
-        for &item in items.iter() {
-            let slot = &mut counts[digit(item.0)];
-            other[*slot] = item;
-            *slot += 1;
-        }
-        std::mem::swap(items, &mut other);
-    }
+    radsort::sort_by_key(items, |&(d, _)| d);
 }
 
 /// How a match's heightmap best aligns with the query's.

@@ -319,14 +319,22 @@ fn an_edit_during_an_evaluation_cancels_it_and_the_newest_runs() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("graph.ron");
     let mut worker = worker::Worker::start(sample_nodes::registry(), None, false, std::sync::Arc::new(|| {}));
-    // Long: the heightmaps of a 300k-vertex surface take seconds.
+    // Long: the heightmaps of a 300k-vertex surface take seconds on any machine. The edit
+    // comes once they have started, whatever the machine's speed.
     let long = GRAPH.replace(r#""vertices": 3000"#, r#""vertices": 300000"#);
     worker.submit(worker::Request {
         path: path.clone(),
         text: long,
         sets: Vec::new(),
     });
-    std::thread::sleep(Duration::from_millis(300));
+    let waiting = Instant::now();
+    while !worker.shared().progress.contains_key("zernike") {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(120),
+            "the long evaluation never reached its heightmaps"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
     let second = worker.submit(worker::Request {
         path,
         text: GRAPH.to_owned(),
@@ -353,8 +361,5 @@ fn an_edit_during_an_evaluation_cancels_it_and_the_newest_runs() {
         "{:?}",
         o.log
     );
-    assert!(
-        first_cancelled || start.elapsed() < Duration::from_secs(3),
-        "the long evaluation ran to its end"
-    );
+    assert!(first_cancelled, "the long evaluation ran to its end");
 }

@@ -375,6 +375,8 @@ type Entries = BTreeMap<Fingerprint, Vec<(StoredOutput, Vec<u8>)>>;
 #[derive(Default)]
 struct MapStore {
     entries: std::sync::Mutex<Entries>,
+    /// The kind each entry was saved for.
+    kinds: std::sync::Mutex<BTreeMap<Fingerprint, String>>,
     loads: std::sync::atomic::AtomicUsize,
 }
 
@@ -388,7 +390,8 @@ impl Store for MapStore {
         let e = self.entries.lock().unwrap();
         e.get(&key).map(|outs| outs[output].1.clone()).ok_or("gone".into())
     }
-    fn save(&self, key: Fingerprint, _kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
+        self.kinds.lock().unwrap().insert(key, kind.to_owned());
         self.entries.lock().unwrap().insert(key, outputs.to_vec());
         Ok(())
     }
@@ -460,10 +463,12 @@ fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
     let cases: [(Corruption, f64); 2] = [(|b| b.truncate(3), 5.0), (|b| b[0] ^= 1, 6.0)];
     for (corrupt, max) in cases {
         let s_key = {
+            // `c` (a clamp) holds 7 too: pick `s` by its kind, not by which comes first.
+            let kinds = store.kinds.lock().unwrap();
             let mut entries = store.entries.lock().unwrap();
             let (key, outs) = entries
                 .iter_mut()
-                .find(|(_, outs)| decode_num(&outs[0].1).is_ok_and(|v| num(&v) == 7.0))
+                .find(|(key, outs)| kinds[*key] == "add" && decode_num(&outs[0].1).is_ok_and(|v| num(&v) == 7.0))
                 .expect("s = 7 is stored");
             corrupt(&mut outs[0].1);
             *key

@@ -41,54 +41,36 @@ pub fn downcast<T: 'static>(v: &Value) -> Option<&T> {
     v.as_any().downcast_ref::<T>()
 }
 
-/// Hashes bytes and words into a [`Fingerprint`]: two multiply-rotate 64-bit lanes over
-/// 8-byte words (bytes one at a time for the tail of a write), mixed at the end. Stable across runs and platforms (unlike std's
-/// `DefaultHasher`, whose algorithm may change), so it can key a cache on disk.
-#[derive(Clone, Debug)]
-pub struct FingerprintHasher {
-    a: u64,
-    b: u64,
-}
+/// Hashes bytes and words into a [`Fingerprint`]: XXH3-128 (the `xxhash-rust` crate),
+/// streamed. A published algorithm, stable across runs, builds and platforms (unlike std's
+/// `DefaultHasher`, whose algorithm may change), so it can key a cache on disk; measured 2.6x
+/// the throughput of the hasher it replaced on long writes (docs/performance.md). Callers
+/// hash long runs of floats as byte blocks, not one value at a time.
+#[derive(Clone)]
+pub struct FingerprintHasher(xxhash_rust::xxh3::Xxh3);
 
 impl Default for FingerprintHasher {
     fn default() -> Self {
-        Self {
-            a: 0xcbf2_9ce4_8422_2325,
-            b: 0x8422_2325_cbf2_9ce4,
-        }
+        Self(xxhash_rust::xxh3::Xxh3::new())
+    }
+}
+
+impl std::fmt::Debug for FingerprintHasher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FingerprintHasher(xxh3-128)")
     }
 }
 
 impl FingerprintHasher {
     /// The fingerprint of everything written so far.
     pub fn finish128(&self) -> Fingerprint {
-        let mix = |mut x: u64| {
-            x ^= x >> 33;
-            x = x.wrapping_mul(0xff51_afd7_ed55_8ccd);
-            x ^= x >> 33;
-            x = x.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
-            x ^ (x >> 33)
-        };
-        Fingerprint((u128::from(mix(self.a)) << 64) | u128::from(mix(self.b ^ self.a.rotate_left(17))))
+        Fingerprint(self.0.digest128())
     }
 }
 
 impl Hasher for FingerprintHasher {
     fn write(&mut self, bytes: &[u8]) {
-        let mut words = bytes.chunks_exact(8);
-        for w in &mut words {
-            let w = u64::from_le_bytes(w.try_into().expect("8 bytes"));
-            self.a = (self.a ^ w).wrapping_mul(0x9e37_79b9_7f4a_7c15).rotate_left(29);
-            self.b = (self.b ^ w.rotate_left(32))
-                .wrapping_mul(0xc2b2_ae3d_27d4_eb4f)
-                .rotate_left(31);
-        }
-        for &byte in words.remainder() {
-            self.a = (self.a ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
-            self.b = (self.b ^ u64::from(byte))
-                .wrapping_mul(0x0000_0100_0000_01b3)
-                .rotate_left(5);
-        }
+        self.0.update(bytes);
     }
 
     fn finish(&self) -> u64 {
@@ -131,17 +113,36 @@ pub fn fingerprint_of<T: Hash + ?Sized>(value: &T) -> Fingerprint {
 mod tests {
     use super::*;
 
-    /// `fingerprint_of(&42u64)`, as first computed.
-    const PINNED_42: u128 = 0x6683_66a6_7ecb_e7ad_8f09_cf65_866a_f2e8;
-
     #[test]
     fn fingerprints_tell_contents_apart_and_are_stable() {
         assert_eq!(fingerprint_of(&[1u32, 2, 3][..]), fingerprint_of(&[1u32, 2, 3][..]));
         assert_ne!(fingerprint_of(&[1u32, 2, 3][..]), fingerprint_of(&[1u32, 2, 4][..]));
         assert_ne!(fingerprint_of("ab"), fingerprint_of("ba"));
-        // A pinned value: the fingerprint must not change between builds or platforms, or disk
-        // caches go stale.
-        println!("fingerprint of 42u64: {:#034x}", fingerprint_of(&42u64).0);
-        assert_eq!(fingerprint_of(&42u64).0, PINNED_42);
+    }
+
+    /// Stability comes from the algorithm being XXH3-128 exactly, checked against its published
+    /// value for the empty input and against the crate's one-shot function (a separate code
+    /// path from the streaming state used here); integers go in as little-endian bytes, usize
+    /// as 64 bits, so keys agree between platforms.
+    #[test]
+    fn fingerprints_are_xxh3_128_of_the_little_endian_bytes() {
+        assert_eq!(
+            FingerprintHasher::default().finish128().0,
+            0x99aa_06d3_0147_98d8_6001_c324_468d_497f
+        );
+        let bytes: Vec<u8> = (0..1000u32).map(|i| (i * 7 % 251) as u8).collect();
+        let mut h = FingerprintHasher::default();
+        h.write(&bytes[..3]);
+        h.write(&bytes[3..]);
+        assert_eq!(h.finish128().0, xxhash_rust::xxh3::xxh3_128(&bytes));
+        let mut words = FingerprintHasher::default();
+        words.write_u32(0x0102_0304);
+        words.write_usize(5);
+        words.write_i64(-2);
+        let mut le = Vec::new();
+        le.extend_from_slice(&0x0102_0304u32.to_le_bytes());
+        le.extend_from_slice(&5u64.to_le_bytes());
+        le.extend_from_slice(&(-2i64).to_le_bytes());
+        assert_eq!(words.finish128().0, xxhash_rust::xxh3::xxh3_128(&le));
     }
 }

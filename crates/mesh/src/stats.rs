@@ -3,6 +3,7 @@
 //! user's file is.
 
 use glam::Vec3;
+use petgraph::unionfind::UnionFind;
 use rayon::prelude::*;
 
 use crate::Mesh;
@@ -50,32 +51,19 @@ pub fn is_degenerate(t: [u32; 3], [a, b, c]: [Vec3; 3]) -> bool {
     twice_area <= DEGENERATE_RELATIVE_HEIGHT * longest
 }
 
-/// The root of `x` in a union-find forest (with path halving).
-fn find(parent: &mut [u32], mut x: u32) -> u32 {
-    while parent[x as usize] != x {
-        let up = parent[parent[x as usize] as usize];
-        parent[x as usize] = up;
-        x = up;
-    }
-    x
-}
-
 pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
     let tris = mesh.triangles();
     let n = mesh.vertex_count();
 
     // Components by union-find over vertices.
-    let mut parent: Vec<u32> = (0..n as u32).collect();
+    let mut sets = UnionFind::<u32>::new(n);
     let mut used = vec![false; n];
     for t in tris {
         for &v in t {
             used[v as usize] = true;
         }
         for &v in &t[1..] {
-            let (ra, rb) = (find(&mut parent, t[0]), find(&mut parent, v));
-            if ra != rb {
-                parent[ra.max(rb) as usize] = ra.min(rb);
-            }
+            sets.union(t[0], v);
         }
     }
     let mut components = 0;
@@ -83,7 +71,7 @@ pub(crate) fn compute(mesh: &Mesh) -> MeshStats {
     for (v, &is_used) in used.iter().enumerate() {
         if !is_used {
             isolated_vertices += 1;
-        } else if find(&mut parent, v as u32) == v as u32 {
+        } else if sets.find_mut(v as u32) == v as u32 {
             components += 1;
         }
     }
@@ -169,14 +157,14 @@ fn nonmanifold_vertex_count(mesh: &Mesh) -> usize {
                 corners.extend(t.iter().filter(|&&x| x as usize != v).map(|&x| (x, k as u32)));
             }
             corners.sort_unstable();
-            let mut parent: Vec<u32> = (0..faces.len() as u32).collect();
+            let mut fans = UnionFind::<u32>::new(faces.len());
             for run in corners.chunk_by(|a, b| a.0 == b.0) {
                 for w in run.windows(2) {
-                    let (a, b) = (find(&mut parent, w[0].1), find(&mut parent, w[1].1));
-                    parent[a.max(b) as usize] = a.min(b);
+                    fans.union(w[0].1, w[1].1);
                 }
             }
-            (0..faces.len() as u32).any(|k| find(&mut parent, k) != 0)
+            let first = fans.find_mut(0);
+            (1..faces.len() as u32).any(|k| fans.find_mut(k) != first)
         })
         .count()
 }
