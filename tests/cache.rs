@@ -193,7 +193,10 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
 
 fn entry_files(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
-    for shard in std::fs::read_dir(dir.join("v1/entries")).unwrap().flatten() {
+    for shard in std::fs::read_dir(dir.join(format!("v{}/entries", sample_cache::FORMAT)))
+        .unwrap()
+        .flatten()
+    {
         out.extend(std::fs::read_dir(shard.path()).unwrap().flatten().map(|e| e.path()));
     }
     out.sort();
@@ -423,8 +426,8 @@ fn stale_temporary_files_are_swept_by_the_next_run_and_by_cache_clear() {
     };
     let old_output = graphs.join("out/.sample-tmp-killed");
     let fresh_output = graphs.join("out/.sample-tmp-live");
-    let old_entry = graphs.join(".sample-cache/v1/tmp/killed.tmp");
-    let fresh_entry = graphs.join(".sample-cache/v1/tmp/live.tmp");
+    let old_entry = graphs.join(format!(".sample-cache/v{}/tmp/killed.tmp", sample_cache::FORMAT));
+    let fresh_entry = graphs.join(format!(".sample-cache/v{}/tmp/live.tmp", sample_cache::FORMAT));
     let stale = sample_mesh_io::STALE_TEMPORARY * 2;
     aged(&old_output, stale);
     aged(&old_entry, stale);

@@ -1,6 +1,7 @@
 //! End-to-end tests of the `sample` binary: one test binary, one module per behaviour.
 
 mod cache;
+mod code_map;
 mod info;
 mod malformed;
 mod propagation;

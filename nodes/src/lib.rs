@@ -32,6 +32,7 @@ use sample_engine::Registry;
 
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
+pub use similar::names as similar_names;
 pub use values::{FramesValue, LevelMoments, Matches, MeshValue, MomentsValue, Written};
 
 /// The catalogue's port types: a wire joins an output and an input of one type, and a cached

@@ -12,12 +12,25 @@ use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Va
 use crate::port_type;
 use crate::{FramesValue, Matches, MeshValue, MomentsValue};
 
+/// The kind's id and the parameters the editor's query controls set (the picked vertex, tau
+/// from the histogram, k), named once for both.
+pub mod names {
+    /// The kind's id.
+    pub const KIND: &str = "similar";
+    /// The exemplar's centre vertex.
+    pub const QUERY: &str = "query";
+    /// tau.
+    pub const THRESHOLD: &str = "threshold";
+    /// The number of matches kept.
+    pub const K: &str = "k";
+}
+
 pub(crate) struct Similar;
 
 impl NodeKind for Similar {
     fn spec(&self) -> KindSpec {
         KindSpec {
-            id: "similar",
+            id: names::KIND,
             version: 2,
             doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha; scale, separation and count chosen from the query unless set.",
             inputs: vec![
@@ -45,15 +58,15 @@ impl NodeKind for Similar {
                 },
             ],
             params: vec![
-                ParamSpec::int("query", 0, 0..=u32::MAX as i64, "the exemplar's centre vertex"),
+                ParamSpec::int(names::QUERY, 0, 0..=u32::MAX as i64, "the exemplar's centre vertex"),
                 ParamSpec::float(
-                    "threshold",
+                    names::THRESHOLD,
                     0.0,
                     0.0..=1e30,
                     "keep matches closer than this in feature space (tau); 0: where the sorted distances jump",
                 ),
                 ParamSpec::int(
-                    "k",
+                    names::K,
                     0,
                     0..=1_000_000,
                     "keep at most this many matches; 0: as many as lie before the jump (or below `threshold`)",
@@ -91,11 +104,11 @@ impl NodeKind for Similar {
             .collect();
         let positive = |x: f64| (x > 0.0).then_some(x);
         let overrides = Overrides {
-            threshold: positive(params.float("threshold")?).map(|t| t as f32),
-            k: Some(params.int("k")?).filter(|&k| k > 0).map(|k| k as usize),
+            threshold: positive(params.float(names::THRESHOLD)?).map(|t| t as f32),
+            k: Some(params.int(names::K)?).filter(|&k| k > 0).map(|k| k as usize),
             separation: positive(params.float("separation")?).map(|s| s as f32),
         };
-        let query = params.int("query")? as usize;
+        let query = params.int(names::QUERY)? as usize;
         let angle_step = (params.float("angle_step")? as f32).to_radians();
         let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
             .map_err(|e| e.to_string())?;

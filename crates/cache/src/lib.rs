@@ -145,6 +145,24 @@ fn read_header(path: &Path) -> Result<Header, String> {
     Ok(Header { key, kind, outputs })
 }
 
+/// Entries of another format version can never be read again (their keys are other
+/// fingerprints): their folders (`v1/` beside `v2/`, each with `entries/`) are removed rather
+/// than left to hold disk space the size bound no longer counts.
+fn remove_other_formats(dir: &Path) {
+    let Ok(listing) = fs::read_dir(dir) else { return };
+    for e in listing.flatten() {
+        let name = e.file_name();
+        let other = name
+            .to_str()
+            .and_then(|n| n.strip_prefix('v'))
+            .and_then(|n| n.parse::<u32>().ok())
+            .is_some_and(|n| n != FORMAT);
+        if other && e.path().join("entries").is_dir() {
+            let _ = fs::remove_dir_all(e.path());
+        }
+    }
+}
+
 impl DiskCache {
     /// Opens (creating) a cache directory with a size bound in bytes. Temporary files left
     /// by writers that died long ago are removed.
@@ -153,6 +171,7 @@ impl DiskCache {
         for d in [root.join("entries"), root.join("tmp")] {
             fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
         }
+        remove_other_formats(dir);
         // Tell backup tools and git that this is a cache.
         let tag = dir.join("CACHEDIR.TAG");
         if !tag.exists() {

@@ -164,3 +164,19 @@ fn the_size_bound_evicts_the_least_recently_used() {
     assert_eq!(present, [1, 3, 4]);
     assert!(cache.stats().bytes <= 3 * entry_size);
 }
+
+#[test]
+fn folders_of_other_format_versions_are_removed_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("v1");
+    std::fs::create_dir_all(old.join("entries")).unwrap();
+    std::fs::write(old.join("entries").join("stale"), [0u8; 64]).unwrap();
+    // Not cache folders: kept.
+    std::fs::create_dir_all(dir.path().join("v7-notes")).unwrap();
+    std::fs::create_dir_all(dir.path().join("v3")).unwrap();
+    let _cache = DiskCache::open(dir.path(), 1 << 20).unwrap();
+    assert!(!old.exists(), "format 1's entries are unreadable now");
+    assert!(dir.path().join("v7-notes").exists());
+    assert!(dir.path().join("v3").exists(), "no `entries/`: not ours");
+    assert!(dir.path().join(format!("v{FORMAT}")).join("entries").is_dir());
+}

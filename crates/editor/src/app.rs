@@ -15,8 +15,8 @@ use egui_snarl::ui::{SnarlStyle, SnarlWidget};
 use sample_engine::{ParamValue, Status, Value, downcast};
 use sample_graph_edit::{Clipboard, Document};
 use sample_mesh::Mesh;
-use sample_nodes::port_type;
 use sample_nodes::{FramesValue, Matches, MeshValue, MomentsValue};
+use sample_nodes::{port_type, similar_names};
 use sample_render::Camera;
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
@@ -295,7 +295,7 @@ impl Editor {
         self.doc
             .nodes()
             .iter()
-            .find(|n| n.kind == "similar")
+            .find(|n| n.kind == similar_names::KIND)
             .map(|n| n.id.clone())
     }
 
@@ -802,7 +802,7 @@ impl Editor {
                     }
                 }
             }
-            if let Some(ParamValue::Int(q)) = self.param(&similar, "query")
+            if let Some(ParamValue::Int(q)) = self.param(&similar, similar_names::QUERY)
                 && let Some((s, _)) = to_screen(q as u32)
             {
                 painter.circle_stroke(s, 7.0, Stroke::new(2.5, Color32::from_rgb(255, 60, 200)));
@@ -874,7 +874,10 @@ impl Editor {
             self.message = Some(format!("picked vertex {v}: no `similar` node to query"));
             return;
         };
-        match self.doc.set_param(&similar, "query", ParamValue::Int(v as i64)) {
+        match self
+            .doc
+            .set_param(&similar, similar_names::QUERY, ParamValue::Int(v as i64))
+        {
             Ok(()) => {
                 self.message = Some(format!("query = vertex {v}"));
                 self.edited();
@@ -888,7 +891,7 @@ impl Editor {
             ui.label(RichText::new("add a `similar` node to inspect queries").weak());
             return;
         };
-        let query = match self.param(&similar, "query") {
+        let query = match self.param(&similar, similar_names::QUERY) {
             Some(ParamValue::Int(q)) => q.max(0) as u32,
             _ => 0,
         };
@@ -971,7 +974,7 @@ impl Editor {
         if self.histogram.as_ref().is_none_or(|(f, _)| *f != fp) {
             self.histogram = Some((fp, Histogram::new(d, 80)));
         }
-        let tau = match self.param(&similar, "threshold") {
+        let tau = match self.param(&similar, similar_names::THRESHOLD) {
             Some(ParamValue::Float(t)) => t as f32,
             _ => f32::INFINITY,
         };
@@ -985,7 +988,10 @@ impl Editor {
             self.tau_preview = Some(t);
         }
         if ended && let Some(t) = self.tau_preview.take() {
-            match self.doc.set_param(&similar, "threshold", ParamValue::Float(t as f64)) {
+            match self
+                .doc
+                .set_param(&similar, similar_names::THRESHOLD, ParamValue::Float(t as f64))
+            {
                 Ok(()) => self.edited(),
                 Err(e) => self.message = Some(e),
             }
@@ -995,7 +1001,7 @@ impl Editor {
             .and_then(|v| downcast::<Matches>(v))
             .map(|m| m.matches.len());
         let below = d.iter().filter(|&&x| x <= shown_tau).count();
-        let k = match self.param(&similar, "k") {
+        let k = match self.param(&similar, similar_names::K) {
             Some(ParamValue::Int(k)) => k,
             _ => 0,
         };

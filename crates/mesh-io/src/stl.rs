@@ -19,7 +19,7 @@ struct Welder {
 
 impl Welder {
     fn vertex(&mut self, p: Vec3) -> u32 {
-        let key = (p + Vec3::ZERO).to_array().map(f32::to_bits);
+        let key = sample_mesh::position_key(p);
         let next = self.positions.len() as u32;
         *self.index.entry(key).or_insert_with(|| {
             self.positions.push(p);

@@ -84,6 +84,12 @@ pub struct Mesh {
     fields: BTreeMap<String, Vec<f32>>,
 }
 
+/// The key two positions weld under exactly when they are equal as numbers: their bits, with
+/// -0.0 made +0.0 first. `Mesh::weld_exact` and the STL loader's welding share it.
+pub fn position_key(p: Vec3) -> [u32; 3] {
+    (p + Vec3::ZERO).to_array().map(f32::to_bits)
+}
+
 impl Mesh {
     /// Builds a mesh from positions and triangles, checking that every position is finite
     /// and every index is in range.
@@ -280,7 +286,7 @@ impl Mesh {
         let mut remap = Vec::with_capacity(self.positions.len());
         let mut kept = Vec::new();
         for (i, p) in self.positions.iter().enumerate() {
-            let key = (*p + Vec3::ZERO).to_array().map(f32::to_bits);
+            let key = position_key(*p);
             let next = kept.len() as u32;
             let id = *first_of.entry(key).or_insert_with(|| {
                 kept.push(i);
