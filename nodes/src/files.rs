@@ -91,3 +91,23 @@ pub(crate) fn texture_param() -> ParamSpec {
         "an image for UV-mapped meshes (PNG; empty: a built-in checker)",
     )
 }
+
+/// The file effects of a node that writes its `path` and reads its `texture` (`save`,
+/// `render`): inside its `impl NodeKind`, so the four methods are written once.
+macro_rules! writes_path_reads_texture {
+    () => {
+        fn has_effects(&self) -> bool {
+            true
+        }
+        fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+            $crate::files::target_path(params)
+        }
+        fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
+            $crate::files::texture_reads(params)
+        }
+        fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
+            $crate::files::texture_fingerprint(params)
+        }
+    };
+}
+pub(crate) use writes_path_reads_texture;

@@ -9,9 +9,7 @@ use sample_descriptor::bvh::TriangleBvh;
 use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
 use sample_render::{Camera, Preset, Scene, Settings, render};
 
-use crate::files::{
-    png, target, target_path, texture, texture_fingerprint, texture_param, texture_reads, written_port,
-};
+use crate::files::{png, target, texture, texture_param, written_port};
 use crate::port_type;
 use crate::{MeshValue, Written};
 
@@ -68,18 +66,7 @@ impl NodeKind for Render {
             ],
         }
     }
-    fn has_effects(&self) -> bool {
-        true
-    }
-    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
-        target_path(params)
-    }
-    fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
-        texture_reads(params)
-    }
-    fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
-        texture_fingerprint(params)
-    }
+    crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let fov = params.float("fov")? as f32;

@@ -6,9 +6,7 @@ use std::sync::Arc;
 use sample_engine::{Context, KindSpec, NodeKind, Params, PortSpec, PortValue, Value, downcast};
 use serde_json::json;
 
-use crate::files::{
-    path_param, png, target, target_path, texture, texture_fingerprint, texture_param, texture_reads, written_port,
-};
+use crate::files::{path_param, png, target, target_path, texture, texture_param, written_port};
 use crate::port_type;
 use crate::{Matches, MeshValue, Written};
 
@@ -30,18 +28,7 @@ impl NodeKind for Save {
             params: vec![path_param(), texture_param()],
         }
     }
-    fn has_effects(&self) -> bool {
-        true
-    }
-    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
-        target_path(params)
-    }
-    fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
-        texture_reads(params)
-    }
-    fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
-        texture_fingerprint(params)
-    }
+    crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let path = target(params)?;

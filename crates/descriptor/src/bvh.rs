@@ -114,7 +114,7 @@ impl TriangleBvh {
                 2 => dropped.degenerate += 1,
                 _ => {
                     let c = mesh.triangle_positions(f);
-                    let mut key = c.map(|p| (p + Vec3::ZERO).to_array().map(f32::to_bits));
+                    let mut key = c.map(sample_mesh::position_key);
                     key.sort_unstable();
                     let flat: [u32; 9] = [
                         key[0][0], key[0][1], key[0][2], key[1][0], key[1][1], key[1][2], key[2][0], key[2][1],
@@ -143,6 +143,11 @@ impl TriangleBvh {
         let face: Vec<u32> = order.iter().map(|&i| face[i as usize]).collect();
         let simd: Vec<Triangle> = order.iter().map(|&i| triangles[i as usize]).collect();
         bvh.primitive_indices = (0..order.len() as u32).collect();
+        Self::assemble(bvh, corners, face, simd, dropped)
+    }
+
+    /// The BVH with its triangles in leaf order, as the builder and the cache both end.
+    fn assemble(bvh: Bvh2, corners: Vec<[Vec3; 3]>, face: Vec<u32>, simd: Vec<Triangle>, dropped: Dropped) -> Self {
         let bounds = simd.iter().map(|t| t.aabb()).collect();
         Self {
             bvh,
@@ -243,15 +248,7 @@ impl TriangleBvh {
         };
         bvh.children_are_ordered_after_parents = true;
         let simd = simd_triangles(&corners);
-        let bounds = simd.iter().map(|t| t.aabb()).collect();
-        Ok(Self {
-            bvh,
-            corners,
-            face,
-            bounds,
-            simd,
-            dropped,
-        })
+        Ok(Self::assemble(bvh, corners, face, simd, dropped))
     }
 
     /// Number of triangles in the BVH.

@@ -1,0 +1,221 @@
+//! `FramesValue`: what heightmaps are cast from (the mesh, its BVH, the grid and one level per
+//! scale), with the BVH's cache codec.
+
+use super::*;
+
+/// What heightmaps are cast from: the mesh, its BVH, the grid, and one [`Level`] per scale
+/// (eps, frames estimated at that scale, the source vertices).
+pub struct FramesValue {
+    /// The mesh.
+    pub mesh: Arc<Mesh>,
+    /// Its fingerprint (frames and BVH follow from it).
+    pub mesh_fp: Fingerprint,
+    /// The triangle BVH.
+    pub bvh: TriangleBvh,
+    /// Cells per side.
+    pub resolution: usize,
+    /// The scales, finest first: one for a fixed radius, the ladder otherwise.
+    pub levels: Vec<Level>,
+}
+
+impl std::fmt::Debug for FramesValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let eps: Vec<f32> = self.levels.iter().map(|l| l.eps).collect();
+        write!(
+            f,
+            "FramesValue({} vertices, eps {:?}, {}x{})",
+            self.mesh.vertex_count(),
+            eps,
+            self.resolution,
+            self.resolution
+        )
+    }
+}
+
+impl FramesValue {
+    /// The BVH of a mesh with its levels and the grid.
+    pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, levels: Vec<Level>, resolution: usize) -> Self {
+        let bvh = TriangleBvh::build(&mesh);
+        Self {
+            mesh,
+            mesh_fp,
+            bvh,
+            resolution,
+            levels,
+        }
+    }
+
+    /// The level a query chose (by index), or an error naming the mismatch.
+    pub fn level(&self, index: usize) -> Result<&Level, String> {
+        self.levels.get(index).ok_or_else(|| {
+            format!(
+                "the matches were found at scale {index}, but the heightmap field has {} scales (is it the same `heightmap` node?)",
+                self.levels.len()
+            )
+        })
+    }
+
+    /// The BVH is stored too: reading it is much faster than building it again.
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let mesh = decode_mesh(&mut r)?;
+        let mesh_fp = Fingerprint(r.u128()?);
+        let n = mesh.vertex_count();
+        let count = r.u32()? as usize;
+        let mut levels = Vec::with_capacity(count.min(64));
+        for _ in 0..count {
+            let eps = r.f32()?;
+            let normal = read_vec3s(&mut r)?;
+            let tangent = read_vec3s(&mut r)?;
+            let bitangent = read_vec3s(&mut r)?;
+            let kind = r
+                .bytes()?
+                .iter()
+                .map(|&k| match k {
+                    0 => Ok(FrameKind::Principal),
+                    1 => Ok(FrameKind::Fallback),
+                    2 => Ok(FrameKind::Invalid),
+                    k => Err(format!("bad frame kind {k}")),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let sources = r.u32s()?;
+            if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
+                return Err(format!("frames do not match the mesh's {n} vertices"));
+            }
+            if sources.iter().any(|&v| v as usize >= n) {
+                return Err("a source vertex is out of range".into());
+            }
+            let frames = Frames {
+                normal,
+                tangent,
+                bitangent,
+                kind,
+            };
+            levels.push(Level::from_parts(eps, frames, sources));
+        }
+        let resolution = r.u32()? as usize;
+        let bvh = decode_bvh(&mut r)?;
+        r.finish()?;
+        Ok(Arc::new(Self {
+            mesh: Arc::new(mesh),
+            mesh_fp,
+            bvh,
+            resolution,
+            levels,
+        }))
+    }
+}
+
+fn encode_bvh(w: &mut ByteWriter, bvh: &TriangleBvh) {
+    let p = bvh.to_parts();
+    let boxes: Vec<f32> = p
+        .nodes
+        .iter()
+        .flat_map(|n| n.min.to_array().into_iter().chain(n.max.to_array()))
+        .collect();
+    let links: Vec<u32> = p.nodes.iter().flat_map(|n| [n.prim_count, n.first_index]).collect();
+    w.f32s(&boxes).u32s(&links);
+    w.f32s(
+        &p.corners
+            .iter()
+            .flatten()
+            .flat_map(|c| c.to_array())
+            .collect::<Vec<f32>>(),
+    );
+    w.u32s(&p.face);
+    for d in [p.dropped.degenerate, p.dropped.huge, p.dropped.duplicate, p.max_depth] {
+        w.u64(d as u64);
+    }
+}
+
+fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
+    let boxes = r.f32s()?;
+    let links = r.u32s()?;
+    if boxes.len() % 6 != 0 || boxes.len() / 6 * 2 != links.len() {
+        return Err("BVH node arrays disagree".into());
+    }
+    let nodes = boxes
+        .chunks_exact(6)
+        .zip(links.chunks_exact(2))
+        .map(|(b, l)| BvhNodeParts {
+            min: Vec3::from_slice(&b[..3]),
+            max: Vec3::from_slice(&b[3..]),
+            prim_count: l[0],
+            first_index: l[1],
+        })
+        .collect();
+    let c = r.f32s()?;
+    if c.len() % 9 != 0 {
+        return Err("BVH corners are not triangles".into());
+    }
+    let corners = c
+        .chunks_exact(9)
+        .map(|t| {
+            [
+                Vec3::from_slice(&t[..3]),
+                Vec3::from_slice(&t[3..6]),
+                Vec3::from_slice(&t[6..]),
+            ]
+        })
+        .collect();
+    let face = r.u32s()?;
+    let mut counts = [0usize; 4];
+    for x in &mut counts {
+        *x = usize::try_from(r.u64()?).map_err(|_| "count too large")?;
+    }
+    TriangleBvh::from_parts(BvhParts {
+        nodes,
+        corners,
+        face,
+        dropped: Dropped {
+            degenerate: counts[0],
+            huge: counts[1],
+            duplicate: counts[2],
+        },
+        max_depth: counts[3],
+    })
+}
+
+impl PortValue for FramesValue {
+    fn fingerprint(&self) -> Fingerprint {
+        // Frames and sources follow from the mesh, eps and the sampling (the kinds' versions
+        // name the estimators).
+        let mut h = FingerprintHasher::default();
+        self.mesh_fp.hash(&mut h);
+        self.resolution.hash(&mut h);
+        for l in &self.levels {
+            l.eps.to_bits().hash(&mut h);
+            l.sources.len().hash(&mut h);
+        }
+        h.finish128()
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        encode_mesh(&mut w, &self.mesh);
+        w.u128(self.mesh_fp.0);
+        w.u32(self.levels.len() as u32);
+        for l in &self.levels {
+            w.f32(l.eps);
+            vec3s(&mut w, &l.frames.normal);
+            vec3s(&mut w, &l.frames.tangent);
+            vec3s(&mut w, &l.frames.bitangent);
+            let kinds: Vec<u8> = l
+                .frames
+                .kind
+                .iter()
+                .map(|k| match k {
+                    FrameKind::Principal => 0,
+                    FrameKind::Fallback => 1,
+                    FrameKind::Invalid => 2,
+                })
+                .collect();
+            w.bytes(&kinds).u32s(&l.sources);
+        }
+        w.u32(self.resolution as u32);
+        encode_bvh(&mut w, &self.bvh);
+        Some(w.finish())
+    }
+}

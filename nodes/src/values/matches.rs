@@ -1,0 +1,79 @@
+//! `Matches`: a query's result, with the scale it was found at.
+
+use super::*;
+
+/// A query's matches.
+#[derive(Debug)]
+pub struct Matches {
+    /// The query vertex.
+    pub query: u32,
+    /// The radius of the scale the matches were found at.
+    pub eps: f32,
+    /// Which level of the heightmap field that is (its frames carry the propagation).
+    pub level: u32,
+    /// The threshold the matches were cut at (infinite when only k limited them).
+    pub tau: f32,
+    /// Best first.
+    pub matches: Vec<Match>,
+}
+
+impl Matches {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+        let mut r = ByteReader::new(bytes);
+        let query = r.u32()?;
+        let eps = r.f32()?;
+        let level = r.u32()?;
+        let tau = r.f32()?;
+        let n = r.u64()?;
+        let mut matches = Vec::new();
+        for _ in 0..n {
+            matches.push(Match {
+                vertex: r.u32()?,
+                distance: r.f32()?,
+                position: Vec3::new(r.f32()?, r.f32()?, r.f32()?),
+                angle: r.f32()?,
+                mirrored: r.u8()? != 0,
+            });
+        }
+        r.finish()?;
+        Ok(Arc::new(Self {
+            query,
+            eps,
+            level,
+            tau,
+            matches,
+        }))
+    }
+}
+
+impl PortValue for Matches {
+    fn fingerprint(&self) -> Fingerprint {
+        let mut h = FingerprintHasher::default();
+        self.query.hash(&mut h);
+        self.eps.to_bits().hash(&mut h);
+        self.level.hash(&mut h);
+        self.tau.to_bits().hash(&mut h);
+        for m in &self.matches {
+            m.vertex.hash(&mut h);
+            floats(&mut h, [m.distance, m.angle].into_iter().chain(m.position.to_array()));
+            m.mirrored.hash(&mut h);
+        }
+        h.finish128()
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn encode(&self) -> Option<Vec<u8>> {
+        let mut w = ByteWriter::new();
+        w.u32(self.query).f32(self.eps).u32(self.level).f32(self.tau);
+        w.u64(self.matches.len() as u64);
+        for m in &self.matches {
+            w.u32(m.vertex).f32(m.distance);
+            for c in m.position.to_array() {
+                w.f32(c);
+            }
+            w.f32(m.angle).u8(u8::from(m.mirrored));
+        }
+        Some(w.finish())
+    }
+}

@@ -1,0 +1,134 @@
+//! The values that flow between the catalogue's nodes, each with a content fingerprint and a
+//! codec for the persistent cache: one file per value type, the shared codec helpers here.
+
+mod frames;
+mod matches;
+mod mesh;
+mod moments;
+mod written;
+
+pub use frames::FramesValue;
+pub use matches::Matches;
+pub use mesh::MeshValue;
+pub use moments::{LevelMoments, MomentsValue};
+pub use written::Written;
+
+use std::any::Any;
+use std::hash::{Hash, Hasher};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use crate::port_type;
+
+use glam::{Vec2, Vec3};
+use sample_descriptor::Match;
+use sample_descriptor::bvh::{BvhNodeParts, BvhParts, Dropped, TriangleBvh};
+use sample_descriptor::frames::{FrameKind, Frames};
+use sample_descriptor::scales::Level;
+use sample_descriptor::zernike::{MOMENTS, Moments};
+use sample_engine::codec::{ByteReader, ByteWriter};
+use sample_engine::value::FingerprintHasher;
+use sample_engine::{Fingerprint, PortValue, Registry, Value};
+use sample_mesh::Mesh;
+
+/// Hashes floats by their bits, a block of bytes at a time (the hasher is fastest on long
+/// writes).
+fn floats(h: &mut FingerprintHasher, values: impl Iterator<Item = f32>) {
+    words(h, values.map(f32::to_bits));
+}
+
+/// Hashes 32-bit words as little-endian bytes, a block at a time.
+pub(crate) fn words(h: &mut FingerprintHasher, values: impl Iterator<Item = u32>) {
+    let mut block = Vec::with_capacity(4096);
+    for v in values {
+        block.extend_from_slice(&v.to_le_bytes());
+        if block.len() == 4096 {
+            h.write(&block);
+            block.clear();
+        }
+    }
+    h.write(&block);
+}
+
+fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
+    w.f32s(&v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+}
+
+fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, String> {
+    let f = r.f32s()?;
+    if f.len() % 3 != 0 {
+        return Err(format!("{} floats are not triples", f.len()));
+    }
+    Ok(f.chunks_exact(3).map(Vec3::from_slice).collect())
+}
+
+fn optional_vec3s(w: &mut ByteWriter, v: Option<&[Vec3]>) {
+    w.u8(u8::from(v.is_some()));
+    if let Some(v) = v {
+        vec3s(w, v);
+    }
+}
+
+fn read_optional_vec3s(r: &mut ByteReader<'_>) -> Result<Option<Vec<Vec3>>, String> {
+    match r.u8()? {
+        0 => Ok(None),
+        1 => read_vec3s(r).map(Some),
+        b => Err(format!("bad presence byte {b}")),
+    }
+}
+
+fn encode_mesh(w: &mut ByteWriter, mesh: &Mesh) {
+    vec3s(w, mesh.positions());
+    w.u32s(&mesh.triangles().iter().flatten().copied().collect::<Vec<u32>>());
+    optional_vec3s(w, mesh.normals());
+    w.u8(u8::from(mesh.uvs().is_some()));
+    if let Some(uv) = mesh.uvs() {
+        w.f32s(&uv.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+    }
+    optional_vec3s(w, mesh.colors());
+    w.u64(mesh.fields().len() as u64);
+    for (name, f) in mesh.fields() {
+        w.str(name).f32s(f);
+    }
+}
+
+fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
+    let positions = read_vec3s(r)?;
+    let t = r.u32s()?;
+    if t.len() % 3 != 0 {
+        return Err(format!("{} indices are not triangles", t.len()));
+    }
+    let triangles = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let mut mesh = Mesh::new(positions, triangles).map_err(|e| e.to_string())?;
+    mesh.set_normals(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
+    let uvs = match r.u8()? {
+        0 => None,
+        1 => {
+            let f = r.f32s()?;
+            if f.len() % 2 != 0 {
+                return Err("odd number of UV floats".into());
+            }
+            Some(f.chunks_exact(2).map(Vec2::from_slice).collect())
+        }
+        b => return Err(format!("bad presence byte {b}")),
+    };
+    mesh.set_uvs(uvs).map_err(|e| e.to_string())?;
+    mesh.set_colors(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
+    let fields = r.u64()?;
+    for _ in 0..fields {
+        let name = r.str()?;
+        let f = r.f32s()?;
+        mesh.set_field(&name, f).map_err(|e| e.to_string())?;
+    }
+    Ok(mesh)
+}
+
+/// Registers how every value type of the catalogue is read back from the persistent cache.
+pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), String> {
+    registry.register_decoder(port_type::MESH, MeshValue::decode)?;
+    registry.register_decoder(port_type::FRAMES, FramesValue::decode)?;
+    registry.register_decoder(port_type::MOMENTS, MomentsValue::decode)?;
+    registry.register_decoder(port_type::MATCHES, Matches::decode)?;
+    registry.register_decoder(port_type::WRITTEN, Written::decode)?;
+    Ok(())
+}
