@@ -409,202 +409,238 @@ impl Engine {
 
     /// Evaluates every node of the graph with options.
     pub fn run_with(&mut self, graph: &Graph, opts: &RunOptions) -> Evaluation {
-        // Levels: a node's level is one more than its deepest input's; a level runs in parallel.
-        let mut level: HashMap<NodeIndex, usize> = HashMap::new();
-        let mut levels: Vec<Vec<NodeIndex>> = Vec::new();
-        for &i in graph.order() {
-            let l = graph
-                .node(i)
-                .inputs
-                .iter()
-                .map(|(from, _)| level[from] + 1)
-                .max()
-                .unwrap_or(0);
-            level.insert(i, l);
-            if levels.len() <= l {
-                levels.resize(l + 1, Vec::new());
-            }
-            levels[l].push(i);
-        }
-        // Within a level, file order: logs read in the order the graph was written.
-        for l in &mut levels {
-            l.sort_unstable();
-        }
-        let mut slots: HashMap<NodeIndex, Slot> = HashMap::new();
-        let mut log = Vec::new();
-        let mut warnings = Vec::new();
-        let mut used: HashSet<Fingerprint> = HashSet::new();
+        let mut run = Run {
+            graph,
+            opts,
+            slots: HashMap::new(),
+            log: Vec::new(),
+            warnings: Vec::new(),
+            used: HashSet::new(),
+        };
         self.decode_secs = 0.0;
         self.recomputed.clear();
-        for nodes in levels {
-            let entry = |i: NodeIndex, start: Instant, status, error| {
-                let node = graph.node(i);
-                LogEntry {
-                    node: node.id.clone(),
-                    kind: node.kind.id().to_owned(),
-                    status,
-                    secs: start.elapsed().as_secs_f64(),
-                    error,
-                }
-            };
+        for nodes in levels(graph) {
             if opts.cancel.is_cancelled() {
                 let now = Instant::now();
-                log.extend(nodes.iter().map(|&i| entry(i, now, Status::Cancelled, None)));
+                let cancelled = nodes.iter().map(|&i| run.entry(i, now, Status::Cancelled, None));
+                run.log.extend(cancelled.collect::<Vec<_>>());
                 continue;
             }
-            let found: Vec<(NodeIndex, Instant, Found)> = nodes
-                .par_iter()
-                .map(|&i| {
-                    let start = Instant::now();
-                    let found = match self.key(graph, i, &slots) {
-                        Ok(key) => self.find(graph, i, key),
-                        Err(e) => Found::Failed(e),
-                    };
-                    (i, start, found)
-                })
-                .collect();
-            let mut level_log: HashMap<NodeIndex, LogEntry> = HashMap::new();
-            let mut starts: HashMap<NodeIndex, Instant> = HashMap::new();
-            let mut tasks = Vec::new();
-            let mut hits = Vec::new();
-            for (i, start, found) in found {
-                starts.insert(i, start);
-                match found {
-                    Found::Failed(e) => {
-                        level_log.insert(i, entry(i, start, Status::Failed, Some(e)));
-                    }
-                    Found::Miss(key) => tasks.push(Task {
-                        node: i,
-                        key,
-                        expected: None,
-                    }),
-                    Found::Memory(key, e) => hits.push((i, start, key, e.fingerprints, Some(e.outputs))),
-                    Found::Disk(key, fps) => hits.push((i, start, key, fps, None)),
-                }
-            }
-            for (i, start, key, fps, values) in hits {
-                used.insert(key);
-                slots.insert(
-                    i,
-                    Slot {
-                        key,
-                        fingerprints: fps.clone(),
-                        values,
-                    },
-                );
-                // A kind with effects outside the process has its result loaded and checked.
-                let valid = !graph.node(i).kind.has_effects()
-                    || (self.materialize(graph, i, &mut slots, opts, &mut warnings).is_ok()
-                        && slots[&i].values.iter().flatten().all(|v| v.still_valid()));
-                if valid
-                    && opts.want.contains(&graph.node(i).id)
-                    && let Err(e) = self.materialize(graph, i, &mut slots, opts, &mut warnings)
-                {
-                    slots.remove(&i);
-                    level_log.insert(i, entry(i, start, Status::Failed, Some(e)));
-                    continue;
-                }
-                if !valid {
-                    slots.remove(&i);
-                    tasks.push(Task {
-                        node: i,
-                        key,
-                        expected: None,
-                    });
-                } else if opts.verify {
-                    tasks.push(Task {
-                        node: i,
-                        key,
-                        expected: Some(fps),
-                    });
-                } else {
-                    level_log.insert(i, entry(i, start, Status::Cached, None));
-                }
-            }
-            // Load what the nodes to evaluate read: first every stored input in parallel (a
-            // feature space is several large values), then whatever is left one by one (an
-            // unusable entry is recomputed there).
-            self.prefetch(graph, &tasks, &mut slots);
-            let mut ready = Vec::new();
-            for t in tasks {
-                let inputs = graph.node(t.node).inputs.clone();
-                let loaded = inputs
-                    .iter()
-                    .try_for_each(|&(from, _)| self.materialize(graph, from, &mut slots, opts, &mut warnings));
-                match loaded {
-                    Ok(()) => ready.push(t),
-                    Err(e) => {
-                        slots.remove(&t.node);
-                        level_log.insert(t.node, entry(t.node, starts[&t.node], Status::Failed, Some(e)));
-                    }
-                }
-            }
+            let mut level = Level::default();
+            let (mut tasks, hits) = self.look_up(&run, &nodes, &mut level);
+            tasks.extend(self.accept_hits(&mut run, hits, &mut level));
+            let ready = self.load_inputs(&mut run, tasks, &mut level);
             let results: Vec<(Task, Result<Entry, String>)> = ready
                 .into_par_iter()
                 .map(|t| {
-                    let r = self.compute(graph, t.node, &slots, opts);
+                    let r = self.compute(graph, t.node, &run.slots, opts);
                     (t, r)
                 })
                 .collect();
-            let mut fresh = Vec::new();
-            for (t, r) in results {
-                let i = t.node;
-                let start = starts[&i];
-                let id = &graph.node(i).id;
-                match (r, t.expected) {
-                    (Err(e), _) => {
-                        slots.remove(&i);
-                        let status = if e == CANCELLED && opts.cancel.is_cancelled() {
-                            Status::Cancelled
-                        } else {
-                            Status::Failed
-                        };
-                        level_log.insert(i, entry(i, start, status, (status == Status::Failed).then_some(e)));
-                    }
-                    (Ok(e), Some(expected)) => {
-                        if e.fingerprints == expected {
-                            level_log.insert(i, entry(i, start, Status::Cached, None));
-                            let slot = slots.get_mut(&i).expect("a hit has a slot");
-                            slot.values.get_or_insert(e.outputs.clone());
-                            self.memory.entry(t.key).or_insert(e);
-                        } else {
-                            slots.remove(&i);
-                            let msg = format!(
-                                "cache verification failed: `{id}` recomputed to a result other than its cached \
-                                 one (its kind is not deterministic or changed without a version bump: a bug)"
-                            );
-                            level_log.insert(i, entry(i, start, Status::Failed, Some(msg)));
-                        }
-                    }
-                    (Ok(e), None) => {
-                        let status = if self.previous.get(id) == Some(&e.fingerprints) {
-                            Status::Cutoff
-                        } else {
-                            Status::Computed
-                        };
-                        level_log.insert(i, entry(i, start, status, None));
-                        used.insert(t.key);
-                        slots.insert(
-                            i,
-                            Slot {
-                                key: t.key,
-                                fingerprints: e.fingerprints.clone(),
-                                values: Some(e.outputs.clone()),
-                            },
-                        );
-                        self.memory.insert(t.key, e.clone());
-                        fresh.push((i, t.key, e));
-                    }
-                }
-            }
+            let fresh = self.record_results(&mut run, results, &mut level);
             let failed_writes: Vec<String> = fresh
                 .par_iter()
                 .filter_map(|(i, key, e)| self.persist(graph, *i, *key, e))
                 .collect();
-            warnings.extend(failed_writes);
-            let mut level_log: Vec<LogEntry> = nodes.iter().filter_map(|i| level_log.remove(i)).collect();
-            log.append(&mut level_log);
+            run.warnings.extend(failed_writes);
+            run.log.extend(nodes.iter().filter_map(|i| level.entries.remove(i)));
         }
+        self.finish(run)
+    }
+
+    /// Each node's key, and where it leads (in parallel): failures are logged, misses become
+    /// tasks, and what memory or the store holds is returned as hits.
+    fn look_up(&self, run: &Run<'_>, nodes: &[NodeIndex], level: &mut Level) -> (Vec<Task>, Vec<Hit>) {
+        let found: Vec<(NodeIndex, Instant, Found)> = nodes
+            .par_iter()
+            .map(|&i| {
+                let start = Instant::now();
+                let found = match self.key(run.graph, i, &run.slots) {
+                    Ok(key) => self.find(run.graph, i, key),
+                    Err(e) => Found::Failed(e),
+                };
+                (i, start, found)
+            })
+            .collect();
+        let (mut tasks, mut hits) = (Vec::new(), Vec::new());
+        for (i, start, found) in found {
+            level.starts.insert(i, start);
+            match found {
+                Found::Failed(e) => level.log(run, i, Status::Failed, Some(e)),
+                Found::Miss(key) => tasks.push(Task {
+                    node: i,
+                    key,
+                    expected: None,
+                }),
+                Found::Memory(key, e) => hits.push(Hit {
+                    node: i,
+                    key,
+                    fingerprints: e.fingerprints,
+                    values: Some(e.outputs),
+                }),
+                Found::Disk(key, fingerprints) => hits.push(Hit {
+                    node: i,
+                    key,
+                    fingerprints,
+                    values: None,
+                }),
+            }
+        }
+        (tasks, hits)
+    }
+
+    /// Takes the hits: each gets its slot; a kind with effects outside the process has its
+    /// result loaded and checked, and one that no longer holds is recomputed; wanted values
+    /// are decoded; under verify every hit is recomputed and compared. Returns the hits to
+    /// compute.
+    fn accept_hits(&mut self, run: &mut Run<'_>, hits: Vec<Hit>, level: &mut Level) -> Vec<Task> {
+        let graph = run.graph;
+        let mut tasks = Vec::new();
+        for hit in hits {
+            let Hit {
+                node: i,
+                key,
+                fingerprints,
+                values,
+            } = hit;
+            run.used.insert(key);
+            run.slots.insert(
+                i,
+                Slot {
+                    key,
+                    fingerprints: fingerprints.clone(),
+                    values,
+                },
+            );
+            let valid = !graph.node(i).kind.has_effects()
+                || (self
+                    .materialize(graph, i, &mut run.slots, run.opts, &mut run.warnings)
+                    .is_ok()
+                    && run.slots[&i].values.iter().flatten().all(|v| v.still_valid()));
+            if valid
+                && run.opts.want.contains(&graph.node(i).id)
+                && let Err(e) = self.materialize(graph, i, &mut run.slots, run.opts, &mut run.warnings)
+            {
+                run.slots.remove(&i);
+                level.log(run, i, Status::Failed, Some(e));
+                continue;
+            }
+            if !valid {
+                run.slots.remove(&i);
+                tasks.push(Task {
+                    node: i,
+                    key,
+                    expected: None,
+                });
+            } else if run.opts.verify {
+                tasks.push(Task {
+                    node: i,
+                    key,
+                    expected: Some(fingerprints),
+                });
+            } else {
+                level.log(run, i, Status::Cached, None);
+            }
+        }
+        tasks
+    }
+
+    /// Loads what the tasks read: first every stored input in parallel (a feature space is
+    /// several large values), then whatever is left one by one (an unusable entry is
+    /// recomputed there). Returns the tasks whose inputs are all at hand.
+    fn load_inputs(&mut self, run: &mut Run<'_>, tasks: Vec<Task>, level: &mut Level) -> Vec<Task> {
+        let graph = run.graph;
+        self.prefetch(graph, &tasks, &mut run.slots);
+        let mut ready = Vec::new();
+        for t in tasks {
+            let inputs = graph.node(t.node).inputs.clone();
+            let loaded = inputs
+                .iter()
+                .try_for_each(|&(from, _)| self.materialize(graph, from, &mut run.slots, run.opts, &mut run.warnings));
+            match loaded {
+                Ok(()) => ready.push(t),
+                Err(e) => {
+                    run.slots.remove(&t.node);
+                    level.log(run, t.node, Status::Failed, Some(e));
+                }
+            }
+        }
+        ready
+    }
+
+    /// Logs what each computation gave: a failure or a cancel; under verify, a match with the
+    /// cached result or the bug it reveals; otherwise a fresh result (or an early cutoff when it
+    /// equals the last one), kept in memory and returned for the store.
+    fn record_results(
+        &mut self,
+        run: &mut Run<'_>,
+        results: Vec<(Task, Result<Entry, String>)>,
+        level: &mut Level,
+    ) -> Vec<(NodeIndex, Fingerprint, Entry)> {
+        let mut fresh = Vec::new();
+        for (t, r) in results {
+            let i = t.node;
+            let id = &run.graph.node(i).id;
+            match (r, t.expected) {
+                (Err(e), _) => {
+                    run.slots.remove(&i);
+                    let status = if e == CANCELLED && run.opts.cancel.is_cancelled() {
+                        Status::Cancelled
+                    } else {
+                        Status::Failed
+                    };
+                    level.log(run, i, status, (status == Status::Failed).then_some(e));
+                }
+                (Ok(e), Some(expected)) => {
+                    if e.fingerprints == expected {
+                        level.log(run, i, Status::Cached, None);
+                        let slot = run.slots.get_mut(&i).expect("a hit has a slot");
+                        slot.values.get_or_insert(e.outputs.clone());
+                        self.memory.entry(t.key).or_insert(e);
+                    } else {
+                        run.slots.remove(&i);
+                        let msg = format!(
+                            "cache verification failed: `{id}` recomputed to a result other than its cached \
+                             one (its kind is not deterministic or changed without a version bump: a bug)"
+                        );
+                        level.log(run, i, Status::Failed, Some(msg));
+                    }
+                }
+                (Ok(e), None) => {
+                    let status = if self.previous.get(id) == Some(&e.fingerprints) {
+                        Status::Cutoff
+                    } else {
+                        Status::Computed
+                    };
+                    level.log(run, i, status, None);
+                    run.used.insert(t.key);
+                    run.slots.insert(
+                        i,
+                        Slot {
+                            key: t.key,
+                            fingerprints: e.fingerprints.clone(),
+                            values: Some(e.outputs.clone()),
+                        },
+                    );
+                    self.memory.insert(t.key, e.clone());
+                    fresh.push((i, t.key, e));
+                }
+            }
+        }
+        fresh
+    }
+
+    /// The evaluation: recomputed hits relabelled, fingerprints remembered for early cutoff,
+    /// memory trimmed to what this evaluation used when a store keeps the rest.
+    fn finish(&mut self, run: Run<'_>) -> Evaluation {
+        let Run {
+            graph,
+            slots,
+            mut log,
+            warnings,
+            used,
+            ..
+        } = run;
         // A cached node recomputed because its entry was unusable says so, with its time.
         for (i, secs) in std::mem::take(&mut self.recomputed) {
             let id = &graph.node(i).id;
@@ -637,5 +673,77 @@ impl Engine {
             outputs,
             fingerprints,
         }
+    }
+}
+
+/// The graph's levels: a node's level is one more than its deepest input's, and a level runs
+/// in parallel. Within a level, file order: logs read in the order the graph was written.
+fn levels(graph: &Graph) -> Vec<Vec<NodeIndex>> {
+    let mut level: HashMap<NodeIndex, usize> = HashMap::new();
+    let mut levels: Vec<Vec<NodeIndex>> = Vec::new();
+    for &i in graph.order() {
+        let l = graph
+            .node(i)
+            .inputs
+            .iter()
+            .map(|(from, _)| level[from] + 1)
+            .max()
+            .unwrap_or(0);
+        level.insert(i, l);
+        if levels.len() <= l {
+            levels.resize(l + 1, Vec::new());
+        }
+        levels[l].push(i);
+    }
+    for l in &mut levels {
+        l.sort_unstable();
+    }
+    levels
+}
+
+/// One evaluation's state as it moves through the levels.
+struct Run<'a> {
+    graph: &'a Graph,
+    opts: &'a RunOptions,
+    slots: HashMap<NodeIndex, Slot>,
+    log: Vec<LogEntry>,
+    warnings: Vec<String>,
+    /// The keys this evaluation read or wrote: what memory keeps when a store holds the rest.
+    used: HashSet<Fingerprint>,
+}
+
+impl Run<'_> {
+    fn entry(&self, i: NodeIndex, start: Instant, status: Status, error: Option<String>) -> LogEntry {
+        let node = self.graph.node(i);
+        LogEntry {
+            node: node.id.clone(),
+            kind: node.kind.id().to_owned(),
+            status,
+            secs: start.elapsed().as_secs_f64(),
+            error,
+        }
+    }
+}
+
+/// A node whose key memory or the store holds.
+struct Hit {
+    node: NodeIndex,
+    key: Fingerprint,
+    fingerprints: Vec<Fingerprint>,
+    /// The values when memory has them; a disk hit is decoded only when something needs it.
+    values: Option<Vec<Value>>,
+}
+
+/// One level's log lines as its nodes settle, and when each node started.
+#[derive(Default)]
+struct Level {
+    entries: HashMap<NodeIndex, LogEntry>,
+    starts: HashMap<NodeIndex, Instant>,
+}
+
+impl Level {
+    fn log(&mut self, run: &Run<'_>, i: NodeIndex, status: Status, error: Option<String>) {
+        let entry = run.entry(i, self.starts[&i], status, error);
+        self.entries.insert(i, entry);
     }
 }
