@@ -9,19 +9,17 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use egui::emath::TSTransform;
-use egui::{Color32, Id, Pos2, RichText, Sense, Stroke, Vec2};
+use egui::{Color32, Id, Pos2, RichText};
 use egui_snarl::Snarl;
 use egui_snarl::ui::{SnarlStyle, SnarlWidget};
 use sample_engine::{ParamValue, Status, Value, downcast};
 use sample_graph_edit::{Clipboard, Document};
-use sample_mesh::Mesh;
-use sample_nodes::{FramesValue, Matches, MeshValue, MomentsValue};
+use sample_nodes::{Matches, MeshValue};
 use sample_nodes::{port_type, similar_names};
-use sample_render::Camera;
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
-use crate::inspector::{self, Histogram};
-use crate::view3d::{self, Coloring, Orbit, Renderer};
+use crate::inspector::{Inspected, InspectorPanel};
+use crate::view3d::{Marks, Renderer, ViewEvent, ViewPanel};
 use crate::worker::{Outcome, Request, Worker};
 
 /// How the editor starts.
@@ -37,32 +35,6 @@ pub struct Options {
 
 /// The canvas widget's id (selection lives in egui memory under it).
 pub const CANVAS: &str = "sample-canvas";
-
-/// What the 3D view shows and how.
-struct View {
-    /// The node and output index shown.
-    source: Option<(String, usize)>,
-    coloring: Option<Coloring>,
-    orbit: Option<Orbit>,
-    texture: Option<egui::TextureHandle>,
-    /// The id of the picture shown.
-    shown: u64,
-    /// The last picture asked for: its id, then what it shows.
-    requested: Option<(u64, Shot)>,
-    last_motion: Option<Instant>,
-    /// The pictures shown, newest last (at most 4096): (width in pixels, seconds to trace).
-    pictures: Vec<(u32, f64)>,
-}
-
-/// What a picture of the 3D view shows: the mesh (by fingerprint), its colouring, the size in
-/// pixels and the camera.
-#[derive(Clone, PartialEq)]
-struct Shot {
-    mesh: u64,
-    coloring: Coloring,
-    size: [u32; 2],
-    camera: Camera,
-}
 
 /// The editor, as a state the window (or a test harness) draws every frame.
 pub struct Editor {
@@ -83,15 +55,13 @@ pub struct Editor {
     transform: TSTransform,
     /// Where each pin was drawn in the last frame (canvas coordinates).
     pub pins: PinRects,
-    view: View,
+    view: ViewPanel,
     /// Fit the graph into the canvas on the next frame.
     fit_view: bool,
     /// The node last clicked: what copy and delete act on when nothing is selected.
     clicked: Option<String>,
-    /// A threshold being dragged in the histogram, evaluated but not yet in the document.
-    tau_preview: Option<f32>,
-    inspected: Option<(u32, u128, usize, egui::TextureHandle)>,
-    histogram: Option<(u128, Histogram)>,
+    /// The inspector, with tau while it is being dragged (evaluated, not yet in the document).
+    inspector: InspectorPanel,
     outcome: Option<Arc<Outcome>>,
     frame_secs: VecDeque<f32>,
 }
@@ -126,21 +96,10 @@ impl Editor {
             clipboard: None,
             transform: TSTransform::IDENTITY,
             pins: Arc::new(Mutex::new(Default::default())),
-            view: View {
-                source: None,
-                coloring: None,
-                orbit: None,
-                texture: None,
-                shown: 0,
-                requested: None,
-                last_motion: None,
-                pictures: Vec::new(),
-            },
+            view: ViewPanel::default(),
             fit_view: true,
             clicked: None,
-            tau_preview: None,
-            inspected: None,
-            histogram: None,
+            inspector: InspectorPanel::default(),
             outcome: None,
             frame_secs: VecDeque::new(),
         })
@@ -163,26 +122,17 @@ impl Editor {
 
     /// Whether the 3D view shows a full-size picture of the current scene.
     pub fn view_settled(&self) -> bool {
-        self.view.texture.is_some()
-            && self.view.last_motion.is_none()
-            && self
-                .view
-                .requested
-                .as_ref()
-                .is_some_and(|(id, _)| self.view.shown == *id)
+        self.view.settled()
     }
 
     /// Turns the 3D view's camera a little, as a drag would (for measuring).
     pub fn nudge_view(&mut self) {
-        if let Some(o) = &mut self.view.orbit {
-            o.rotate(3.0, 0.0);
-            self.view.last_motion = Some(Instant::now());
-        }
+        self.view.nudge();
     }
 
     /// The newest pictures the 3D view showed (at most 4096): (width in pixels, seconds to trace).
     pub fn pictures(&self) -> &[(u32, f64)] {
-        &self.view.pictures
+        self.view.pictures()
     }
 
     /// The mesh the 3D view shows: (vertices, faces).
@@ -320,8 +270,8 @@ impl Editor {
     /// nodes changes neither.
     fn evaluate_if_changed(&mut self) {
         let mut sets = Vec::new();
-        if let (Some(tau), Some(similar)) = (self.tau_preview, self.similar_node()) {
-            sets.push(format!("{similar}.threshold={tau:e}"));
+        if let (Some(tau), Some(similar)) = (self.inspector.tau_preview, self.similar_node()) {
+            sets.push(format!("{similar}.{}={tau:e}", similar_names::THRESHOLD));
         }
         let unchanged = self
             .submitted
@@ -658,25 +608,7 @@ impl Editor {
         {
             self.view.source = self.default_source();
         }
-        ui.horizontal(|ui| {
-            ui.label("3D view of");
-            let current = self
-                .view
-                .source
-                .as_ref()
-                .and_then(|(n, k)| sources.iter().find(|s| &s.0 == n && s.1 == *k))
-                .map_or("nothing".to_owned(), |s| s.2.clone());
-            egui::ComboBox::from_id_salt("view-source")
-                .selected_text(current)
-                .show_ui(ui, |ui| {
-                    for (n, k, label) in &sources {
-                        if ui.selectable_label(false, label).clicked() {
-                            self.view.source = Some((n.clone(), *k));
-                            self.view.coloring = None;
-                        }
-                    }
-                });
-        });
+        self.view.source_ui(ui, &sources);
         let shown = self.view.source.as_ref().and_then(|(n, k)| {
             let v = self.value(n, *k)?;
             let f = v.fingerprint().0;
@@ -686,186 +618,22 @@ impl Editor {
             ui.label(RichText::new("no mesh evaluated yet").weak());
             return;
         };
-        let coloring = self.coloring_ui(ui, &mesh);
-        let width = ui.available_width().max(120.0);
-        let size = Vec2::new(width, (width * 0.75).min(520.0));
-        let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
-        let orbit = self.view.orbit.get_or_insert_with(|| Orbit::fit(&mesh));
-        let mut moved = false;
-        if response.dragged_by(egui::PointerButton::Primary) && !ui.input(|i| i.modifiers.shift) {
-            let d = response.drag_delta();
-            orbit.rotate(d.x, d.y);
-            moved = true;
-        } else if response.dragged_by(egui::PointerButton::Secondary)
-            || response.dragged_by(egui::PointerButton::Middle)
-            || (response.dragged_by(egui::PointerButton::Primary) && ui.input(|i| i.modifiers.shift))
-        {
-            let d = response.drag_delta();
-            orbit.pan(d.x, d.y, rect.height());
-            moved = true;
-        }
-        if response.hovered() {
-            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-            if scroll != 0.0 {
-                orbit.zoom((-scroll * 0.002).exp());
-                moved = true;
-            }
-        }
-        if response.double_clicked() {
-            *orbit = Orbit::fit(&mesh);
-            moved = true;
-        }
-        let orbit = *orbit;
-        let camera = orbit.camera();
-        if moved {
-            self.view.last_motion = Some(Instant::now());
-        }
-        let resting = self.view.last_motion.is_none_or(|t| t.elapsed().as_secs_f32() > 0.25);
-        if resting {
-            self.view.last_motion = None;
-        } else {
-            ui.ctx().request_repaint_after(std::time::Duration::from_millis(60));
-        }
-        // Coarse pictures while the camera moves; full size (up to 1024 wide) at rest.
-        let ppp = ui.ctx().pixels_per_point();
-        let full = (rect.size() * ppp).min(Vec2::new(1024.0, 768.0));
-        let px = if resting { full } else { full / 3.0 };
-        let px = [px.x.max(1.0) as u32, px.y.max(1.0) as u32];
-        let wanted = Shot {
-            mesh: fp,
-            coloring: coloring.clone(),
-            size: px,
-            camera,
-        };
-        if self.view.requested.as_ref().is_none_or(|(_, w)| *w != wanted) {
-            let id = self
-                .renderer
-                .request(mesh.clone(), (fp, coloring.clone()), camera, px[0], px[1]);
-            self.view.requested = Some((id, wanted));
-        }
-        // Show the newest picture.
-        let (prepared, picture) = {
-            let mut p = self.renderer.published();
-            let picture = p.picture.take();
-            (p.prepared.clone(), picture)
-        };
-        if let Some(pic) = picture {
-            let image = egui::ColorImage::from_rgb([pic.width as usize, pic.height as usize], &pic.rgb);
-            match &mut self.view.texture {
-                Some(t) => t.set(image, egui::TextureOptions::LINEAR),
-                None => {
-                    self.view.texture = Some(ui.ctx().load_texture("view3d", image, egui::TextureOptions::LINEAR));
-                }
-            }
-            self.view.shown = pic.id;
-            // The newest few thousand are plenty for any measurement; a long session must
-            // not grow without end.
-            if self.view.pictures.len() >= 4096 {
-                self.view.pictures.drain(..2048);
-            }
-            self.view.pictures.push((pic.width, pic.secs));
-        }
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_rgb(38, 40, 46));
-        if let Some(t) = &self.view.texture {
-            painter.image(
-                t.id(),
-                rect,
-                egui::Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
-                Color32::WHITE,
-            );
-        }
-        let prepared = prepared.filter(|p| p.key == (fp, coloring.clone()));
-        // Matches and the query, marked where they are (hollow when hidden behind the mesh).
-        if let (Some(p), Some(similar)) = (&prepared, self.similar_node()) {
-            let to_screen = |v: u32| {
-                let pos = *p.mesh.positions().get(v as usize)?;
-                let s = camera.project(pos, rect.width() as u32, rect.height() as u32)?;
-                Some((rect.min + Vec2::new(s.x, s.y), view3d::visible(p, &camera, pos)))
-            };
-            if let Some(m) = self.value(&similar, 0).and_then(|v| downcast::<Matches>(v)) {
-                for (rank, mm) in m.matches.iter().enumerate() {
-                    if let Some((s, seen)) = to_screen(mm.vertex) {
-                        let c = Color32::from_rgb(255, 230, 60);
-                        if seen {
-                            painter.circle_filled(s, 4.0, c);
-                        } else {
-                            painter.circle_stroke(s, 4.0, Stroke::new(1.0, c));
-                        }
-                        painter.text(
-                            s + Vec2::new(5.0, -5.0),
-                            egui::Align2::LEFT_BOTTOM,
-                            format!("{}", rank + 1),
-                            egui::FontId::proportional(10.0),
-                            c,
-                        );
-                    }
-                }
-            }
-            if let Some(ParamValue::Int(q)) = self.param(&similar, similar_names::QUERY)
-                && let Some((s, _)) = to_screen(q as u32)
-            {
-                painter.circle_stroke(s, 7.0, Stroke::new(2.5, Color32::from_rgb(255, 60, 200)));
-            }
-        }
-        // A click (not a drag) picks the vertex and makes it the query.
-        if response.clicked()
-            && let (Some(p), Some(pos)) = (&prepared, response.interact_pointer_pos())
-        {
-            let local = pos - rect.min;
-            match view3d::pick(p, &camera, local.x, local.y, rect.width() as u32, rect.height() as u32) {
-                Some(v) => self.pick(v),
-                None => self.message = Some("nothing under the pointer".into()),
-            }
-        }
-        ui.horizontal(|ui| {
-            ui.label(
-                RichText::new(format!(
-                    "{} vertices, {} faces · picture {:.0} ms · drag: orbit, shift/right-drag: pan, scroll: zoom, click: pick, double-click: fit",
-                    mesh.vertex_count(),
-                    mesh.triangle_count(),
-                    self.view.pictures.last().map_or(0.0, |p| p.1 * 1000.0)
-                ))
-                .small()
-                .weak(),
-            );
+        let marks = self.similar_node().map(|similar| Marks {
+            matches: self
+                .value(&similar, 0)
+                .and_then(|v| downcast::<Matches>(v))
+                .map(|m| m.matches.iter().map(|x| x.vertex).collect())
+                .unwrap_or_default(),
+            query: match self.param(&similar, similar_names::QUERY) {
+                Some(ParamValue::Int(q)) => Some(q as u32),
+                _ => None,
+            },
         });
-        if let Some((lo, hi)) = prepared.and_then(|p| p.range) {
-            ui.label(RichText::new(format!("blue {lo:.3} … red {hi:.3}")).small());
+        match self.view.ui(ui, &mut self.renderer, mesh, fp, marks.as_ref()) {
+            Some(ViewEvent::Picked(v)) => self.pick(v),
+            Some(ViewEvent::NothingUnderPointer) => self.message = Some("nothing under the pointer".into()),
+            None => {}
         }
-    }
-
-    fn coloring_ui(&mut self, ui: &mut egui::Ui, mesh: &Mesh) -> Coloring {
-        let mut options = vec![Coloring::Plain];
-        if mesh.colors().is_some() {
-            options.push(Coloring::VertexColors);
-        }
-        options.extend(mesh.fields().keys().map(|k| Coloring::Field(k.clone())));
-        let default = options
-            .iter()
-            .find(|c| matches!(c, Coloring::Field(f) if f == "distance"))
-            .or_else(|| options.iter().find(|c| **c == Coloring::VertexColors))
-            .or_else(|| options.iter().find(|c| matches!(c, Coloring::Field(_))))
-            .unwrap_or(&Coloring::Plain)
-            .clone();
-        let mut current = self
-            .view
-            .coloring
-            .clone()
-            .filter(|c| options.contains(c))
-            .unwrap_or(default);
-        ui.horizontal(|ui| {
-            ui.label("coloured by");
-            egui::ComboBox::from_id_salt("view-coloring")
-                .selected_text(current.label())
-                .show_ui(ui, |ui| {
-                    for c in &options {
-                        ui.selectable_value(&mut current, c.clone(), c.label());
-                    }
-                });
-        });
-        self.view.coloring = Some(current.clone());
-        current
     }
 
     /// Makes a vertex the `similar` node's query.
@@ -896,98 +664,22 @@ impl Editor {
             _ => 0,
         };
         ui.label(RichText::new(format!("`{similar}`: query vertex {query}")).strong());
-        // The scale the query chose (or the only one), from the matches when evaluated.
-        let chosen = self.value(&similar, 0).and_then(|v| downcast::<Matches>(v));
-        let level = chosen.map_or(0, |m| m.level as usize);
-        if let Some(m) = chosen {
-            let tau = if m.tau.is_finite() {
-                format!("{:.4}", m.tau)
-            } else {
-                "none".into()
-            };
-            ui.label(format!(
-                "scale: eps = {:.4} (level {} of the field), tau = {tau}, {} matches",
-                m.eps,
-                m.level,
-                m.matches.len()
-            ));
-        }
-        ui.horizontal_top(|ui| {
-            // The heightmap of the query vertex.
-            ui.vertical(|ui| {
-                ui.label("heightmap");
-                let field = self
-                    .input_value(&similar, "heightmaps")
-                    .and_then(|v| Some((downcast::<FramesValue>(v)?, v.fingerprint().0)));
-                match field {
-                    Some((field, fp)) => {
-                        if self
-                            .inspected
-                            .as_ref()
-                            .is_none_or(|(q, f, l, _)| *q != query || *f != fp || *l != level)
-                        {
-                            self.inspected =
-                                inspector::vertex_heightmap(field, level, query as usize).map(|(grid, h)| {
-                                    let image = inspector::heightmap_image(&grid, &h);
-                                    let t = ui.ctx().load_texture("heightmap", image, egui::TextureOptions::NEAREST);
-                                    (query, fp, level, t)
-                                });
-                        }
-                        match &self.inspected {
-                            Some((_, _, _, t)) => {
-                                ui.image((t.id(), Vec2::splat(128.0)));
-                            }
-                            None => {
-                                ui.label("no frame at this vertex");
-                            }
-                        }
-                    }
-                    None => {
-                        ui.label(RichText::new("not evaluated").weak());
-                    }
-                }
-            });
-            ui.vertical(|ui| {
-                ui.label("region descriptor (25 Zernike magnitudes)");
-                let moments = self
-                    .input_value(&similar, "descriptors")
-                    .and_then(|v| downcast::<MomentsValue>(v))
-                    .and_then(|m| m.levels.get(level)?.values.get(query as usize).copied());
-                match moments {
-                    Some(m) => inspector::moment_bars(ui, &m),
-                    None => {
-                        ui.label(RichText::new("not evaluated").weak());
-                    }
-                }
-            });
-        });
-        // Distances and tau.
-        ui.label("feature distance to the query (log counts); drag to set tau");
-        let distances = self
-            .value(&similar, 1)
-            .and_then(|v| Some((downcast::<MeshValue>(v)?.mesh.clone(), v.fingerprint().0)));
-        let Some((mesh, fp)) = distances else {
-            ui.label(RichText::new("not evaluated").weak());
-            return;
+        let inspected = Inspected {
+            query,
+            matches: self.value(&similar, 0).cloned(),
+            frames: self.input_value(&similar, "heightmaps").cloned(),
+            descriptors: self.input_value(&similar, "descriptors").cloned(),
+            distances: self.value(&similar, 1).cloned(),
+            tau: match self.param(&similar, similar_names::THRESHOLD) {
+                Some(ParamValue::Float(t)) => t as f32,
+                _ => f32::INFINITY,
+            },
+            k: match self.param(&similar, similar_names::K) {
+                Some(ParamValue::Int(k)) => k,
+                _ => 0,
+            },
         };
-        let Some(d) = mesh.field("distance") else { return };
-        if self.histogram.as_ref().is_none_or(|(f, _)| *f != fp) {
-            self.histogram = Some((fp, Histogram::new(d, 80)));
-        }
-        let tau = match self.param(&similar, similar_names::THRESHOLD) {
-            Some(ParamValue::Float(t)) => t as f32,
-            _ => f32::INFINITY,
-        };
-        let shown_tau = self.tau_preview.unwrap_or(tau);
-        let (hist, max) = {
-            let (_, h) = self.histogram.as_ref().expect("set above");
-            (h, h.max)
-        };
-        let (dragged, ended) = hist.show(ui, shown_tau);
-        if let Some(t) = dragged {
-            self.tau_preview = Some(t);
-        }
-        if ended && let Some(t) = self.tau_preview.take() {
+        if let Some(t) = self.inspector.ui(ui, &inspected) {
             match self
                 .doc
                 .set_param(&similar, similar_names::THRESHOLD, ParamValue::Float(t as f64))
@@ -996,24 +688,6 @@ impl Editor {
                 Err(e) => self.message = Some(e),
             }
         }
-        let matches = self
-            .value(&similar, 0)
-            .and_then(|v| downcast::<Matches>(v))
-            .map(|m| m.matches.len());
-        let below = d.iter().filter(|&&x| x <= shown_tau).count();
-        let k = match self.param(&similar, similar_names::K) {
-            Some(ParamValue::Int(k)) => k,
-            _ => 0,
-        };
-        ui.label(format!(
-            "tau = {}  ·  {} matches (k = {k})  ·  {below} vertices within tau  ·  axis 0 … {max:.3}",
-            if shown_tau > 1e29 {
-                "∞".to_owned()
-            } else {
-                format!("{shown_tau:.4}")
-            },
-            matches.map_or("…".to_owned(), |m| m.to_string()),
-        ));
     }
 }
 

@@ -2,9 +2,10 @@
 //! its 25 region-descriptor magnitudes as bars, and the histogram of every vertex's feature
 //! distance to it with tau as a line that can be dragged, beside the match count.
 
-use egui::{Color32, Pos2, Rect, Sense, Stroke, Ui, Vec2};
+use egui::{Color32, Pos2, Rect, RichText, Sense, Stroke, Ui, Vec2};
 use sample_descriptor::heightmap::{Grid, LocalFrame, MISS, heightmap};
-use sample_nodes::FramesValue;
+use sample_engine::{Value, downcast};
+use sample_nodes::{FramesValue, Matches, MeshValue, MomentsValue};
 
 use crate::view3d::blue_to_red;
 
@@ -147,5 +148,146 @@ impl Histogram {
         );
         let ended = response.drag_stopped() || response.clicked();
         (dragged, ended)
+    }
+}
+
+/// The inspector panel, owning what it keeps between frames: the query's heightmap texture
+/// (rebuilt when the query, the field or the level changes), the histogram of distances, and
+/// tau while it is being dragged.
+#[derive(Default)]
+pub struct InspectorPanel {
+    inspected: Option<(u32, u128, usize, egui::TextureHandle)>,
+    histogram: Option<(u128, Histogram)>,
+    /// tau while a drag is under way (evaluated as an override, written when the drag ends).
+    pub tau_preview: Option<f32>,
+}
+
+/// What the inspector shows: a `similar` node's query and the values around it.
+pub struct Inspected {
+    /// The query vertex.
+    pub query: u32,
+    /// The node's `matches` output.
+    pub matches: Option<Value>,
+    /// What its `heightmaps` input holds (a `FramesValue`).
+    pub frames: Option<Value>,
+    /// What its `descriptors` input holds (a `MomentsValue`).
+    pub descriptors: Option<Value>,
+    /// Its `distances` output (a mesh with the `distance` field).
+    pub distances: Option<Value>,
+    /// Its `threshold` parameter.
+    pub tau: f32,
+    /// Its `k` parameter.
+    pub k: i64,
+}
+
+impl InspectorPanel {
+    /// The heightmap, the descriptor's bars and the distance histogram; returns the tau to set
+    /// when a drag of the tau line ends.
+    pub fn ui(&mut self, ui: &mut Ui, x: &Inspected) -> Option<f32> {
+        // The scale the query chose (or the only one), from the matches when evaluated.
+        let query = x.query;
+        let chosen = x.matches.as_ref().and_then(|v| downcast::<Matches>(v));
+        let level = chosen.map_or(0, |m| m.level as usize);
+        if let Some(m) = chosen {
+            let tau = if m.tau.is_finite() {
+                format!("{:.4}", m.tau)
+            } else {
+                "none".into()
+            };
+            ui.label(format!(
+                "scale: eps = {:.4} (level {} of the field), tau = {tau}, {} matches",
+                m.eps,
+                m.level,
+                m.matches.len()
+            ));
+        }
+        ui.horizontal_top(|ui| {
+            // The heightmap of the query vertex.
+            ui.vertical(|ui| {
+                ui.label("heightmap");
+                let field = x
+                    .frames
+                    .as_ref()
+                    .and_then(|v| Some((downcast::<FramesValue>(v)?, v.fingerprint().0)));
+                match field {
+                    Some((field, fp)) => {
+                        if self
+                            .inspected
+                            .as_ref()
+                            .is_none_or(|(q, f, l, _)| *q != query || *f != fp || *l != level)
+                        {
+                            self.inspected = vertex_heightmap(field, level, query as usize).map(|(grid, h)| {
+                                let image = heightmap_image(&grid, &h);
+                                let t = ui.ctx().load_texture("heightmap", image, egui::TextureOptions::NEAREST);
+                                (query, fp, level, t)
+                            });
+                        }
+                        match &self.inspected {
+                            Some((_, _, _, t)) => {
+                                ui.image((t.id(), Vec2::splat(128.0)));
+                            }
+                            None => {
+                                ui.label("no frame at this vertex");
+                            }
+                        }
+                    }
+                    None => {
+                        ui.label(RichText::new("not evaluated").weak());
+                    }
+                }
+            });
+            ui.vertical(|ui| {
+                ui.label("region descriptor (25 Zernike magnitudes)");
+                let moments = x
+                    .descriptors
+                    .as_ref()
+                    .and_then(|v| downcast::<MomentsValue>(v))
+                    .and_then(|m| m.levels.get(level)?.values.get(query as usize).copied());
+                match moments {
+                    Some(m) => moment_bars(ui, &m),
+                    None => {
+                        ui.label(RichText::new("not evaluated").weak());
+                    }
+                }
+            });
+        });
+        // Distances and tau.
+        ui.label("feature distance to the query (log counts); drag to set tau");
+        let distances = x
+            .distances
+            .as_ref()
+            .and_then(|v| Some((downcast::<MeshValue>(v)?.mesh.clone(), v.fingerprint().0)));
+        let Some((mesh, fp)) = distances else {
+            ui.label(RichText::new("not evaluated").weak());
+            return None;
+        };
+        let d = mesh.field("distance")?;
+        if self.histogram.as_ref().is_none_or(|(f, _)| *f != fp) {
+            self.histogram = Some((fp, Histogram::new(d, 80)));
+        }
+        let tau = x.tau;
+        let shown_tau = self.tau_preview.unwrap_or(tau);
+        let (hist, max) = {
+            let (_, h) = self.histogram.as_ref().expect("set above");
+            (h, h.max)
+        };
+        let (dragged, ended) = hist.show(ui, shown_tau);
+        if let Some(t) = dragged {
+            self.tau_preview = Some(t);
+        }
+        let set = if ended { self.tau_preview.take() } else { None };
+        let matches = chosen.map(|m| m.matches.len());
+        let below = d.iter().filter(|&&v| v <= shown_tau).count();
+        let k = x.k;
+        ui.label(format!(
+            "tau = {}  ·  {} matches (k = {k})  ·  {below} vertices within tau  ·  axis 0 … {max:.3}",
+            if shown_tau > 1e29 {
+                "∞".to_owned()
+            } else {
+                format!("{shown_tau:.4}")
+            },
+            matches.map_or("…".to_owned(), |m| m.to_string()),
+        ));
+        set
     }
 }

@@ -8,6 +8,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
+use egui::{Color32, Pos2, RichText, Sense, Stroke, Vec2};
+
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
 use sample_mesh::Mesh;
@@ -329,5 +331,279 @@ pub fn visible(prepared: &Prepared, camera: &Camera, p: Vec3) -> bool {
     match prepared.bvh.closest_hit(camera.eye, d / len, 0.0, len) {
         Some((t, _)) => t > len * (1.0 - 1e-3) - prepared.mesh.diagonal() * 1e-3,
         None => true,
+    }
+}
+
+/// The 3D view panel, owning what it shows and how: the source (a node's mesh output), the
+/// colouring, the orbit camera, the newest picture and the one asked for, and the time each
+/// picture took.
+#[derive(Default)]
+pub struct ViewPanel {
+    /// The node and output index shown.
+    pub source: Option<(String, usize)>,
+    /// The colouring chosen, when one was.
+    pub coloring: Option<Coloring>,
+    orbit: Option<Orbit>,
+    texture: Option<egui::TextureHandle>,
+    /// The id of the picture shown.
+    shown: u64,
+    /// The last picture asked for: its id, then what it shows.
+    requested: Option<(u64, Shot)>,
+    last_motion: Option<Instant>,
+    /// The pictures shown, newest last (at most 4096): (width in pixels, seconds to trace).
+    pictures: Vec<(u32, f64)>,
+}
+
+/// What a picture of the 3D view shows: the mesh (by fingerprint), its colouring, the size in
+/// pixels and the camera.
+#[derive(Clone, PartialEq)]
+struct Shot {
+    mesh: u64,
+    coloring: Coloring,
+    size: [u32; 2],
+    camera: Camera,
+}
+
+/// The vertices marked on the view: a query's matches (ranked) and the query itself.
+pub struct Marks {
+    /// Match centres, best first.
+    pub matches: Vec<u32>,
+    /// The query vertex.
+    pub query: Option<u32>,
+}
+
+/// What a click on the view did.
+pub enum ViewEvent {
+    /// The vertex under the pointer.
+    Picked(u32),
+    /// The click hit no surface.
+    NothingUnderPointer,
+}
+
+impl ViewPanel {
+    /// Whether a full-size picture of the current scene is on screen.
+    pub fn settled(&self) -> bool {
+        self.texture.is_some()
+            && self.last_motion.is_none()
+            && self.requested.as_ref().is_some_and(|(id, _)| self.shown == *id)
+    }
+
+    /// Turns the camera a little, as a drag would (for measuring).
+    pub fn nudge(&mut self) {
+        if let Some(o) = &mut self.orbit {
+            o.rotate(3.0, 0.0);
+            self.last_motion = Some(Instant::now());
+        }
+    }
+
+    /// The newest pictures shown (at most 4096): (width in pixels, seconds to trace).
+    pub fn pictures(&self) -> &[(u32, f64)] {
+        &self.pictures
+    }
+
+    /// The menu of mesh outputs to show: (node, output, label).
+    pub fn source_ui(&mut self, ui: &mut egui::Ui, sources: &[(String, usize, String)]) {
+        ui.horizontal(|ui| {
+            ui.label("3D view of");
+            let current = self
+                .source
+                .as_ref()
+                .and_then(|(n, k)| sources.iter().find(|s| &s.0 == n && s.1 == *k))
+                .map_or("nothing".to_owned(), |s| s.2.clone());
+            egui::ComboBox::from_id_salt("view-source")
+                .selected_text(current)
+                .show_ui(ui, |ui| {
+                    for (n, k, label) in sources {
+                        if ui.selectable_label(false, label).clicked() {
+                            self.source = Some((n.clone(), *k));
+                            self.coloring = None;
+                        }
+                    }
+                });
+        });
+    }
+
+    /// The view of `mesh` (fingerprint `fp`) with its marks; a click reports what it picked.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        renderer: &mut Renderer,
+        mesh: Arc<Mesh>,
+        fp: u64,
+        marks: Option<&Marks>,
+    ) -> Option<ViewEvent> {
+        let coloring = self.coloring_ui(ui, &mesh);
+        let width = ui.available_width().max(120.0);
+        let size = Vec2::new(width, (width * 0.75).min(520.0));
+        let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
+        let orbit = self.orbit.get_or_insert_with(|| Orbit::fit(&mesh));
+        let mut moved = false;
+        if response.dragged_by(egui::PointerButton::Primary) && !ui.input(|i| i.modifiers.shift) {
+            let d = response.drag_delta();
+            orbit.rotate(d.x, d.y);
+            moved = true;
+        } else if response.dragged_by(egui::PointerButton::Secondary)
+            || response.dragged_by(egui::PointerButton::Middle)
+            || (response.dragged_by(egui::PointerButton::Primary) && ui.input(|i| i.modifiers.shift))
+        {
+            let d = response.drag_delta();
+            orbit.pan(d.x, d.y, rect.height());
+            moved = true;
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                orbit.zoom((-scroll * 0.002).exp());
+                moved = true;
+            }
+        }
+        if response.double_clicked() {
+            *orbit = Orbit::fit(&mesh);
+            moved = true;
+        }
+        let orbit = *orbit;
+        let camera = orbit.camera();
+        if moved {
+            self.last_motion = Some(Instant::now());
+        }
+        let resting = self.last_motion.is_none_or(|t| t.elapsed().as_secs_f32() > 0.25);
+        if resting {
+            self.last_motion = None;
+        } else {
+            ui.ctx().request_repaint_after(std::time::Duration::from_millis(60));
+        }
+        // Coarse pictures while the camera moves; full size (up to 1024 wide) at rest.
+        let ppp = ui.ctx().pixels_per_point();
+        let full = (rect.size() * ppp).min(Vec2::new(1024.0, 768.0));
+        let px = if resting { full } else { full / 3.0 };
+        let px = [px.x.max(1.0) as u32, px.y.max(1.0) as u32];
+        let wanted = Shot {
+            mesh: fp,
+            coloring: coloring.clone(),
+            size: px,
+            camera,
+        };
+        if self.requested.as_ref().is_none_or(|(_, w)| *w != wanted) {
+            let id = renderer.request(mesh.clone(), (fp, coloring.clone()), camera, px[0], px[1]);
+            self.requested = Some((id, wanted));
+        }
+        // Show the newest picture.
+        let (prepared, picture) = {
+            let mut p = renderer.published();
+            let picture = p.picture.take();
+            (p.prepared.clone(), picture)
+        };
+        if let Some(pic) = picture {
+            let image = egui::ColorImage::from_rgb([pic.width as usize, pic.height as usize], &pic.rgb);
+            match &mut self.texture {
+                Some(t) => t.set(image, egui::TextureOptions::LINEAR),
+                None => {
+                    self.texture = Some(ui.ctx().load_texture("view3d", image, egui::TextureOptions::LINEAR));
+                }
+            }
+            self.shown = pic.id;
+            // The newest few thousand are plenty for any measurement; a long session must
+            // not grow without end.
+            if self.pictures.len() >= 4096 {
+                self.pictures.drain(..2048);
+            }
+            self.pictures.push((pic.width, pic.secs));
+        }
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_rgb(38, 40, 46));
+        if let Some(t) = &self.texture {
+            painter.image(
+                t.id(),
+                rect,
+                egui::Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                Color32::WHITE,
+            );
+        }
+        let prepared = prepared.filter(|p| p.key == (fp, coloring.clone()));
+        // Matches and the query, marked where they are (hollow when hidden behind the mesh).
+        if let (Some(p), Some(marks)) = (&prepared, marks) {
+            let to_screen = |v: u32| {
+                let pos = *p.mesh.positions().get(v as usize)?;
+                let s = camera.project(pos, rect.width() as u32, rect.height() as u32)?;
+                Some((rect.min + Vec2::new(s.x, s.y), visible(p, &camera, pos)))
+            };
+            for (rank, &v) in marks.matches.iter().enumerate() {
+                if let Some((s, seen)) = to_screen(v) {
+                    let c = Color32::from_rgb(255, 230, 60);
+                    if seen {
+                        painter.circle_filled(s, 4.0, c);
+                    } else {
+                        painter.circle_stroke(s, 4.0, Stroke::new(1.0, c));
+                    }
+                    painter.text(
+                        s + Vec2::new(5.0, -5.0),
+                        egui::Align2::LEFT_BOTTOM,
+                        format!("{}", rank + 1),
+                        egui::FontId::proportional(10.0),
+                        c,
+                    );
+                }
+            }
+            if let Some((s, _)) = marks.query.and_then(to_screen) {
+                painter.circle_stroke(s, 7.0, Stroke::new(2.5, Color32::from_rgb(255, 60, 200)));
+            }
+        }
+        // A click (not a drag) picks the vertex and makes it the query.
+        let mut event = None;
+        if response.clicked()
+            && let (Some(p), Some(pos)) = (&prepared, response.interact_pointer_pos())
+        {
+            let local = pos - rect.min;
+            event = Some(
+                match pick(p, &camera, local.x, local.y, rect.width() as u32, rect.height() as u32) {
+                    Some(v) => ViewEvent::Picked(v),
+                    None => ViewEvent::NothingUnderPointer,
+                },
+            );
+        }
+        ui.horizontal(|ui| {
+            ui.label(
+                RichText::new(format!(
+                    "{} vertices, {} faces · picture {:.0} ms · drag: orbit, shift/right-drag: pan, scroll: zoom, click: pick, double-click: fit",
+                    mesh.vertex_count(),
+                    mesh.triangle_count(),
+                    self.pictures.last().map_or(0.0, |p| p.1 * 1000.0)
+                ))
+                .small()
+                .weak(),
+            );
+        });
+        if let Some((lo, hi)) = prepared.and_then(|p| p.range) {
+            ui.label(RichText::new(format!("blue {lo:.3} … red {hi:.3}")).small());
+        }
+        event
+    }
+
+    fn coloring_ui(&mut self, ui: &mut egui::Ui, mesh: &Mesh) -> Coloring {
+        let mut options = vec![Coloring::Plain];
+        if mesh.colors().is_some() {
+            options.push(Coloring::VertexColors);
+        }
+        options.extend(mesh.fields().keys().map(|k| Coloring::Field(k.clone())));
+        let default = options
+            .iter()
+            .find(|c| matches!(c, Coloring::Field(f) if f == "distance"))
+            .or_else(|| options.iter().find(|c| **c == Coloring::VertexColors))
+            .or_else(|| options.iter().find(|c| matches!(c, Coloring::Field(_))))
+            .unwrap_or(&Coloring::Plain)
+            .clone();
+        let mut current = self.coloring.clone().filter(|c| options.contains(c)).unwrap_or(default);
+        ui.horizontal(|ui| {
+            ui.label("coloured by");
+            egui::ComboBox::from_id_salt("view-coloring")
+                .selected_text(current.label())
+                .show_ui(ui, |ui| {
+                    for c in &options {
+                        ui.selectable_value(&mut current, c.clone(), c.label());
+                    }
+                });
+        });
+        self.coloring = Some(current.clone());
+        current
     }
 }
