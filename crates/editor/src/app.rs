@@ -217,7 +217,7 @@ impl Editor {
                 self.message = Some(format!("pasted {}", ids.join(", ")));
                 self.edited();
             }
-            Err(e) => self.message = Some(e),
+            Err(e) => self.message = Some(e.to_string()),
         }
     }
 
@@ -225,7 +225,7 @@ impl Editor {
         let ids = self.selected(ctx);
         for id in &ids {
             if let Err(e) = self.doc.remove_node(id) {
-                self.message = Some(e);
+                self.message = Some(e.to_string());
             }
         }
         if !ids.is_empty() {
@@ -234,7 +234,7 @@ impl Editor {
     }
 
     /// Adds a node of a kind at a canvas position; returns its id.
-    pub fn add(&mut self, kind: &str, at: Pos2) -> Result<String, String> {
+    pub fn add(&mut self, kind: &str, at: Pos2) -> Result<String, sample_graph_edit::EditError> {
         let id = self.doc.add_node(kind, (at.x, at.y))?;
         self.edited();
         Ok(id)
@@ -443,7 +443,7 @@ impl Editor {
                                 let at = self.transform.inverse() * Pos2::new(120.0, 120.0);
                                 match self.add(kind, at) {
                                     Ok(id) => self.message = Some(format!("added `{id}`")),
-                                    Err(e) => self.message = Some(e),
+                                    Err(e) => self.message = Some(e.to_string()),
                                 }
                                 self.search.clear();
                                 self.add_open = false;
@@ -650,7 +650,7 @@ impl Editor {
                 self.message = Some(format!("query = vertex {v}"));
                 self.edited();
             }
-            Err(e) => self.message = Some(e),
+            Err(e) => self.message = Some(e.to_string()),
         }
     }
 
@@ -685,7 +685,7 @@ impl Editor {
                 .set_param(&similar, similar_names::THRESHOLD, ParamValue::Float(t as f64))
             {
                 Ok(()) => self.edited(),
-                Err(e) => self.message = Some(e),
+                Err(e) => self.message = Some(e.to_string()),
             }
         }
     }

@@ -177,10 +177,10 @@ impl Viewer<'_> {
         Some(self.doc.registry().get(&n.kind)?.spec().clone())
     }
 
-    fn report(&mut self, r: Result<(), String>) {
+    fn report(&mut self, r: Result<(), sample_graph_edit::EditError>) {
         match r {
             Ok(()) => self.changed = true,
-            Err(e) => self.message = Some(e),
+            Err(e) => self.message = Some(e.to_string()),
         }
     }
 

@@ -9,6 +9,78 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
+/// Why an edit was refused; the document is left as it was.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum EditError {
+    /// No node has the id.
+    #[error("no node `{0}`")]
+    NoNode(String),
+    /// A node with the id exists already.
+    #[error("node `{0}` exists")]
+    NodeExists(String),
+    /// The registry has no kind with the id.
+    #[error("unknown kind `{0}`")]
+    UnknownKind(String),
+    /// A reference without a port to a node with several outputs.
+    #[error("`{0}` has several outputs: name one")]
+    AmbiguousOutput(String),
+    /// The node has no output with the name.
+    #[error("`{node}` has no output `{port}`")]
+    NoOutput {
+        /// The node.
+        node: String,
+        /// The name asked for.
+        port: String,
+    },
+    /// The node has no input with the name.
+    #[error("`{node}` has no input `{port}`")]
+    NoInput {
+        /// The node.
+        node: String,
+        /// The name asked for.
+        port: String,
+    },
+    /// The engine's type rule refuses the wire.
+    #[error("`{input}` takes {takes} but `{output}` gives {gives}")]
+    WrongType {
+        /// `node.port` of the input.
+        input: String,
+        /// The input's type.
+        takes: &'static str,
+        /// `node.port` of the output.
+        output: String,
+        /// The output's type.
+        gives: &'static str,
+    },
+    /// The wire would close a cycle.
+    #[error("wiring `{from}` into `{node}` would make a cycle")]
+    Cycle {
+        /// The source reference.
+        from: String,
+        /// The node wired into.
+        node: String,
+    },
+    /// The kind declares no parameter with the name.
+    #[error("`{kind}` has no parameter `{name}`")]
+    NoParameter {
+        /// The kind.
+        kind: String,
+        /// The name asked for.
+        name: String,
+    },
+    /// The value is outside what the parameter takes.
+    #[error("`{param}`: {message}")]
+    BadValue {
+        /// `node.name`.
+        param: String,
+        /// What is wrong, in words.
+        message: String,
+    },
+    /// The input has no wire to remove.
+    #[error("`{0}` has no wire")]
+    NoWire(String),
+}
+
 use sample_engine::{NodeSpec, ParamValue, PortRef, Registry, can_connect, output_index};
 use sample_graph_file::GraphFile;
 
@@ -207,15 +279,15 @@ impl Document {
         &self.path
     }
 
-    fn index(&self, id: &str) -> Result<usize, String> {
+    fn index(&self, id: &str) -> Result<usize, EditError> {
         self.nodes
             .iter()
             .position(|n| n.id == id)
-            .ok_or_else(|| format!("no node `{id}`"))
+            .ok_or_else(|| EditError::NoNode(id.to_owned()))
     }
 
     /// Applies an edit and records it for undo (clearing redo).
-    pub fn apply(&mut self, edit: Edit) -> Result<(), String> {
+    pub fn apply(&mut self, edit: Edit) -> Result<(), EditError> {
         self.perform(&edit)?;
         if self.saved.is_some_and(|s| self.undo.len() < s) {
             self.saved = None;
@@ -225,11 +297,11 @@ impl Document {
         Ok(())
     }
 
-    fn perform(&mut self, edit: &Edit) -> Result<(), String> {
+    fn perform(&mut self, edit: &Edit) -> Result<(), EditError> {
         match edit {
             Edit::Insert { index, node, at } => {
                 if self.nodes.iter().any(|n| n.id == node.id) {
-                    return Err(format!("node `{}` exists", node.id));
+                    return Err(EditError::NodeExists(node.id.clone()));
                 }
                 self.nodes.insert((*index).min(self.nodes.len()), node.clone());
                 self.layout.insert(node.id.clone(), *at);
@@ -301,9 +373,9 @@ impl Document {
     }
 
     /// Adds a node of a registered kind (defaults for every parameter); returns its id.
-    pub fn add_node(&mut self, kind: &str, at: (f32, f32)) -> Result<String, String> {
+    pub fn add_node(&mut self, kind: &str, at: (f32, f32)) -> Result<String, EditError> {
         if self.registry.get(kind).is_none() {
-            return Err(format!("unknown kind `{kind}`"));
+            return Err(EditError::UnknownKind(kind.to_owned()));
         }
         let id = self.fresh_id(kind);
         let node = NodeSpec {
@@ -321,7 +393,7 @@ impl Document {
     }
 
     /// Removes a node and every wire from it, as one undo step.
-    pub fn remove_node(&mut self, id: &str) -> Result<(), String> {
+    pub fn remove_node(&mut self, id: &str) -> Result<(), EditError> {
         let index = self.index(id)?;
         let mut edits: Vec<Edit> = Vec::new();
         for n in &self.nodes {
@@ -346,40 +418,50 @@ impl Document {
 
     /// Wires `from` (`"node"` or `"node.port"`) into `node`'s input `port`, if the engine's
     /// type rule accepts it and it makes no cycle.
-    pub fn connect(&mut self, from: &str, node: &str, port: &str) -> Result<(), String> {
+    pub fn connect(&mut self, from: &str, node: &str, port: &str) -> Result<(), EditError> {
         let r = PortRef::parse(from);
         let source = &self.nodes[self.index(&r.node)?];
         let target = &self.nodes[self.index(node)?];
         let out_kind = self
             .registry
             .get(&source.kind)
-            .ok_or_else(|| format!("unknown kind `{}`", source.kind))?;
+            .ok_or_else(|| EditError::UnknownKind(source.kind.clone()))?;
         let in_kind = self
             .registry
             .get(&target.kind)
-            .ok_or_else(|| format!("unknown kind `{}`", target.kind))?;
+            .ok_or_else(|| EditError::UnknownKind(target.kind.clone()))?;
         let outputs = out_kind.outputs();
         let out = match (output_index(outputs, r.port.as_deref()), &r.port) {
             (Some(i), _) => &outputs[i],
-            (None, None) => return Err(format!("`{}` has several outputs: name one", r.node)),
-            (None, Some(p)) => return Err(format!("`{}` has no output `{p}`", r.node)),
+            (None, None) => return Err(EditError::AmbiguousOutput(r.node.clone())),
+            (None, Some(p)) => {
+                return Err(EditError::NoOutput {
+                    node: r.node.clone(),
+                    port: p.clone(),
+                });
+            }
         };
         let inputs = in_kind.inputs();
         let input = inputs
             .iter()
             .find(|i| i.name == port)
-            .ok_or_else(|| format!("`{node}` has no input `{port}`"))?;
+            .ok_or_else(|| EditError::NoInput {
+                node: node.to_owned(),
+                port: port.to_owned(),
+            })?;
         if !can_connect(out, input) {
-            return Err(format!(
-                "`{node}.{port}` takes {} but `{}.{}` gives {}",
-                input.ty, r.node, out.name, out.ty
-            ));
+            return Err(EditError::WrongType {
+                input: format!("{node}.{port}"),
+                takes: input.ty,
+                output: format!("{}.{}", r.node, out.name),
+                gives: out.ty,
+            });
         }
         if self.reaches(node, &r.node) {
-            return Err(format!(
-                "wiring `{}` into `{node}` would make a cycle",
-                port_ref_text(&r)
-            ));
+            return Err(EditError::Cycle {
+                from: port_ref_text(&r),
+                node: node.to_owned(),
+            });
         }
         let old = target.inputs.get(port).cloned();
         self.apply(Edit::Wire {
@@ -409,18 +491,24 @@ impl Document {
     }
 
     /// Sets a parameter, checked against its declaration.
-    pub fn set_param(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), String> {
+    pub fn set_param(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), EditError> {
         let n = &self.nodes[self.index(node)?];
         let kind = self
             .registry
             .get(&n.kind)
-            .ok_or_else(|| format!("unknown kind `{}`", n.kind))?;
+            .ok_or_else(|| EditError::UnknownKind(n.kind.clone()))?;
         let spec = kind
             .params()
             .iter()
             .find(|p| p.name == name)
-            .ok_or_else(|| format!("`{}` has no parameter `{name}`", n.kind))?;
-        let value = spec.check(&value).map_err(|e| format!("`{node}.{name}`: {e}"))?;
+            .ok_or_else(|| EditError::NoParameter {
+                kind: n.kind.clone(),
+                name: name.to_owned(),
+            })?;
+        let value = spec.check(&value).map_err(|message| EditError::BadValue {
+            param: format!("{node}.{name}"),
+            message,
+        })?;
         let old = n.params.get(name).cloned();
         if old.as_ref() == Some(&value) {
             return Ok(());
@@ -436,7 +524,7 @@ impl Document {
     /// Sets a parameter as part of a gesture still going on (a slider being dragged, text
     /// being typed): when the last edit set the same parameter, it is extended instead of a
     /// new undo step being added.
-    pub fn set_param_continuing(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), String> {
+    pub fn set_param_continuing(&mut self, node: &str, name: &str, value: ParamValue) -> Result<(), EditError> {
         let extends = matches!(self.undo.last(), Some(Edit::Param { node: n, name: p, .. }) if n == node && p == name);
         let before = self.undo.len();
         self.set_param(node, name, value)?;
@@ -461,10 +549,10 @@ impl Document {
     }
 
     /// Removes the wire into `node`'s input `port`.
-    pub fn disconnect(&mut self, node: &str, port: &str) -> Result<(), String> {
+    pub fn disconnect(&mut self, node: &str, port: &str) -> Result<(), EditError> {
         let n = &self.nodes[self.index(node)?];
         let Some(old) = n.inputs.get(port).cloned() else {
-            return Err(format!("`{node}.{port}` has no wire"));
+            return Err(EditError::NoWire(format!("{node}.{port}")));
         };
         self.apply(Edit::Wire {
             node: node.to_owned(),
@@ -475,7 +563,7 @@ impl Document {
     }
 
     /// Moves a node.
-    pub fn move_node(&mut self, node: &str, to: (f32, f32)) -> Result<(), String> {
+    pub fn move_node(&mut self, node: &str, to: (f32, f32)) -> Result<(), EditError> {
         let from = self.position(node);
         self.apply(Edit::Move {
             node: node.to_owned(),
@@ -498,7 +586,7 @@ impl Document {
 
     /// Pastes copied nodes under fresh ids, moved by `offset`, as one undo step; wires among
     /// them follow the new ids. Returns the new ids.
-    pub fn paste(&mut self, clip: &Clipboard, offset: (f32, f32)) -> Result<Vec<String>, String> {
+    pub fn paste(&mut self, clip: &Clipboard, offset: (f32, f32)) -> Result<Vec<String>, EditError> {
         let mut renamed: BTreeMap<String, String> = BTreeMap::new();
         let mut taken: BTreeSet<String> = self.nodes.iter().map(|n| n.id.clone()).collect();
         for (n, _) in &clip.nodes {

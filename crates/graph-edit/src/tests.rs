@@ -57,16 +57,37 @@ fn wires_and_parameters_follow_the_engines_rules() {
     builds(&doc);
     // Matches into a Mesh input: refused with both types named.
     let err = doc.connect("similar.matches", &c, "mesh").unwrap_err();
-    assert!(err.contains("takes Mesh") && err.contains("gives Matches"), "{err}");
+    assert!(
+        matches!(
+            err,
+            EditError::WrongType {
+                takes: "Mesh",
+                gives: "Matches",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert_eq!(
+        err.to_string(),
+        "`colorize2.mesh` takes Mesh but `similar.matches` gives Matches"
+    );
     // A cycle: colorize2 now reads colorize, so colorize cannot read colorize2.
     doc.connect("colorize", &c, "mesh").unwrap();
     let err = doc.connect(&c, "colorize", "mesh").unwrap_err();
-    assert!(err.contains("cycle"), "{err}");
+    assert!(matches!(err, EditError::Cycle { .. }), "{err:?}");
+    assert!(err.to_string().contains("would make a cycle"), "{err}");
     // Parameters: range and type checked.
     let err = doc.set_param("similar", "k", ParamValue::Int(-1)).unwrap_err();
-    assert!(err.contains("less than 0, the least allowed"), "{err}");
-    assert!(doc.set_param("similar", "kk", ParamValue::Int(1)).is_err());
-    assert!(doc.add_node("no_such_kind", (0.0, 0.0)).is_err());
+    assert_eq!(err.to_string(), "`similar.k`: -1 is less than 0, the least allowed");
+    assert!(matches!(
+        doc.set_param("similar", "kk", ParamValue::Int(1)),
+        Err(EditError::NoParameter { .. })
+    ));
+    assert_eq!(
+        doc.add_node("no_such_kind", (0.0, 0.0)),
+        Err(EditError::UnknownKind("no_such_kind".into()))
+    );
     builds(&doc);
 }
 
