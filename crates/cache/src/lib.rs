@@ -89,14 +89,54 @@ fn checksum(bytes: &[u8]) -> u64 {
     h.finish()
 }
 
-fn io_err(path: &Path, e: io::Error) -> String {
-    format!("{}: {e}", path.display())
+/// Why the cache could not do what was asked.
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    /// A file or folder of the cache could not be read, written or created.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// What the system said.
+        #[source]
+        source: io::Error,
+    },
+    /// An entry is not what this program wrote (truncated, flipped, another format): it is
+    /// dropped and its node recomputed.
+    #[error("{}: {why}", path.display())]
+    Corrupt {
+        /// The entry's file.
+        path: PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// An entry would have a header beyond the format's bound.
+    #[error("an entry of kind `{kind}` would have a header of more than {MAX_HEADER} bytes")]
+    HeaderTooLarge {
+        /// The node kind it was for.
+        kind: String,
+    },
+}
+
+fn io_err(path: &Path, source: io::Error) -> CacheError {
+    CacheError::Io {
+        path: path.to_owned(),
+        source,
+    }
 }
 
 /// Reads and checks an entry's header; the file must be exactly as long as it says.
-fn read_header(path: &Path) -> Result<Header, String> {
+fn read_header(path: &Path) -> Result<Header, CacheError> {
     let mut file = File::open(path).map_err(|e| io_err(path, e))?;
     let len = file.metadata().map_err(|e| io_err(path, e))?.len();
+    parse_header(&mut file, len).map_err(|why| CacheError::Corrupt {
+        path: path.to_owned(),
+        why,
+    })
+}
+
+/// The header of an open entry of `len` bytes, checked against its length and checksum.
+fn parse_header(file: &mut File, len: u64) -> Result<Header, String> {
     let mut prefix = [0u8; PREFIX];
     file.read_exact(&mut prefix)
         .map_err(|_| "shorter than an entry's prefix".to_owned())?;
@@ -112,7 +152,7 @@ fn read_header(path: &Path) -> Result<Header, String> {
         return Err(format!("header length {header_len} does not fit the {len}-byte file"));
     }
     let mut header = vec![0u8; header_len as usize + 8];
-    file.read_exact(&mut header).map_err(|e| io_err(path, e))?;
+    file.read_exact(&mut header).map_err(|e| e.to_string())?;
     let (body, sum) = header.split_at(header_len as usize);
     if checksum(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
         return Err("header checksum mismatch".into());
@@ -166,7 +206,7 @@ fn remove_other_formats(dir: &Path) {
 impl DiskCache {
     /// Opens (creating) a cache directory with a size bound in bytes. Temporary files left
     /// by writers that died long ago are removed.
-    pub fn open(dir: &Path, limit: u64) -> Result<Self, String> {
+    pub fn open(dir: &Path, limit: u64) -> Result<Self, CacheError> {
         let root = dir.join(format!("v{FORMAT}"));
         for d in [root.join("entries"), root.join("tmp")] {
             fs::create_dir_all(&d).map_err(|e| io_err(&d, e))?;
@@ -251,7 +291,7 @@ impl DiskCache {
 
     /// Removes every entry and every temporary file (a writer that is still running loses
     /// that one entry); returns how many entries were removed.
-    pub fn clear(&self) -> Result<usize, String> {
+    pub fn clear(&self) -> Result<usize, CacheError> {
         if let Ok(dir) = fs::read_dir(self.root.join("tmp")) {
             for e in dir.flatten() {
                 let _ = fs::remove_file(e.path());
@@ -291,7 +331,7 @@ impl DiskCache {
         key: Fingerprint,
         kind: &str,
         outputs: &[(StoredOutput, Vec<u8>)],
-    ) -> Result<PathBuf, String> {
+    ) -> Result<PathBuf, CacheError> {
         // Header lengths do not depend on offsets (fixed width), so lay it out twice.
         let header = |offsets: &[u64]| {
             let mut w = ByteWriter::new();
@@ -316,7 +356,7 @@ impl DiskCache {
         let header_len = u32::try_from(header.len())
             .ok()
             .filter(|&l| l <= MAX_HEADER)
-            .ok_or("header too large")?;
+            .ok_or_else(|| CacheError::HeaderTooLarge { kind: kind.to_owned() })?;
 
         let dest = self.entry_path(key);
         let dir = dest.parent().expect("entries have a shard directory");
@@ -385,30 +425,41 @@ impl Store for DiskCache {
     }
 
     fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String> {
-        let path = self.entry_path(key);
-        let h = read_header(&path)?;
-        if h.key != key {
-            return Err("the entry's key does not match its name".into());
-        }
-        let o = h.outputs.get(output).ok_or("no such output")?;
-        let mut f = File::open(&path).map_err(|e| io_err(&path, e))?;
-        f.seek(SeekFrom::Start(o.offset)).map_err(|e| io_err(&path, e))?;
-        let mut bytes = vec![0u8; usize::try_from(o.len).map_err(|_| "payload too large")?];
-        f.read_exact(&mut bytes).map_err(|e| io_err(&path, e))?;
-        if checksum(&bytes) != o.checksum {
-            return Err("payload checksum mismatch".into());
-        }
-        Ok(bytes)
+        self.load_output(key, output).map_err(|e| e.to_string())
     }
 
     fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
-        let written = self.write_entry(key, kind, outputs)?;
+        let written = self.write_entry(key, kind, outputs).map_err(|e| e.to_string())?;
         self.evict(&written);
         Ok(())
     }
 
     fn forget(&self, key: Fingerprint) {
         let _ = fs::remove_file(self.entry_path(key));
+    }
+}
+
+impl DiskCache {
+    /// One output's bytes, checked against the entry's key and the payload's checksum.
+    fn load_output(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, CacheError> {
+        let path = self.entry_path(key);
+        let corrupt = |why: &str| CacheError::Corrupt {
+            path: path.clone(),
+            why: why.to_owned(),
+        };
+        let h = read_header(&path)?;
+        if h.key != key {
+            return Err(corrupt("the entry's key does not match its name"));
+        }
+        let o = h.outputs.get(output).ok_or_else(|| corrupt("no such output"))?;
+        let mut f = File::open(&path).map_err(|e| io_err(&path, e))?;
+        f.seek(SeekFrom::Start(o.offset)).map_err(|e| io_err(&path, e))?;
+        let mut bytes = vec![0u8; usize::try_from(o.len).map_err(|_| corrupt("payload too large"))?];
+        f.read_exact(&mut bytes).map_err(|e| io_err(&path, e))?;
+        if checksum(&bytes) != o.checksum {
+            return Err(corrupt("payload checksum mismatch"));
+        }
+        Ok(bytes)
     }
 }
 

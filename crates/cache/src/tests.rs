@@ -180,3 +180,19 @@ fn folders_of_other_format_versions_are_removed_and_nothing_else() {
     assert!(dir.path().join("v3").exists(), "no `entries/`: not ours");
     assert!(dir.path().join(format!("v{FORMAT}")).join("entries").is_dir());
 }
+
+#[test]
+fn an_unreadable_entry_is_a_corrupt_error_naming_its_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("entry");
+    std::fs::write(&path, b"SMPLCACH").unwrap();
+    match read_header(&path) {
+        Err(CacheError::Corrupt { path: p, why }) => {
+            assert_eq!(p, path);
+            assert_eq!(why, "shorter than an entry's prefix");
+        }
+        other => panic!("{:?}", other.err()),
+    }
+    let missing = dir.path().join("gone");
+    assert!(matches!(read_header(&missing), Err(CacheError::Io { path, .. }) if path == missing));
+}
