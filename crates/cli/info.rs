@@ -8,7 +8,22 @@ use std::process::ExitCode;
 
 use serde_json::{Value, json};
 
-fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
+/// `X,Y,Z` as a point, or the reason it is not one.
+fn parse_point(text: &str) -> Result<glam::Vec3, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let numbers: Option<Vec<f32>> = parts
+        .iter()
+        .map(|p| p.parse::<f32>().ok().filter(|x| x.is_finite()))
+        .collect();
+    match numbers.as_deref() {
+        Some(&[x, y, z]) => Ok(glam::Vec3::new(x, y, z)),
+        _ => Err(format!(
+            "error: --pick `{text}`: expected three finite numbers X,Y,Z (mesh units)"
+        )),
+    }
+}
+
+fn describe(path: &std::path::Path, pick: Option<glam::Vec3>) -> Result<(Value, Vec<String>), String> {
     let loaded = sample_mesh_io::load(path).map_err(|e| e.to_string())?;
     let mesh = &loaded.mesh;
     let stats = mesh.stats();
@@ -29,6 +44,18 @@ fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
             stats.inconsistent_edges
         ));
     }
+    let picked = pick.and_then(|p| {
+        let found = mesh.pick(p)?;
+        let v = found.vertex as usize;
+        Some(json!({
+            "point": p.to_array(),
+            "vertex": found.vertex,
+            "vertex_position": mesh.positions()[v].to_array(),
+            "surface_point": found.surface_point.to_array(),
+            "surface_distance": found.surface_distance,
+            "vertex_distance": mesh.positions()[v].distance(p),
+        }))
+    });
     let value = json!({
         "path": path.display().to_string(),
         "format": loaded.format.to_string(),
@@ -52,16 +79,27 @@ fn describe(path: &std::path::Path) -> Result<(Value, Vec<String>), String> {
         "texture": loaded.texture.as_ref().map(|t| t.display().to_string()),
         "warnings": warnings,
     });
+    let mut value = value;
+    if let Some(picked) = picked {
+        value["pick"] = picked;
+    }
     Ok((value, warnings))
 }
 
-pub(crate) fn run(files: &[PathBuf], as_json: bool) -> ExitCode {
+pub(crate) fn run(files: &[PathBuf], as_json: bool, pick: Option<&str>) -> ExitCode {
+    let pick = match pick.map(parse_point).transpose() {
+        Ok(p) => p,
+        Err(message) => {
+            eprintln!("{message}");
+            return ExitCode::from(2);
+        }
+    };
     let mut all_ok = true;
     let mut out = Vec::new();
     let stdout = std::io::stdout();
     let mut stdout = stdout.lock();
     for path in files {
-        match describe(path) {
+        match describe(path, pick) {
             Ok((value, warnings)) => {
                 for w in &warnings {
                     eprintln!("{}: warning: {w}", path.display());
@@ -103,8 +141,20 @@ fn text(v: &Value) -> String {
     if !fields.is_empty() {
         attrs.push(&field_text);
     }
+    let pick = match &v["pick"] {
+        Value::Null => String::new(),
+        p => format!(
+            "\n  pick                  vertex {} at {}: the surface is {} from {} (at {}), the vertex {}",
+            p["vertex"],
+            p["vertex_position"],
+            p["surface_distance"],
+            p["point"],
+            p["surface_point"],
+            p["vertex_distance"]
+        ),
+    };
     format!(
-        "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}",
+        "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}{pick}",
         path = v["path"].as_str().unwrap_or(""),
         format = v["format"].as_str().unwrap_or(""),
         vertices = v["vertices"],

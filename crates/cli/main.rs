@@ -35,6 +35,10 @@ enum Command {
         /// Print a JSON array with one object per file instead of text.
         #[arg(long)]
         json: bool,
+        /// Also name the vertex at a position: `X,Y,Z` in mesh units gives the surface point
+        /// nearest it and that point's nearest vertex (what `similar.query` takes).
+        #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+        pick: Option<String>,
     },
     /// Evaluates a graph file, printing one line per node (status, time).
     Run(run::RunArgs),
@@ -105,7 +109,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Info { files, json } => info::run(&files, json),
+        Command::Info { files, json, pick } => info::run(&files, json, pick.as_deref()),
         Command::Run(args) => run::run(&args),
         Command::Watch(args) => watch::watch(args),
         Command::Edit(args) => edit::edit(&args),

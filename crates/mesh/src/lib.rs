@@ -9,6 +9,7 @@
 //! vertex indices are the identity that per-vertex fields and edited copies rely on.
 
 mod adjacency;
+mod pick;
 mod stats;
 
 use std::collections::BTreeMap;
@@ -17,6 +18,7 @@ use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 pub use adjacency::VertexFaces;
+pub use pick::{Pick, closest_point_on_triangle};
 pub use stats::{MeshStats, is_degenerate};
 
 /// An axis-aligned bounding box.
