@@ -125,21 +125,22 @@ fn duplicate_faces_flipped_winding_and_bowties_are_reported() {
     );
 }
 
+/// `sample info [--json] --pick POINT FILE`.
+fn info_pick(json: bool, point: &str, file: &Path) -> std::process::Output {
+    let mut args: Vec<&std::ffi::OsStr> = vec!["info".as_ref()];
+    if json {
+        args.push("--json".as_ref());
+    }
+    args.extend(["--pick".as_ref(), point.as_ref(), file.as_os_str()]);
+    run_sample(&args, Duration::from_secs(60))
+}
+
 #[test]
 fn pick_names_the_vertex_nearest_a_position() {
     let dir = tempfile::tempdir().unwrap();
     let square = dir.path().join("square.obj");
     std::fs::write(&square, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
-    let out = run_sample(
-        &[
-            "info".as_ref(),
-            "--json".as_ref(),
-            "--pick".as_ref(),
-            "0.9,0.2,0.5".as_ref(),
-            square.as_os_str(),
-        ],
-        Duration::from_secs(60),
-    );
+    let out = info_pick(true, "0.9,0.2,0.5", &square);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let pick = &json[0]["pick"];
@@ -152,21 +153,10 @@ fn pick_names_the_vertex_nearest_a_position() {
         "{pick}"
     );
     // Negative coordinates are not taken for options; a malformed point is a usage error.
-    let out = run_sample(
-        &[
-            "info".as_ref(),
-            "--pick".as_ref(),
-            "-2,0.5,0".as_ref(),
-            square.as_os_str(),
-        ],
-        Duration::from_secs(60),
-    );
+    let out = info_pick(false, "-2,0.5,0", &square);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("pick                  vertex 0 at"));
-    let out = run_sample(
-        &["info".as_ref(), "--pick".as_ref(), "1,2".as_ref(), square.as_os_str()],
-        Duration::from_secs(60),
-    );
+    let out = info_pick(false, "1,2", &square);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected three finite numbers X,Y,Z"));
 }

@@ -56,7 +56,7 @@ fn describe(path: &std::path::Path, pick: Option<glam::Vec3>) -> Result<(Value, 
             "vertex_distance": mesh.positions()[v].distance(p),
         }))
     });
-    let value = json!({
+    let mut value = json!({
         "path": path.display().to_string(),
         "format": loaded.format.to_string(),
         "vertices": mesh.vertex_count(),
@@ -79,7 +79,6 @@ fn describe(path: &std::path::Path, pick: Option<glam::Vec3>) -> Result<(Value, 
         "texture": loaded.texture.as_ref().map(|t| t.display().to_string()),
         "warnings": warnings,
     });
-    let mut value = value;
     if let Some(picked) = picked {
         value["pick"] = picked;
     }

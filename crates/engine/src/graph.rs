@@ -210,7 +210,7 @@ impl Graph {
                 params.0.insert(p.name.to_owned(), p.default.clone());
             }
             for (name, value) in &n.params {
-                match declared.iter().find(|p| p.name == name) {
+                match kind.param(name) {
                     None => errors.push(GraphError::UnknownParam {
                         node: n.id.clone(),
                         param: name.clone(),

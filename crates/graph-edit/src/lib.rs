@@ -497,14 +497,10 @@ impl Document {
             .registry
             .get(&n.kind)
             .ok_or_else(|| EditError::UnknownKind(n.kind.clone()))?;
-        let spec = kind
-            .params()
-            .iter()
-            .find(|p| p.name == name)
-            .ok_or_else(|| EditError::NoParameter {
-                kind: n.kind.clone(),
-                name: name.to_owned(),
-            })?;
+        let spec = kind.param(name).ok_or_else(|| EditError::NoParameter {
+            kind: n.kind.clone(),
+            name: name.to_owned(),
+        })?;
         let value = spec.check(&value).map_err(|message| EditError::BadValue {
             param: format!("{node}.{name}"),
             message,
