@@ -156,6 +156,21 @@ fn pick_names_the_vertex_nearest_a_position() {
     let out = info_pick(false, "-2,0.5,0", &square);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("pick                  vertex 0 at"));
+    assert!(pick["coincident_vertices"].as_array().unwrap().is_empty(), "{pick}");
+    // An unwelded corner: the pick names the other vertices at its position.
+    let split = dir.path().join("split.obj");
+    std::fs::write(
+        &split,
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 1 5 4\n",
+    )
+    .unwrap();
+    let out = info_pick(false, "1.1,1.1,0", &split);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("pick                  vertex 2 at [1, 1, 0]")
+            && stdout.contains("also at this position (the mesh is not welded there): vertices 4"),
+        "{stdout}"
+    );
     let out = info_pick(false, "1,2", &square);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected three finite numbers X,Y,Z"));

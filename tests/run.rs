@@ -106,6 +106,72 @@ fn similar_writes_its_outputs_and_takes_overrides() {
     }
 }
 
+/// A query given as a point `[x, y, z]` near the surface picks the vertex nearest it and
+/// finds what that vertex's index finds; the JSON keeps the vertex, its position and the
+/// point. (The DIP-40 is not welded: three vertices sit where vertex 3864 is, and the pick
+/// takes one of them.)
+#[test]
+fn a_query_by_position_finds_what_its_vertex_finds() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let mesh = sample_mesh_io::load(&graphs.join("meshes/dip40.obj")).unwrap().mesh;
+    let at = mesh.positions()[3864];
+    // A little off the surface, along the normal, as a user reading a position would be.
+    let normal = mesh.area_weighted_normals(&mesh.vertex_faces())[3864];
+    let point = at + normal * (mesh.diagonal() * 1e-3);
+    let matches = |set: &str| {
+        let out = run_sample(
+            &["run".as_ref(), graph.as_os_str(), "--set".as_ref(), set.as_ref()],
+            Duration::from_secs(300),
+        );
+        assert!(out.status.success(), "{set}: {}", String::from_utf8_lossy(&out.stderr));
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
+        (json, String::from_utf8_lossy(&out.stdout).into_owned())
+    };
+    let (by_point, stdout) = matches(&format!("similar.query=[{}, {}, {}]", point.x, point.y, point.z));
+    let picked = by_point["query"].as_u64().unwrap();
+    assert!(
+        mesh.positions()[picked as usize] == at,
+        "vertex {picked} is not where 3864 is: {stdout}"
+    );
+    let (by_index, _) = matches(&format!("similar.query={picked}"));
+    assert_eq!(by_point["matches"], by_index["matches"]);
+    assert!(!by_point["matches"].as_array().unwrap().is_empty());
+    assert!(by_index["query_point"].is_null());
+    let given: Vec<f64> = by_point["query_point"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_f64().unwrap())
+        .collect();
+    assert_eq!(given, point.to_array().map(f64::from));
+    let position: Vec<f64> = by_point["query_position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_f64().unwrap())
+        .collect();
+    assert_eq!(position, at.to_array().map(f64::from));
+    assert!(stdout.contains(&format!("= vertex {picked}")), "{stdout}");
+    // Not a point: refused before anything runs, naming what a point is.
+    let out = run_sample(
+        &[
+            "run".as_ref(),
+            graph.as_os_str(),
+            "--set".as_ref(),
+            "similar.query=[1, 2]".as_ref(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("three finite numbers [x, y, z]"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn a_broken_graph_is_refused_with_file_line_col_and_exit_2() {
     let (_dir, graphs) = graphs_copy();

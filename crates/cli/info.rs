@@ -47,7 +47,12 @@ fn describe(path: &std::path::Path, pick: Option<glam::Vec3>) -> Result<(Value, 
     let picked = pick.and_then(|p| {
         let found = mesh.pick(p)?;
         let v = found.vertex as usize;
+        let at = mesh.positions()[v];
+        let coincident: Vec<usize> = (0..mesh.vertex_count())
+            .filter(|&u| u != v && mesh.positions()[u] == at)
+            .collect();
         Some(json!({
+            "coincident_vertices": coincident,
             "point": p.to_array(),
             "vertex": found.vertex,
             "vertex_position": mesh.positions()[v].to_array(),
@@ -142,15 +147,24 @@ fn text(v: &Value) -> String {
     }
     let pick = match &v["pick"] {
         Value::Null => String::new(),
-        p => format!(
-            "\n  pick                  vertex {} at {}: the surface is {} from {} (at {}), the vertex {}",
-            p["vertex"],
-            p["vertex_position"],
-            p["surface_distance"],
-            p["point"],
-            p["surface_point"],
-            p["vertex_distance"]
-        ),
+        p => {
+            let also = match p["coincident_vertices"].as_array() {
+                Some(others) if !others.is_empty() => format!(
+                    "\n                        also at this position (the mesh is not welded there): vertices {}",
+                    others.iter().map(Value::to_string).collect::<Vec<_>>().join(", ")
+                ),
+                _ => String::new(),
+            };
+            format!(
+                "\n  pick                  vertex {} at {}: the surface is {} from {} (at {}), the vertex {}{also}",
+                p["vertex"],
+                short(&p["vertex_position"]),
+                short(&p["surface_distance"]),
+                short(&p["point"]),
+                short(&p["surface_point"]),
+                short(&p["vertex_distance"])
+            )
+        }
     };
     format!(
         "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}{pick}",
@@ -176,4 +190,14 @@ fn text(v: &Value) -> String {
             attrs.join(", ")
         },
     )
+}
+
+/// A number or a list of numbers as the shortest text that reads back as the same `f32`
+/// (the JSON holds them widened to `f64`).
+fn short(v: &Value) -> String {
+    match v {
+        Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |x| (x as f32).to_string()),
+        Value::Array(items) => format!("[{}]", items.iter().map(short).collect::<Vec<_>>().join(", ")),
+        other => other.to_string(),
+    }
 }

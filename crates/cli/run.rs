@@ -209,8 +209,18 @@ pub(crate) fn matches_summary(graph: &Graph, evaluation: &Evaluation, node: &str
     } else {
         "none".to_owned()
     };
+    let picked = m.query_point.map_or(String::new(), |p| {
+        format!(
+            "query point [{}, {}, {}] = vertex {} ({:.4} away), ",
+            p.x,
+            p.y,
+            p.z,
+            m.query,
+            p.distance(m.query_position)
+        )
+    });
     Some(format!(
-        "scale eps = {:.4} (mesh units), tau = {tau}, {} matches",
+        "{picked}scale eps = {:.4} (mesh units), tau = {tau}, {} matches",
         m.eps,
         m.matches.len()
     ))

@@ -55,8 +55,8 @@ impl NodeKind for SaveMatches {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "save_matches",
-            version: 2,
-            doc: "Writes a query's matches as JSON: query, eps (the scale used, mesh units), tau, and per match vertex, distance, position, angle (radians) and angle_degrees, mirrored.",
+            version: 3,
+            doc: "Writes a query's matches as JSON: query (the vertex), query_position, query_point (the point it was picked at, or null), eps (the scale used, mesh units), tau, and per match vertex, distance, position, angle (radians) and angle_degrees, mirrored.",
             inputs: vec![PortSpec {
                 name: "matches",
                 ty: port_type::MATCHES,
@@ -77,6 +77,8 @@ impl NodeKind for SaveMatches {
         let path = target(params)?;
         let doc = json!({
             "query": m.query,
+            "query_position": m.query_position.to_array(),
+            "query_point": m.query_point.map(|p| p.to_array()),
             "eps": m.eps,
             "tau": m.tau.is_finite().then_some(m.tau),
             "matches": m.matches.iter().map(|x| json!({

@@ -5,9 +5,10 @@
 
 use std::sync::Arc;
 
+use glam::Vec3;
 use sample_descriptor::scales::View;
 use sample_descriptor::{Overrides, run_auto_query};
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, VertexParam, downcast};
 
 use crate::port_type;
 use crate::{FramesValue, Matches, MeshValue, MomentsValue};
@@ -17,7 +18,7 @@ use crate::{FramesValue, Matches, MeshValue, MomentsValue};
 pub mod names {
     /// The kind's id.
     pub const KIND: &str = "similar";
-    /// The exemplar's centre vertex.
+    /// The exemplar's centre: a vertex index or a point `[x, y, z]`.
     pub const QUERY: &str = "query";
     /// tau.
     pub const THRESHOLD: &str = "threshold";
@@ -31,7 +32,7 @@ impl NodeKind for Similar {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: names::KIND,
-            version: 2,
+            version: 3,
             doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha; scale, separation and count chosen from the query unless set.",
             inputs: vec![
                 PortSpec {
@@ -58,7 +59,10 @@ impl NodeKind for Similar {
                 },
             ],
             params: vec![
-                ParamSpec::int(names::QUERY, 0, 0..=u32::MAX as i64, "the exemplar's centre vertex"),
+                ParamSpec::vertex(
+                    names::QUERY,
+                    "the exemplar's centre: a vertex index, or a point [x, y, z] (mesh units) for the vertex nearest the surface there",
+                ),
                 ParamSpec::float(
                     names::THRESHOLD,
                     0.0,
@@ -108,7 +112,17 @@ impl NodeKind for Similar {
             k: Some(params.int(names::K)?).filter(|&k| k > 0).map(|k| k as usize),
             separation: positive(params.float("separation")?).map(|s| s as f32),
         };
-        let query = params.int(names::QUERY)? as usize;
+        let (query, query_point) = match params.vertex(names::QUERY)? {
+            VertexParam::Index(v) => (v as usize, None),
+            VertexParam::Point(p) => {
+                let point = Vec3::from_array(p.map(|c| c as f32));
+                let pick = h
+                    .mesh
+                    .pick(point)
+                    .ok_or_else(|| format!("parameter `{}`: no surface to pick from", names::QUERY))?;
+                (pick.vertex as usize, Some(point))
+            }
+        };
         let angle_step = (params.float("angle_step")? as f32).to_radians();
         let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
             .map_err(|e| e.to_string())?;
@@ -118,6 +132,8 @@ impl NodeKind for Similar {
         Ok(vec![
             Arc::new(Matches {
                 query: query as u32,
+                query_position: h.mesh.positions()[query],
+                query_point,
                 eps: r.eps,
                 level: r.level as u32,
                 tau: r.tau,

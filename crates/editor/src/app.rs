@@ -624,15 +624,24 @@ impl Editor {
                 .and_then(|v| downcast::<Matches>(v))
                 .map(|m| m.matches.iter().map(|x| x.vertex).collect())
                 .unwrap_or_default(),
-            query: match self.param(&similar, similar_names::QUERY) {
-                Some(ParamValue::Int(q)) => Some(q as u32),
-                _ => None,
-            },
+            query: self.query_vertex(&similar),
         });
         match self.view.ui(ui, &mut self.renderer, mesh, fp, marks.as_ref()) {
             Some(ViewEvent::Picked(v)) => self.pick(v),
             Some(ViewEvent::NothingUnderPointer) => self.message = Some("nothing under the pointer".into()),
             None => {}
+        }
+    }
+
+    /// The `similar` node's query vertex: its index parameter, or for a point the vertex its
+    /// last evaluation picked there.
+    fn query_vertex(&self, similar: &str) -> Option<u32> {
+        match self.param(similar, similar_names::QUERY) {
+            Some(ParamValue::Int(q)) => u32::try_from(q).ok(),
+            _ => self
+                .value(similar, 0)
+                .and_then(|v| downcast::<Matches>(v))
+                .map(|m| m.query),
         }
     }
 
@@ -659,10 +668,7 @@ impl Editor {
             ui.label(RichText::new("add a `similar` node to inspect queries").weak());
             return;
         };
-        let query = match self.param(&similar, similar_names::QUERY) {
-            Some(ParamValue::Int(q)) => q.max(0) as u32,
-            _ => 0,
-        };
+        let query = self.query_vertex(&similar).unwrap_or(0);
         ui.label(RichText::new(format!("`{similar}`: query vertex {query}")).strong());
         let inspected = Inspected {
             query,

@@ -239,8 +239,26 @@ impl Viewer<'_> {
                     });
                 }
             }
+            (ParamKind::Vertex, ParamValue::Int(mut v)) => {
+                let r = ui.add(egui::DragValue::new(&mut v).range(0..=i64::from(u32::MAX)));
+                if r.changed() {
+                    continuing = r.dragged();
+                    result = Some(ParamValue::Int(v));
+                }
+            }
+            (ParamKind::Vertex, ParamValue::Point(mut point)) => {
+                ui.horizontal(|ui| {
+                    for i in 0..3 {
+                        let r = ui.add(egui::DragValue::new(&mut point[i]).speed(1e-3).max_decimals(6));
+                        if r.changed() {
+                            continuing = r.dragged();
+                            result = Some(ParamValue::Point(point));
+                        }
+                    }
+                });
+            }
             (_, other) => {
-                ui.label(format!("{other:?}"));
+                ui.label(other.to_string());
             }
         }
         ui.end_row();

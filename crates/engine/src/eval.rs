@@ -153,6 +153,7 @@ fn hash_param(h: &mut FingerprintHasher, v: &ParamValue) {
         ParamValue::Float(x) => (2u8, x.to_bits()).hash(h),
         ParamValue::Text(s) => (3u8, s).hash(h),
         ParamValue::Path(s) => (4u8, crate::paths::canonical(Path::new(s))).hash(h),
+        ParamValue::Point(p) => (5u8, p.map(f64::to_bits)).hash(h),
     }
 }
 

@@ -58,6 +58,9 @@ pub enum ParamKind {
     Text,
     /// A file path, relative to the graph file.
     Path,
+    /// A vertex of the node's mesh: its index, or a point `[x, y, z]` (mesh units) that stands
+    /// for the vertex nearest the surface point nearest it.
+    Vertex,
 }
 
 /// A parameter's value.
@@ -73,6 +76,17 @@ pub enum ParamValue {
     Text(String),
     /// A path.
     Path(String),
+    /// A point `[x, y, z]`.
+    Point([f64; 3]),
+}
+
+/// What a [`ParamKind::Vertex`] parameter names.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VertexParam {
+    /// A vertex index.
+    Index(u32),
+    /// A point: the vertex nearest the surface point nearest it.
+    Point([f64; 3]),
 }
 
 impl fmt::Display for ParamValue {
@@ -82,6 +96,7 @@ impl fmt::Display for ParamValue {
             ParamValue::Int(i) => write!(f, "{i}"),
             ParamValue::Float(x) => write!(f, "{x:?}"),
             ParamValue::Text(s) | ParamValue::Path(s) => write!(f, "{s:?}"),
+            ParamValue::Point([x, y, z]) => write!(f, "[{x:?}, {y:?}, {z:?}]"),
         }
     }
 }
@@ -151,6 +166,15 @@ impl ParamSpec {
             doc,
         }
     }
+    /// A parameter naming a vertex by index or by position; vertex 0 unless a graph sets it.
+    pub fn vertex(name: &'static str, doc: &'static str) -> Self {
+        Self {
+            name,
+            kind: ParamKind::Vertex,
+            default: ParamValue::Int(0),
+            doc,
+        }
+    }
     /// Checks a value against the kind and range; integers are accepted where numbers are.
     pub fn check(&self, value: &ParamValue) -> Result<ParamValue, String> {
         match (&self.kind, value) {
@@ -174,6 +198,25 @@ impl ParamSpec {
                     Ok(ParamValue::Float(x))
                 } else {
                     Err(out_of_range(x, *min, *max))
+                }
+            }
+            (ParamKind::Vertex, ParamValue::Int(i)) => {
+                if (0..=i64::from(u32::MAX)).contains(i) {
+                    Ok(value.clone())
+                } else {
+                    Err(format!(
+                        "vertex {i} does not exist: an index is a whole number from 0 to {}",
+                        u32::MAX
+                    ))
+                }
+            }
+            (ParamKind::Vertex, ParamValue::Point(p)) => {
+                if p.iter().all(|c| c.is_finite()) {
+                    Ok(value.clone())
+                } else {
+                    Err(format!(
+                        "{value} is not a point: every coordinate must be a finite number"
+                    ))
                 }
             }
             (kind, v) => Err(format!("expected {}, found {v}", describe(kind))),
@@ -209,6 +252,7 @@ fn describe(kind: &ParamKind) -> String {
         ParamKind::Float { min, max } => format!("a number, {}", range(*min, *max)),
         ParamKind::Text => "a string (quoted)".into(),
         ParamKind::Path => "a path (a quoted string)".into(),
+        ParamKind::Vertex => "a vertex index (a whole number, 0 or more) or a point [x, y, z]".into(),
     }
 }
 
@@ -237,6 +281,14 @@ impl Params {
             Some(ParamValue::Float(x)) => Ok(*x),
             Some(ParamValue::Int(i)) => Ok(*i as f64),
             _ => Err(UndeclaredParam::new(name, "a number")),
+        }
+    }
+    /// A vertex parameter: an index or a point.
+    pub fn vertex(&self, name: &str) -> Result<VertexParam, UndeclaredParam> {
+        match self.0.get(name) {
+            Some(ParamValue::Int(i)) if (0..=i64::from(u32::MAX)).contains(i) => Ok(VertexParam::Index(*i as u32)),
+            Some(ParamValue::Point(p)) => Ok(VertexParam::Point(*p)),
+            _ => Err(UndeclaredParam::new(name, "a vertex")),
         }
     }
     /// A text or path parameter.
@@ -489,6 +541,26 @@ mod tests {
         assert_eq!(some.float("radius"), Ok(2.0));
         assert!(some.text("radius").is_err(), "declared with another type");
         assert!(some.bool("radius").is_err());
+    }
+
+    #[test]
+    fn a_vertex_is_an_index_or_a_finite_point() {
+        let p = ParamSpec::vertex("query", "");
+        assert_eq!(p.check(&ParamValue::Int(7)), Ok(ParamValue::Int(7)));
+        let point = ParamValue::Point([1.0, -2.5, 3.0]);
+        assert_eq!(p.check(&point), Ok(point.clone()));
+        assert_eq!(point.to_string(), "[1.0, -2.5, 3.0]");
+        assert!(p.check(&ParamValue::Int(-1)).unwrap_err().contains("does not exist"));
+        assert!(p.check(&ParamValue::Point([0.0, f64::NAN, 0.0])).is_err());
+        assert_eq!(
+            p.check(&ParamValue::Float(2.5)).unwrap_err(),
+            "expected a vertex index (a whole number, 0 or more) or a point [x, y, z], found 2.5"
+        );
+        let mut set = Params::default();
+        set.0.insert("query".into(), point);
+        assert_eq!(set.vertex("query"), Ok(VertexParam::Point([1.0, -2.5, 3.0])));
+        set.0.insert("query".into(), ParamValue::Int(3));
+        assert_eq!(set.vertex("query"), Ok(VertexParam::Index(3)));
     }
 
     #[test]

@@ -187,7 +187,20 @@ fn param_value(v: &ron::Value) -> Result<ParamValue, String> {
                 x => ParamValue::Float(x),
             },
         },
-        other => return Err(format!("a parameter is a bool, a number or a string, not {other:?}")),
+        V::Seq(items) => {
+            let coordinates: Option<Vec<f64>> = items
+                .iter()
+                .map(|c| match c {
+                    V::Number(n) => Some(n.into_f64()),
+                    _ => None,
+                })
+                .collect();
+            match coordinates.as_deref() {
+                Some(&[x, y, z]) if [x, y, z].iter().all(|c| c.is_finite()) => ParamValue::Point([x, y, z]),
+                _ => return Err("a list is a point: three finite numbers [x, y, z]".into()),
+            }
+        }
+        _ => return Err("a parameter is true or false, a number, a quoted string or a point [x, y, z]".into()),
     })
     .and_then(|v| match v {
         ParamValue::Float(x) if !x.is_finite() => Err(format!("{x} is not a finite number")),

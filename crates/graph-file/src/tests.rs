@@ -10,7 +10,7 @@ const GOOD: &str = r#"(
     format: 1,
     nodes: {
         "a": (kind: "number", params: {"value": 3}),
-        "b": (kind: "number", params: {"value": 0.5, "label": "x", "on": true}),
+        "b": (kind: "number", params: {"value": 0.5, "label": "x", "on": true, "at": [1, -2.5, 3e-1]}),
         "s": (
             kind: "add",
             inputs: {"a": "a", "b": "b.value"},
@@ -33,6 +33,7 @@ fn parses_nodes_params_inputs_and_layout() {
     assert_eq!(g.spec.nodes[1].params["value"], ParamValue::Float(0.5));
     assert_eq!(g.spec.nodes[1].params["label"], ParamValue::Text("x".into()));
     assert_eq!(g.spec.nodes[1].params["on"], ParamValue::Bool(true));
+    assert_eq!(g.spec.nodes[1].params["at"], ParamValue::Point([1.0, -2.5, 0.3]));
     assert_eq!(g.spec.nodes[2].inputs["b"].port.as_deref(), Some("value"));
     assert_eq!(g.layout["a"], (10.0, 20.5));
 }
@@ -103,6 +104,14 @@ fn overrides_are_ron_literals() {
         ParamValue::Text("a.obj".into())
     );
     assert_eq!(parse_override("s.k=7").unwrap().2, ParamValue::Int(7));
+    assert_eq!(
+        parse_override("s.query=[0.5, 1, -2]").unwrap().2,
+        ParamValue::Point([0.5, 1.0, -2.0])
+    );
+    for not_a_point in ["s.query=[1, 2]", "s.query=[1, 2, \"x\"]", "s.query=[1, 2, 3, 4]"] {
+        let e = parse_override(not_a_point).unwrap_err();
+        assert!(e.contains("three finite numbers [x, y, z]"), "{not_a_point}: {e}");
+    }
     assert!(parse_override("s.path=a.obj").unwrap_err().contains("quote strings"));
     assert!(parse_override("nodot=1").is_err());
     // A value out of range names the parameter it was meant for.

@@ -7,6 +7,10 @@ use super::*;
 pub struct Matches {
     /// The query vertex.
     pub query: u32,
+    /// Where the query vertex is (mesh units).
+    pub query_position: Vec3,
+    /// The point the query was given as, when it was given by position (mesh units).
+    pub query_point: Option<Vec3>,
     /// The radius of the scale the matches were found at.
     pub eps: f32,
     /// Which level of the heightmap field that is (its frames carry the propagation).
@@ -21,6 +25,11 @@ impl Matches {
     pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
         let mut r = ByteReader::new(bytes);
         let query = r.u32()?;
+        let query_position = Vec3::new(r.f32()?, r.f32()?, r.f32()?);
+        let query_point = match r.u8()? {
+            0 => None,
+            _ => Some(Vec3::new(r.f32()?, r.f32()?, r.f32()?)),
+        };
         let eps = r.f32()?;
         let level = r.u32()?;
         let tau = r.f32()?;
@@ -38,6 +47,8 @@ impl Matches {
         r.finish()?;
         Ok(Arc::new(Self {
             query,
+            query_position,
+            query_point,
             eps,
             level,
             tau,
@@ -50,6 +61,14 @@ impl PortValue for Matches {
     fn fingerprint(&self) -> Fingerprint {
         let mut h = FingerprintHasher::default();
         self.query.hash(&mut h);
+        floats(&mut h, self.query_position.to_array().into_iter());
+        match self.query_point {
+            None => 0u8.hash(&mut h),
+            Some(p) => {
+                1u8.hash(&mut h);
+                floats(&mut h, p.to_array().into_iter());
+            }
+        }
         self.eps.to_bits().hash(&mut h);
         self.level.hash(&mut h);
         self.tau.to_bits().hash(&mut h);
@@ -65,7 +84,22 @@ impl PortValue for Matches {
     }
     fn encode(&self) -> Option<Vec<u8>> {
         let mut w = ByteWriter::new();
-        w.u32(self.query).f32(self.eps).u32(self.level).f32(self.tau);
+        w.u32(self.query);
+        for c in self.query_position.to_array() {
+            w.f32(c);
+        }
+        match self.query_point {
+            None => {
+                w.u8(0);
+            }
+            Some(p) => {
+                w.u8(1);
+                for c in p.to_array() {
+                    w.f32(c);
+                }
+            }
+        }
+        w.f32(self.eps).u32(self.level).f32(self.tau);
         w.u64(self.matches.len() as u64);
         for m in &self.matches {
             w.u32(m.vertex).f32(m.distance);
