@@ -123,6 +123,15 @@ fn duplicate_faces_flipped_winding_and_bowties_are_reported() {
         stderr.contains("duplicate faces") && stderr.contains("wound"),
         "{stderr}"
     );
+    // Every problem counted is warned, with what to do where a node does it.
+    assert!(
+        stderr.contains("warning: 1 non-manifold vertices (sheets touching at a point); a `clean` node splits them"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("warning: 1 duplicate faces") && stderr.contains("a `clean` node removes them"),
+        "{stderr}"
+    );
 }
 
 /// `sample info [--json] --pick POINT FILE`.

@@ -180,3 +180,71 @@ fn any_scalar_field_is_carried_onto_every_match() {
     assert!(peak.values().all(|&p| p > 0.2), "{peak:?}");
     assert_eq!(peak[&1], 1.0, "the exemplar keeps its own values");
 }
+
+/// A scan's flaws at the exemplar (faces doubled; a fin standing on an edge at the query) do
+/// not stop propagation: the patch steps around them. Faces doubled the other way round
+/// cancel the normals, so that needs a `clean` node, and the run says what it changed.
+#[test]
+fn propagation_works_on_a_flawed_scan_and_clean_reports_what_it_changed() {
+    let (_dir, graphs) = graphs_copy();
+    let keys = sample_mesh_io::load(&graphs.join("meshes/keys.ply")).unwrap().mesh;
+    let query = 4344u32;
+    let flawed = |flip: bool, name: &str| {
+        let mut positions = keys.positions().to_vec();
+        let mut triangles = keys.triangles().to_vec();
+        triangles.extend(
+            keys.triangles()
+                .iter()
+                .map(|t| if flip { [t[0], t[2], t[1]] } else { *t }),
+        );
+        let at = *keys.triangles().iter().find(|t| t.contains(&query)).unwrap();
+        positions.push(keys.positions()[query as usize] + glam::Vec3::Z * 0.3);
+        triangles.push([at[0], at[1], positions.len() as u32 - 1]);
+        let mesh = sample_mesh::Mesh::new(positions, triangles).unwrap();
+        let stats = mesh.stats();
+        assert!(stats.nonmanifold_edges > 0 && stats.duplicate_faces > 0, "{stats:?}");
+        sample_mesh_io::save(
+            &mesh,
+            &graphs.join("meshes").join(name),
+            &sample_mesh_io::SaveOptions::default(),
+        )
+        .unwrap();
+    };
+    flawed(false, "doubled.ply");
+    flawed(true, "flipped.ply");
+    let graph = graphs.join("detail_transfer.ron");
+    let regions_moved = |out: &std::process::Output| {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let moved = sample_mesh_io::load(&graphs.join("out/detail_transfer.ply"))
+            .unwrap()
+            .mesh;
+        let mut regions: Vec<u32> = moved.field("region").unwrap().iter().map(|&r| r as u32).collect();
+        regions.sort_unstable();
+        regions.dedup();
+        regions.len() - 1
+    };
+    let out = run_graph(&graph, &["--set", "mesh.path=\"meshes/doubled.ply\""]);
+    assert_eq!(regions_moved(&out), 8, "every key edited, as on the clean mesh");
+
+    let text = std::fs::read_to_string(&graph).unwrap().replace(
+        r#""heightmap": (kind: "heightmap", inputs: {"mesh": "mesh"}),"#,
+        r#""clean": (kind: "clean", inputs: {"mesh": "mesh"}),
+        "heightmap": (kind: "heightmap", inputs: {"mesh": "clean"}),"#,
+    );
+    let cleaning = graphs.join("cleaning.ron");
+    std::fs::write(&cleaning, text).unwrap();
+    let out = run_graph(&cleaning, &["--set", "mesh.path=\"meshes/flipped.ply\""]);
+    assert_eq!(regions_moved(&out), 8);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let faces = keys.triangle_count();
+    assert!(
+        stderr.contains(&format!(
+            "warning: `clean`: cleaned: {faces} duplicate faces removed, 1 non-manifold edges split"
+        )),
+        "{stderr}"
+    );
+    // On a clean mesh it says nothing.
+    let out = run_graph(&cleaning, &[]);
+    assert_eq!(regions_moved(&out), 8);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("cleaned"));
+}

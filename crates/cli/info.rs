@@ -32,17 +32,52 @@ fn describe(path: &std::path::Path, pick: Option<glam::Vec3>) -> Result<(Value, 
         .map(|b| json!([b.min.to_array(), b.max.to_array()]))
         .unwrap_or(Value::Null);
     let mut warnings = loaded.warnings.clone();
-    if stats.duplicate_faces > 0 {
-        warnings.push(format!(
-            "{} duplicate faces (the same three vertices as another face): their edges look closed",
-            stats.duplicate_faces
-        ));
-    }
-    if stats.inconsistent_edges > 0 {
-        warnings.push(format!(
-            "{} edges whose two faces run along them the same way (a face wound the other way round, or a duplicate)",
-            stats.inconsistent_edges
-        ));
+    let problems = [
+        (
+            stats.duplicate_faces,
+            "duplicate faces (the same three vertices as another face): their edges look closed",
+            "a `clean` node removes them",
+        ),
+        (
+            stats.degenerate_faces,
+            "degenerate faces (a repeated vertex or no area)",
+            "a `clean` node removes them",
+        ),
+        (
+            stats.nonmanifold_edges,
+            "non-manifold edges (more than two faces on one edge)",
+            "a `clean` node splits them",
+        ),
+        (
+            stats.nonmanifold_vertices,
+            "non-manifold vertices (sheets touching at a point)",
+            "a `clean` node splits them",
+        ),
+        (
+            stats.inconsistent_edges,
+            "edges whose two faces run along them the same way (a face wound the other way round, or a duplicate)",
+            "",
+        ),
+        (
+            stats.isolated_vertices,
+            "vertices on no face",
+            "a `clean` node removes them",
+        ),
+        (
+            stats.duplicate_positions,
+            "vertices at exactly the position of another (the mesh is not welded there)",
+            "a `clean` node with `weld: true` merges them",
+        ),
+    ];
+    for (count, what, hint) in problems {
+        if count > 0 {
+            let hint = if hint.is_empty() {
+                String::new()
+            } else {
+                format!("; {hint}")
+            };
+            warnings.push(format!("{count} {what}{hint}"));
+        }
     }
     let picked = pick.and_then(|p| {
         let found = mesh.pick(p)?;
@@ -172,9 +207,9 @@ fn text(v: &Value) -> String {
         format = v["format"].as_str().unwrap_or(""),
         vertices = v["vertices"],
         faces = v["faces"],
-        min = bbox[0],
-        max = bbox[1],
-        diag = v["diagonal"],
+        min = short(&bbox[0]),
+        max = short(&bbox[1]),
+        diag = short(&v["diagonal"]),
         components = v["components"],
         boundary = v["boundary_edges"],
         nonmanifold = v["nonmanifold_edges"],

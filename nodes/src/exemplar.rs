@@ -1,12 +1,15 @@
 //! `exemplar`: the region around the query of `similar`: the vertices within a geodesic
-//! radius (Dijkstra over the mesh's edges), the connected patch only, refused unless it is a
-//! topological disc (the message names the problem: a hole, a non-manifold edge or vertex, a
-//! handle, a closed surface).
+//! radius (Dijkstra over the mesh's edges), grown from the query through manifold edges
+//! (duplicate faces and fins stepped around), islands the ball left out filled, and where it
+//! is still not a topological disc the largest smaller radius that gives one
+//! ([`sample_propagate::patch::disc_patch`], noted for the user). When no radius does, the
+//! message names the problem (a hole, a non-manifold edge or vertex, a handle, a closed
+//! surface, a mesh coarser than the radius) and what to do.
 
 use std::sync::Arc;
 
 use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
-use sample_propagate::patch::patch;
+use sample_propagate::patch::disc_patch;
 use sample_propagate::transfer::Frame;
 
 use sample_descriptor::scales::Level;
@@ -63,18 +66,23 @@ impl NodeKind for Exemplar {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
         let centre = m.query as usize;
         let level = h.level(m.level as usize)?;
         let frame = vertex_frame(h, level, centre)?;
         let radius = params.float("radius")? as f32 * level.eps;
-        let p = patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
-            .map_err(|e| format!("exemplar at vertex {centre}: {e}"))?;
-        let boundary = p
-            .check_disc()
-            .map_err(|e| format!("exemplar at vertex {centre}, radius {radius}: {e}"))?;
+        let disc = disc_patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
+            .map_err(|e| format!("exemplar at vertex {centre}, radius {radius} (mesh units): {e}"))?;
+        if disc.radius < radius {
+            ctx.note(format!(
+                "the patch at radius {radius} is not a disc; the largest that is, radius {} ({:.0}%), is used",
+                disc.radius,
+                100.0 * disc.radius / radius
+            ));
+        }
+        let (p, boundary, radius) = (disc.patch, disc.boundary, disc.radius);
         Ok(vec![Arc::new(ExemplarValue::new(
             h.mesh.clone(),
             h.mesh_fp,

@@ -7,6 +7,7 @@
 //! `Moments` (per-vertex descriptors), `Matches` (a query's result), `Exemplar` (a disc patch
 //! with its frame), `Field` (values on the exemplar patch), `Written` (a saved file).
 
+mod clean;
 mod colorize;
 mod displace;
 mod exemplar;
@@ -66,6 +67,7 @@ pub fn registry() -> Registry {
 /// Registers every kind of the catalogue.
 pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(load::Load::default()))?;
+    registry.register(Arc::new(clean::Clean))?;
     registry.register(Arc::new(heightmap::Heightmap))?;
     registry.register(Arc::new(zernike::Zernike))?;
     registry.register(Arc::new(region_blur::RegionBlur))?;
@@ -113,6 +115,6 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 17);
+        assert_eq!(count, 18);
     }
 }

@@ -1,8 +1,9 @@
 //! What a running node can ask of the engine: whether it should stop (cooperative
-//! cancellation, checked by long nodes between chunks of work) and where to report progress.
+//! cancellation, checked by long nodes between chunks of work), where to report progress, and
+//! where to leave a note for the user (what a cleaning node changed, say).
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// A flag shared between whoever starts an evaluation and the nodes it runs. Cancelling is
 /// sticky: make a new token for the next evaluation.
@@ -37,12 +38,29 @@ pub struct Context<'a> {
     node: &'a str,
     cancel: &'a CancelToken,
     progress: Option<&'a ProgressSink>,
+    notes: Mutex<Vec<String>>,
 }
 
 impl<'a> Context<'a> {
     /// A context for one node.
     pub fn new(node: &'a str, cancel: &'a CancelToken, progress: Option<&'a ProgressSink>) -> Self {
-        Self { node, cancel, progress }
+        Self {
+            node,
+            cancel,
+            progress,
+            notes: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Leaves a note for the user: the run reports it as a warning naming the node when the
+    /// node is computed (not when its result comes from the cache).
+    pub fn note(&self, text: impl Into<String>) {
+        self.notes.lock().unwrap_or_else(|e| e.into_inner()).push(text.into());
+    }
+
+    /// The notes left so far, in order.
+    pub fn take_notes(&self) -> Vec<String> {
+        std::mem::take(&mut *self.notes.lock().unwrap_or_else(|e| e.into_inner()))
     }
 
     /// Whether the node should stop now.

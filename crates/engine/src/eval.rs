@@ -72,6 +72,8 @@ pub struct LogEntry {
 struct Entry {
     outputs: Vec<Value>,
     fingerprints: Vec<Fingerprint>,
+    /// What the node noted for the user while it was computed ([`Context::note`]).
+    notes: Vec<String>,
 }
 
 /// How one evaluation runs.
@@ -266,7 +268,11 @@ impl Engine {
             return Err(format!("returned {} outputs, declares {declared}", outputs.len()));
         }
         let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
-        Ok(Entry { outputs, fingerprints })
+        Ok(Entry {
+            outputs,
+            fingerprints,
+            notes: ctx.take_notes(),
+        })
     }
 
     /// Decodes a node's outputs from the store, checking they are what the entry recorded.
@@ -289,6 +295,7 @@ impl Engine {
         Ok(Entry {
             outputs,
             fingerprints: fps.to_vec(),
+            notes: Vec::new(),
         })
     }
 
@@ -614,6 +621,7 @@ impl Engine {
                         Status::Computed
                     };
                     level.log(run, i, status, None);
+                    run.warnings.extend(e.notes.iter().map(|n| format!("`{id}`: {n}")));
                     run.used.insert(t.key);
                     run.slots.insert(
                         i,

@@ -678,3 +678,55 @@ proptest::proptest! {
         }
     }
 }
+
+/// Notes the value it passes on when that value is negative.
+struct Noting;
+
+impl NodeKind for Noting {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "noting",
+            version: 1,
+            doc: "passes a number on, noting when it is negative",
+            inputs: vec![PortSpec {
+                name: "x",
+                ty: NUM,
+                doc: "",
+            }],
+            outputs: vec![PortSpec {
+                name: "y",
+                ty: NUM,
+                doc: "",
+            }],
+            params: vec![],
+        }
+    }
+    fn eval(&self, inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        let x = num(&inputs[0]);
+        if x < 0.0 {
+            ctx.note(format!("{x} is negative"));
+        }
+        Ok(vec![Arc::new(Num(x))])
+    }
+}
+
+#[test]
+fn a_note_is_a_warning_of_the_run_that_computed_its_node() {
+    let mut reg = registry();
+    reg.register(Arc::new(Noting)).unwrap();
+    let spec = |a: f64| GraphSpec {
+        nodes: vec![
+            node("a", "number", &[("value", ParamValue::Float(a))], &[]),
+            node("n", "noting", &[], &[("x", "a")]),
+        ],
+    };
+    let mut engine = Engine::new();
+    let e = engine.run(&Graph::build(&spec(-2.0), &reg).unwrap());
+    assert_eq!(e.warnings, ["`n`: -2 is negative"]);
+    // From the cache: computed before, nothing new to say.
+    let e = engine.run(&Graph::build(&spec(-2.0), &reg).unwrap());
+    assert_eq!(e.with_status(Status::Cached).len(), 2);
+    assert!(e.warnings.is_empty(), "{:?}", e.warnings);
+    let e = engine.run(&Graph::build(&spec(3.0), &reg).unwrap());
+    assert!(e.warnings.is_empty(), "{:?}", e.warnings);
+}

@@ -6,9 +6,11 @@
 //! (indices in range, finite positions, attribute arrays as long as the positions): the only
 //! way to build one is [`Mesh::new`] (or the checked setters), which refuses anything else.
 //! Welding coincident vertices is an explicit operation ([`Mesh::weld_exact`]), never implicit:
-//! vertex indices are the identity that per-vertex fields and edited copies rely on.
+//! vertex indices are the identity that per-vertex fields and edited copies rely on. So is
+//! cleaning ([`Mesh::clean`]), which reports the source of every vertex it keeps.
 
 mod adjacency;
+mod clean;
 mod pick;
 mod stats;
 
@@ -18,6 +20,7 @@ use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
 pub use adjacency::VertexFaces;
+pub use clean::{CleanOptions, CleanReport, Cleaned};
 pub use pick::{Pick, closest_point_on_triangle};
 pub use stats::{MeshStats, is_degenerate};
 

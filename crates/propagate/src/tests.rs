@@ -9,7 +9,7 @@ use sample_descriptor::frames::compute_frames;
 use sample_mesh::Mesh;
 
 use crate::mvc::mean_value_uvs;
-use crate::patch::{PatchError, patch};
+use crate::patch::{PatchError, disc_patch, patch};
 use crate::transfer::{Frame, PlaneLocator, Source, Target, assign, interpolate};
 
 /// A planar disc: rings of vertices around a centre, `rings` deep, `6 k` vertices on ring k.
@@ -100,6 +100,18 @@ fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
     let small = patch(&mesh, &adj, 0, 0.34).unwrap();
     assert!(small.vertices.len() < mesh.vertex_count());
     small.check_disc().unwrap();
+    // Smaller than the triangles: the message gives the edge length to reach.
+    match patch(&mesh, &adj, 0, 0.01) {
+        Err(e @ PatchError::Coarse { vertex: 0, reach, .. }) => {
+            assert!(reach > 0.01, "{e}");
+            assert!(
+                patch(&mesh, &adj, 0, reach * 1.001).is_ok(),
+                "{e}: at that radius there is a patch"
+            );
+            assert!(e.to_string().contains("`subdivide`"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
 
     // A hole: drop the triangles around a vertex of ring 3.
     let hole_vertex = 1 + 6 + 12 + 4;
@@ -121,11 +133,23 @@ fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
     tris.push([t0[0], t0[1], positions.len() as u32 - 1]);
     let finned = Mesh::new(positions, tris).unwrap();
     let p = patch(&finned, &finned.vertex_faces(), 0, 2.0).unwrap();
-    assert!(
-        matches!(p.check_disc(), Err(PatchError::NonManifoldEdge(..))),
-        "{:?}",
-        p.check_disc()
+    assert_eq!(
+        p.check_disc().map(|b| b.len()),
+        Ok(36),
+        "the fin is not entered through the edge it stands on"
     );
+    assert!(!p.vertices.contains(&(finned.vertex_count() as u32 - 1)));
+    // Every face twice (a scan's duplicate faces, one of each pair wound the other way).
+    let mut doubled = mesh.triangles().to_vec();
+    doubled.extend(mesh.triangles().iter().map(|t| [t[0], t[2], t[1]]));
+    let doubled = Mesh::new(mesh.positions().to_vec(), doubled).unwrap();
+    let p = patch(&doubled, &doubled.vertex_faces(), 0, 2.0).unwrap();
+    assert_eq!(p.triangles.len(), mesh.triangle_count());
+    assert_eq!(p.check_disc().map(|b| b.len()), Ok(36));
+    // A fin that is also joined to the surface around its far side cannot be stepped around:
+    // the message says what to do.
+    let err = PatchError::NonManifoldEdge(1, 2).to_string();
+    assert!(err.contains("`clean` node"), "{err}");
 
     // A closed surface swallowed whole: a tetrahedron.
     let tet = Mesh::new(
@@ -466,3 +490,44 @@ fn a_propagated_gaussian_bump_reproduces_the_bump_planted_by_hand_on_each_copy()
 const MEDIAN_MEAN_FLOOR: f32 = 0.075;
 const MEAN_FLOOR: f32 = 0.17;
 const MAX_FLOOR: f32 = 1.27;
+
+#[test]
+fn a_disc_patch_fills_islands_the_ball_left_out_and_shrinks_past_holes() {
+    let mesh = planar_disc(6);
+    // A spike: a vertex of ring 2 lifted so far that it lies beyond the radius while every
+    // vertex around it is within: the ball leaves a one-vertex hole the surface does not have.
+    let spike = 1 + 6 + 3;
+    let mut positions = mesh.positions().to_vec();
+    positions[spike].z = 3.0;
+    let spiked = Mesh::new(positions, mesh.triangles().to_vec()).unwrap();
+    let adj = spiked.vertex_faces();
+    assert!(matches!(
+        patch(&spiked, &adj, 0, 2.0).unwrap().check_disc(),
+        Err(PatchError::Holes(2))
+    ));
+    let d = disc_patch(&spiked, &adj, 0, 2.0).unwrap();
+    assert_eq!(d.radius, 2.0);
+    assert_eq!(d.filled, 6, "the spike's six faces");
+    assert!(d.patch.vertices.contains(&(spike as u32)));
+    assert_eq!(d.boundary.len(), 36);
+
+    // A real hole (the faces around a vertex of ring 3 removed): the largest radius that
+    // stays inside the hole's rim.
+    let hole_vertex = 1 + 6 + 12 + 4;
+    let tris: Vec<[u32; 3]> = mesh
+        .triangles()
+        .iter()
+        .copied()
+        .filter(|t| !t.contains(&(hole_vertex as u32)))
+        .collect();
+    let holed = Mesh::new(mesh.positions().to_vec(), tris).unwrap();
+    let adj = holed.vertex_faces();
+    let d = disc_patch(&holed, &adj, 0, 2.0).unwrap();
+    assert!(d.radius < 2.0, "{}", d.radius);
+    d.patch.check_disc().unwrap();
+    // The hole's vertex is 0.5 from the centre; along the edges its far rim is farther, so
+    // a disc may reach past 0.5 on either side of the hole, but not around it.
+    assert!(d.radius > 0.5 && d.radius < 1.0, "{}", d.radius);
+    let above = patch(&holed, &adj, 0, d.radius / 0.85).unwrap().check_disc();
+    assert!(above.is_err(), "one step above is not a disc: {above:?}");
+}
