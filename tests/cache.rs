@@ -37,13 +37,14 @@ fn with(statuses: &BTreeMap<String, String>, status: &str) -> Vec<String> {
         .collect()
 }
 
-const ALL: [&str; 8] = [
+const ALL: [&str; 9] = [
     "blur",
     "colorize",
     "distances",
     "heightmap",
     "matches",
     "mesh",
+    "picture",
     "similar",
     "zernike",
 ];
@@ -92,21 +93,23 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     assert_eq!(code, Some(0), "{log}");
     assert_eq!(with(&s, "cached"), ALL, "{log}");
 
-    // A parameter of `similar`: it and what depends on what changed. The distance field
-    // does not depend on the threshold, so `colorize` and `distances` stay cached.
+    // A parameter of `similar`: it and what depends on what changed (the matches file and the
+    // picture that rings them). The distance field does not depend on the threshold, so
+    // `colorize` and `distances` stay cached.
     let (tau, kept) = threshold_at_the_widest_gap(&graphs);
     let set = format!("similar.threshold={tau}");
     let (code, s, log) = run(&graph, &["--set", &set]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "computed"), ["matches", "similar"], "{log}");
+    assert_eq!(with(&s, "computed"), ["matches", "picture", "similar"], "{log}");
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(graphs.join("out/similar_matches.json")).unwrap()).unwrap();
     assert_eq!(m["matches"].as_array().unwrap().len(), kept);
 
-    // A leaf's parameter: only that leaf.
+    // A leaf's parameter: only that leaf (and the picture, which still holds the threshold
+    // run's rings).
     let (code, s, log) = run(&graph, &["--set", "matches.path=\"out/other.json\""]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "computed"), ["matches"], "{log}");
+    assert_eq!(with(&s, "computed"), ["matches", "picture"], "{log}");
     assert_eq!(std::fs::read(graphs.join("out/other.json")).unwrap(), cold.0);
 
     // Back to the original threshold: its entries are hits, but the matches file now holds
@@ -120,14 +123,14 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     let text = std::fs::read_to_string(&graph).unwrap();
     std::fs::write(&graph, &text).unwrap();
     let (_, s, log) = run(&graph, &[]);
-    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    assert_eq!(with(&s, "cached").len(), 9, "{log}");
     let renamed = text
         .replace("\"blur\": (kind", "\"region\": (kind")
         .replace("\"descriptors\": \"blur\"", "\"descriptors\": \"region\"");
     std::fs::write(&graph, &renamed).unwrap();
     let (code, s, log) = run(&graph, &[]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    assert_eq!(with(&s, "cached").len(), 9, "{log}");
     assert_eq!(outputs(&graphs), cold);
 
     // A deleted output file is written again although its node's key is unchanged.
@@ -175,7 +178,7 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     // The same content again, under a new modification time: by content, all cached.
     std::fs::write(&mesh, obj.replacen(&first_v, &moved.join(" "), 1)).unwrap();
     let (_, s, log) = run(&graph, &[]);
-    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    assert_eq!(with(&s, "cached").len(), 9, "{log}");
 
     // A parameter next to the root: `heightmap` and everything below it re-run.
     let (code, s, log) = run(&graph, &["--set", "heightmap.radius=0.03"]);
@@ -188,7 +191,7 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     std::fs::copy(&mesh, graphs.join("meshes/dip40_copy.obj")).unwrap();
     let (code, s, log) = run(&graph, &["--set", "mesh.path=\"meshes/dip40_copy.obj\""]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "computed"), ["distances", "matches", "mesh"], "{log}");
+    assert_eq!(with(&s, "computed"), ["distances", "matches", "mesh", "picture"], "{log}");
 }
 
 fn entry_files(dir: &Path) -> Vec<PathBuf> {
@@ -227,7 +230,7 @@ fn corrupt_entries_are_recomputed_with_correct_results() {
             (p, b)
         })
         .collect();
-    assert_eq!(pristine.len(), 8);
+    assert_eq!(pristine.len(), 9);
     type Corruption = fn(&mut Vec<u8>);
     let corruptions: [(&str, Corruption); 4] = [
         ("truncated", |b| b.truncate(b.len() / 2)),
@@ -271,7 +274,7 @@ fn corrupt_entries_are_recomputed_with_correct_results() {
         // The cache is whole again: a verified re-run is all hits.
         let (code, s, log) = run(&graph, &["--set", &set, "--verify-cache"]);
         assert_eq!(code, Some(0), "{what}: {log}");
-        assert_eq!(with(&s, "cached").len(), 8, "{what}: {log}");
+        assert_eq!(with(&s, "cached").len(), 9, "{what}: {log}");
         for (p, bytes) in &pristine {
             std::fs::write(p, bytes).unwrap();
         }
@@ -301,7 +304,7 @@ fn processes_sharing_a_cache_directory_do_not_corrupt_it() {
     });
     let (code, s, log) = run(&graph, &["--cache-dir", &c, "--set", "matches.path=\"out/m0.json\""]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "cached").len(), 8, "{log}");
+    assert_eq!(with(&s, "cached").len(), 9, "{log}");
     let out = run_sample(
         &[
             "cache".as_ref(),
@@ -314,7 +317,7 @@ fn processes_sharing_a_cache_directory_do_not_corrupt_it() {
     let stats = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && !stats.contains("unreadable"), "{stats}");
     // One save_matches entry per path, the rest shared.
-    assert!(stats.contains(": 10 entries"), "{stats}");
+    assert!(stats.contains(": 11 entries"), "{stats}");
     let out = run_sample(
         &[
             "cache".as_ref(),
@@ -324,9 +327,9 @@ fn processes_sharing_a_cache_directory_do_not_corrupt_it() {
         ],
         Duration::from_secs(60),
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("removed 10 entries"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("removed 11 entries"));
     let (_, s, _) = run(&graph, &["--cache-dir", &c]);
-    assert_eq!(with(&s, "computed").len(), 8);
+    assert_eq!(with(&s, "computed").len(), 9);
 }
 
 #[test]

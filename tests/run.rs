@@ -75,6 +75,7 @@ fn similar_writes_its_outputs_and_takes_overrides() {
         "similar",
         "distances",
         "matches",
+        "picture",
     ] {
         assert!(
             stdout.lines().any(|l| l.starts_with("computed") && l.contains(node)),
@@ -96,8 +97,12 @@ fn similar_writes_its_outputs_and_takes_overrides() {
     let ply = sample_mesh_io::load(&graphs.join("out/similar_distances.ply")).unwrap();
     assert_eq!(ply.mesh.vertex_count(), 5480);
     assert!(ply.mesh.field("distance").is_some() && ply.mesh.colors().is_some());
+    // The picture rings the query in red.
+    let picture = image::open(graphs.join("out/similar.png")).unwrap().to_rgb8();
+    let red = picture.pixels().filter(|p| p.0 == [220, 20, 60]).count();
+    assert!(red > 100, "{red} pixels of the query's ring");
     let log = std::fs::read_to_string(log).unwrap();
-    assert_eq!(log.lines().count(), 8);
+    assert_eq!(log.lines().count(), 9);
     for line in log.lines() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         for key in ["node", "kind", "status", "secs"] {

@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_render::ramp;
 
 use crate::MeshValue;
 use crate::port_type;
@@ -12,16 +13,6 @@ use crate::port_type;
 pub(crate) struct Colorize;
 
 /// Blue → cyan → green → yellow → red over [0, 1].
-fn ramp(t: f32) -> Vec3 {
-    let t = t.clamp(0.0, 1.0) * 4.0;
-    match t {
-        t if t < 1.0 => Vec3::new(0.0, t, 1.0),
-        t if t < 2.0 => Vec3::new(0.0, 1.0, 2.0 - t),
-        t if t < 3.0 => Vec3::new(t - 2.0, 1.0, 0.0),
-        t => Vec3::new(1.0, 4.0 - t, 0.0),
-    }
-}
-
 impl NodeKind for Colorize {
     fn spec(&self) -> KindSpec {
         KindSpec {

@@ -81,6 +81,7 @@ pub fn register_all(registry: &mut Registry) -> Result<(), String> {
     registry.register(Arc::new(displace::EditDifference))?;
     registry.register(Arc::new(propagate::Propagate))?;
     registry.register(Arc::new(render::Render))?;
+    registry.register(Arc::new(render::RenderMatches))?;
     registry.register(Arc::new(subdivide::Subdivide))?;
     registry.register(Arc::new(fixture::Fixture))?;
     registry.register(Arc::new(exemplar_field::ExemplarField))?;
@@ -115,6 +116,6 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 18);
+        assert_eq!(count, 19);
     }
 }

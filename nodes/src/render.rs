@@ -1,19 +1,23 @@
-//! `render`: a PNG of a mesh by the CPU ray tracer (`sample-render`): vertex colours, or a
-//! texture through UVs on the propagated regions, head light plus ambient; the camera fitted
-//! to the mesh from a preset, or given by eye and target.
+//! `render` and `render_matches`: a PNG of a mesh by the CPU ray tracer (`sample-render`):
+//! vertex colours, or a texture through UVs on the propagated regions, head light plus
+//! ambient; the camera fitted to the mesh from a view named relative to its up axis
+//! (detected, or set), or given by eye and target; optionally a colour legend for a field.
+//! `render_matches` also rings the query (red, doubled) and every match (with its rank).
 
 use std::sync::Arc;
 
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
 use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
-use sample_render::{Camera, Preset, Scene, Settings, render};
+use sample_render::{Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render};
 
 use crate::files::{png, target, texture, texture_param, written_port};
 use crate::port_type;
-use crate::{MeshValue, Written};
+use crate::{Matches, MeshValue, Written};
 
 pub(crate) struct Render;
+
+pub(crate) struct RenderMatches;
 
 fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, String> {
     let s = params.text(name)?.trim();
@@ -33,83 +37,196 @@ fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, String> {
     }
 }
 
+/// The parameters both kinds take.
+fn picture_params() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::path("path", "the PNG to write, relative to the graph file"),
+        ParamSpec::text(
+            "view",
+            "iso",
+            "a camera fitted to the whole mesh: `front`, `side`, `top` (down the up axis) or `iso`",
+        ),
+        ParamSpec::text(
+            "up",
+            "auto",
+            "the mesh's up axis: `x`, `y`, `z` (a sign allowed), or `auto`: z where most of the area faces along z (CAD parts), else y",
+        ),
+        ParamSpec::text(
+            "eye",
+            "",
+            "`x, y, z`: the camera's position (with `target`; overrides `view`)",
+        ),
+        ParamSpec::text("target", "", "`x, y, z`: the point looked at"),
+        ParamSpec::float("fov", 35.0, 1.0..=170.0, "vertical field of view, degrees"),
+        ParamSpec::int("width", 1024, 8..=8192, "pixels"),
+        ParamSpec::int("height", 1024, 8..=8192, "pixels"),
+        ParamSpec::float("ambient", 0.25, 0.0..=1.0, "the ambient share of the light"),
+        ParamSpec::text(
+            "legend",
+            "",
+            "a field to draw a colour legend for (as `colorize` coloured it); empty: none",
+        ),
+        ParamSpec::bool(
+            "legend_rank",
+            true,
+            "the legend's colours follow the field's rank (as `colorize`'s default), not its value",
+        ),
+        texture_param(),
+    ]
+}
+
+/// The legend's five values for a field coloured by rank or by value.
+fn legend(mesh: &sample_mesh::Mesh, name: &str, by_rank: bool) -> Result<Legend, String> {
+    let f = mesh
+        .field(name)
+        .ok_or_else(|| format!("parameter `legend`: the mesh has no field `{name}`"))?;
+    let mut finite: Vec<f32> = f.iter().copied().filter(|x| x.is_finite()).collect();
+    if finite.is_empty() {
+        return Err(format!("parameter `legend`: field `{name}` has no finite value"));
+    }
+    finite.sort_by(f32::total_cmp);
+    let (lo, hi) = (finite[0], finite[finite.len() - 1]);
+    let ticks = std::array::from_fn(|k| {
+        let t = k as f32 / 4.0;
+        if by_rank {
+            finite[((finite.len() - 1) as f32 * t).round() as usize]
+        } else {
+            lo + (hi - lo) * t
+        }
+    });
+    Ok(Legend {
+        name: if by_rank {
+            format!("{name} (by rank)")
+        } else {
+            name.to_owned()
+        },
+        ticks,
+    })
+}
+
+/// Renders the picture, draws the marks and the legend, writes the PNG.
+fn picture(m: &MeshValue, marks: Option<&Matches>, params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    let fov = params.float("fov")? as f32;
+    let camera = match (vec3(params, "eye")?, vec3(params, "target")?) {
+        (Some(eye), Some(target)) => Camera {
+            eye,
+            target,
+            up: parse_up(params.text("up")?, &m.mesh).unwrap_or(Vec3::Y),
+            fov,
+        },
+        (None, None) => {
+            let view = params.text("view")?;
+            let preset = Preset::parse(view)
+                .ok_or_else(|| format!("parameter `view`: `{view}` is not front, side, top or iso"))?;
+            let up_text = params.text("up")?;
+            let up = parse_up(up_text, &m.mesh)
+                .ok_or_else(|| format!("parameter `up`: `{up_text}` is not x, y, z (with a sign) or auto"))?;
+            Camera::fit(&m.mesh, preset, up, fov)
+        }
+        _ => return Err("parameters `eye` and `target` go together".into()),
+    };
+    let tex = if m.mesh.uvs().is_some() {
+        Some(texture(params)?)
+    } else {
+        None
+    };
+    let legend = match params.text("legend")? {
+        "" => None,
+        name => Some(legend(&m.mesh, name, params.bool("legend_rank")?)?),
+    };
+    ctx.check()?;
+    let bvh = TriangleBvh::build(&m.mesh);
+    let scene = Scene {
+        bvh: &bvh,
+        texture: tex.as_ref(),
+        textured: m.mesh.field("region"),
+    };
+    let settings = Settings {
+        width: params.int("width")? as u32,
+        height: params.int("height")? as u32,
+        camera,
+        ambient: params.float("ambient")? as f32,
+        background: [255, 255, 255],
+    };
+    let mut image = render(&m.mesh, &scene, &settings);
+    if let Some(matches) = marks {
+        let ring = |centre: Vec3, rank| Mark {
+            centre,
+            radius: matches.eps,
+            rank,
+        };
+        let mut all: Vec<Mark> = matches
+            .matches
+            .iter()
+            .enumerate()
+            .map(|(r, x)| ring(x.position, Some(r as u32 + 1)))
+            .collect();
+        all.push(ring(matches.query_position, None));
+        draw_marks(&mut image, &all, &camera, &bvh);
+    }
+    if let Some(legend) = &legend {
+        draw_legend(&mut image, legend, ramp);
+    }
+    let png = png(&image)?;
+    let path = target(params)?;
+    sample_mesh_io::write_atomically(&path, &png).map_err(|e| e.to_string())?;
+    let mut content = sample_engine::value::FingerprintHasher::default();
+    std::hash::Hash::hash(&m.fingerprint(), &mut content);
+    if let Some(matches) = marks {
+        std::hash::Hash::hash(&matches.fingerprint(), &mut content);
+    }
+    std::hash::Hash::hash(&png, &mut content);
+    Ok(vec![Arc::new(Written::of_bytes(path, content.finish128(), &png))])
+}
+
 impl NodeKind for Render {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "render",
-            version: 1,
-            doc: "A PNG picture of a mesh, ray traced on the CPU: vertex colours or a texture, head light and ambient.",
+            version: 2,
+            doc: "A PNG picture of a mesh, ray traced on the CPU: vertex colours or a texture, head light and ambient, a view named relative to the up axis, an optional colour legend.",
             inputs: vec![PortSpec {
                 name: "mesh",
                 ty: port_type::MESH,
                 doc: "what to show",
             }],
             outputs: vec![written_port()],
-            params: vec![
-                ParamSpec::path("path", "the PNG to write, relative to the graph file"),
-                ParamSpec::text(
-                    "view",
-                    "iso",
-                    "a camera fitted to the mesh: `front`, `side`, `top` or `iso`",
-                ),
-                ParamSpec::text(
-                    "eye",
-                    "",
-                    "`x, y, z`: the camera's position (with `target`; overrides `view`)",
-                ),
-                ParamSpec::text("target", "", "`x, y, z`: the point looked at"),
-                ParamSpec::float("fov", 35.0, 1.0..=170.0, "vertical field of view, degrees"),
-                ParamSpec::int("width", 1024, 8..=8192, "pixels"),
-                ParamSpec::int("height", 1024, 8..=8192, "pixels"),
-                ParamSpec::float("ambient", 0.25, 0.0..=1.0, "the ambient share of the light"),
-                texture_param(),
-            ],
+            params: picture_params(),
         }
     }
     crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
-        let fov = params.float("fov")? as f32;
-        let camera = match (vec3(params, "eye")?, vec3(params, "target")?) {
-            (Some(eye), Some(target)) => Camera {
-                eye,
-                target,
-                up: Vec3::Y,
-                fov,
-            },
-            (None, None) => {
-                let view = params.text("view")?;
-                let preset = Preset::parse(view)
-                    .ok_or_else(|| format!("parameter `view`: `{view}` is not front, side, top or iso"))?;
-                Camera::fit(&m.mesh, preset, fov)
-            }
-            _ => return Err("parameters `eye` and `target` go together".into()),
-        };
-        let tex = if m.mesh.uvs().is_some() {
-            Some(texture(params)?)
-        } else {
-            None
-        };
-        ctx.check()?;
-        let bvh = TriangleBvh::build(&m.mesh);
-        let scene = Scene {
-            bvh: &bvh,
-            texture: tex.as_ref(),
-            textured: m.mesh.field("region"),
-        };
-        let settings = Settings {
-            width: params.int("width")? as u32,
-            height: params.int("height")? as u32,
-            camera,
-            ambient: params.float("ambient")? as f32,
-            background: [255, 255, 255],
-        };
-        let png = png(&render(&m.mesh, &scene, &settings))?;
-        let path = target(params)?;
-        sample_mesh_io::write_atomically(&path, &png).map_err(|e| e.to_string())?;
-        let mut content = sample_engine::value::FingerprintHasher::default();
-        std::hash::Hash::hash(&m.fingerprint(), &mut content);
-        std::hash::Hash::hash(&png, &mut content);
-        Ok(vec![Arc::new(Written::of_bytes(path, content.finish128(), &png))])
+        picture(m, None, params, ctx)
+    }
+}
+
+impl NodeKind for RenderMatches {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "render_matches",
+            version: 1,
+            doc: "`render` with the query ringed in red and every match ringed with its rank (rings of radius eps; dashed where the surface hides the centre).",
+            inputs: vec![
+                PortSpec {
+                    name: "mesh",
+                    ty: port_type::MESH,
+                    doc: "what to show (the distances, a propagated mesh)",
+                },
+                PortSpec {
+                    name: "matches",
+                    ty: port_type::MATCHES,
+                    doc: "from `similar`",
+                },
+            ],
+            outputs: vec![written_port()],
+            params: picture_params(),
+        }
+    }
+    crate::files::writes_path_reads_texture!();
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let matches = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
+        picture(m, Some(matches), params, ctx)
     }
 }

@@ -55,7 +55,7 @@ pub struct Orbit {
 impl Orbit {
     /// A camera that frames the mesh from the front.
     pub fn fit(mesh: &Mesh) -> Self {
-        let c = Camera::fit(mesh, Preset::Front, 35.0);
+        let c = Camera::fit(mesh, Preset::Front, glam::Vec3::Y, 35.0);
         Self {
             target: c.target,
             yaw: 0.0,

@@ -10,16 +10,18 @@ use rayon::prelude::*;
 use sample_descriptor::bvh::TriangleBvh;
 use sample_mesh::Mesh;
 
-/// Where the camera looks from, for a camera fitted to the mesh.
+/// Where the camera looks from, for a camera fitted to the mesh, named relative to the
+/// mesh's up axis ([`up_axis`]): `front` looks at the mesh horizontally, `side` from its
+/// right, `top` down along the up axis, `iso` from above a front corner.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
-    /// Along -z (looking at the xy plane).
+    /// Horizontally, from the front.
     Front,
-    /// Along -x.
+    /// Horizontally, from the right.
     Side,
-    /// From +y down.
+    /// Down along the up axis.
     Top,
-    /// From (1, 1, 1).
+    /// From above the front right corner.
     Iso,
 }
 
@@ -35,14 +37,61 @@ impl Preset {
         })
     }
 
-    fn direction(self) -> (Vec3, Vec3) {
+    /// The direction from the target to the eye and the picture's up, for a mesh whose up
+    /// axis is `up` (a unit axis vector).
+    fn direction(self, up: Vec3) -> (Vec3, Vec3) {
+        // The front is the next axis after up, cyclically (y up: +z front, the classic
+        // view; z up: -y front, looking along +y as CAD programs do); the side completes a
+        // right-handed frame.
+        let front = if up.y.abs() > 0.5 {
+            Vec3::Z
+        } else if up.z.abs() > 0.5 {
+            -Vec3::Y
+        } else {
+            Vec3::Z
+        } * if up.dot(Vec3::ONE) < 0.0 { -1.0 } else { 1.0 };
+        let side = up.cross(front).normalize_or(Vec3::X);
         match self {
-            Preset::Front => (Vec3::Z, Vec3::Y),
-            Preset::Side => (Vec3::X, Vec3::Y),
-            Preset::Top => (Vec3::Y, -Vec3::Z),
-            Preset::Iso => (Vec3::ONE.normalize(), Vec3::Y),
+            Preset::Front => (front, up),
+            Preset::Side => (side, up),
+            Preset::Top => (up, -front),
+            Preset::Iso => ((front + side + up).normalize(), up),
         }
     }
+}
+
+/// A mesh's up axis: `+z` when most of its area faces along z (a board, a chip package, a
+/// plate: CAD parts are modelled z up), else `+y` (scans and characters are y up). Measured
+/// as the area-weighted share of squared normal components along each axis.
+pub fn up_axis(mesh: &Mesh) -> Vec3 {
+    let mut share = Vec3::ZERO;
+    for f in 0..mesh.triangle_count() {
+        let n = mesh.face_area_normal(f);
+        let area = n.length();
+        if area > 0.0 {
+            share += n * n / area;
+        }
+    }
+    let total = share.x + share.y + share.z;
+    if total > 0.0 && share.z / total > 0.5 {
+        Vec3::Z
+    } else {
+        Vec3::Y
+    }
+}
+
+/// Parses an up axis: `x`, `y`, `z` (with an optional sign), or `auto` for [`up_axis`].
+pub fn parse_up(s: &str, mesh: &Mesh) -> Option<Vec3> {
+    Some(match s {
+        "auto" => up_axis(mesh),
+        "x" | "+x" => Vec3::X,
+        "-x" => -Vec3::X,
+        "y" | "+y" => Vec3::Y,
+        "-y" => -Vec3::Y,
+        "z" | "+z" => Vec3::Z,
+        "-z" => -Vec3::Z,
+        _ => return None,
+    })
 }
 
 /// A pinhole camera.
@@ -59,9 +108,10 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// A camera that frames the whole mesh from a preset direction.
-    pub fn fit(mesh: &Mesh, preset: Preset, fov: f32) -> Self {
-        let (dir, up) = preset.direction();
+    /// A camera that frames the whole mesh from a preset direction, the mesh's up axis being
+    /// `up`.
+    pub fn fit(mesh: &Mesh, preset: Preset, up: Vec3, fov: f32) -> Self {
+        let (dir, up) = preset.direction(up);
         let (centre, radius) = match mesh.bounding_box() {
             Some(b) => ((b.min + b.max) / 2.0, ((b.max - b.min).length() / 2.0).max(1e-6)),
             None => (Vec3::ZERO, 1.0),
@@ -159,6 +209,18 @@ pub struct Settings {
     pub ambient: f32,
     /// Background colour.
     pub background: [u8; 3],
+}
+
+/// The colour ramp fields are shown in: blue (0, low, similar) through cyan, green and
+/// yellow to red (1, high, dissimilar).
+pub fn ramp(t: f32) -> Vec3 {
+    let t = t.clamp(0.0, 1.0) * 4.0;
+    match t {
+        t if t < 1.0 => Vec3::new(0.0, t, 1.0),
+        t if t < 2.0 => Vec3::new(0.0, 1.0, 2.0 - t),
+        t if t < 3.0 => Vec3::new(t - 2.0, 1.0, 0.0),
+        t => Vec3::new(1.0, 4.0 - t, 0.0),
+    }
 }
 
 /// The colour where nothing else says.
@@ -272,6 +334,10 @@ pub fn checker(size: u32) -> RgbImage {
         }
     })
 }
+
+mod marks;
+
+pub use marks::{Legend, Mark, draw_legend, draw_marks};
 
 #[cfg(test)]
 mod tests;

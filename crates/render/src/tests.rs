@@ -123,3 +123,93 @@ fn projecting_a_point_on_a_pixel_ray_gives_that_pixel() {
         "behind the eye"
     );
 }
+
+#[test]
+fn views_are_named_relative_to_the_detected_up_axis() {
+    // A flat plate in the xy plane (a board): z up; standing in the xz plane... y up.
+    let plate = square(false);
+    assert_eq!(up_axis(&plate), Vec3::Z);
+    let wall = Mesh::new(
+        vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z, Vec3::new(1.0, 1.0, 1.0)],
+        vec![[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 4, 2]],
+    )
+    .unwrap();
+    assert_eq!(up_axis(&wall), Vec3::Y, "no axis dominates: y");
+    // y up: the classic views (front from +z).
+    let front = Camera::fit(&plate, Preset::Front, Vec3::Y, 35.0);
+    assert!(
+        front.eye.z > 0.0 && front.eye.x.abs() < 1e-4 && front.up == Vec3::Y,
+        "{front:?}"
+    );
+    // z up: top looks down along -z, front along +y, the picture's up the mesh's up.
+    let top = Camera::fit(&plate, Preset::Top, Vec3::Z, 35.0);
+    assert!(
+        top.eye.z > 0.0 && top.eye.x.abs() < 1e-4 && top.eye.y.abs() < 1e-4,
+        "{top:?}"
+    );
+    let front = Camera::fit(&plate, Preset::Front, Vec3::Z, 35.0);
+    assert!(
+        front.eye.y < 0.0 && front.eye.z.abs() < 1e-4 && front.up == Vec3::Z,
+        "{front:?}"
+    );
+    assert_eq!(parse_up("auto", &plate), Some(Vec3::Z));
+    assert_eq!(parse_up("-y", &plate), Some(-Vec3::Y));
+    assert_eq!(parse_up("w", &plate), None);
+}
+
+#[test]
+fn marks_ring_the_query_in_red_and_are_dashed_where_hidden() {
+    let mesh = square(false);
+    let bvh = TriangleBvh::build(&mesh);
+    let s = settings(200);
+    let mut image = render(
+        &mesh,
+        &Scene {
+            bvh: &bvh,
+            texture: None,
+            textured: None,
+        },
+        &s,
+    );
+    let before = image.clone();
+    // The query at the centre, on the surface; a match behind the square.
+    let marks = [
+        Mark {
+            centre: Vec3::ZERO,
+            radius: 0.2,
+            rank: None,
+        },
+        Mark {
+            centre: Vec3::new(0.5, 0.5, -1.0),
+            radius: 0.2,
+            rank: Some(1),
+        },
+    ];
+    draw_marks(&mut image, &marks, &s.camera, &bvh);
+    let at = s.camera.project(Vec3::ZERO, 200, 200).unwrap();
+    let edge = s.camera.project(Vec3::new(0.2, 0.0, 0.0), 200, 200).unwrap();
+    let r = edge.distance(at);
+    // Somewhere on the query's ring (just outside its radius) is red.
+    let red = (0..360).filter(|d| {
+        let a = (*d as f32).to_radians();
+        let p = at + Vec2::new(a.cos(), a.sin()) * (r + 1.5);
+        image.get_pixel(p.x as u32, p.y as u32).0 == [220, 20, 60]
+    });
+    assert!(red.count() > 300, "a solid red ring around the query");
+    // The hidden match's ring is dashed: about half of it drawn.
+    let hidden = s.camera.project(Vec3::new(0.5, 0.5, -1.0), 200, 200).unwrap();
+    let hr = s
+        .camera
+        .project(Vec3::new(0.7, 0.5, -1.0), 200, 200)
+        .unwrap()
+        .distance(hidden)
+        .max(8.0);
+    let drawn = (0..360)
+        .filter(|d| {
+            let a = (*d as f32).to_radians();
+            let p = hidden + Vec2::new(a.cos(), a.sin()) * (hr + 1.5);
+            image.get_pixel(p.x as u32, p.y as u32).0 != before.get_pixel(p.x as u32, p.y as u32).0
+        })
+        .count();
+    assert!((100..300).contains(&drawn), "dashed: {drawn} of 360");
+}
