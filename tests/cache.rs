@@ -191,7 +191,11 @@ fn each_kind_of_edit_recomputes_exactly_what_it_touched_in_a_new_process() {
     std::fs::copy(&mesh, graphs.join("meshes/dip40_copy.obj")).unwrap();
     let (code, s, log) = run(&graph, &["--set", "mesh.path=\"meshes/dip40_copy.obj\""]);
     assert_eq!(code, Some(0), "{log}");
-    assert_eq!(with(&s, "computed"), ["distances", "matches", "mesh", "picture"], "{log}");
+    assert_eq!(
+        with(&s, "computed"),
+        ["distances", "matches", "mesh", "picture"],
+        "{log}"
+    );
 }
 
 fn entry_files(dir: &Path) -> Vec<PathBuf> {

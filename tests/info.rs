@@ -57,7 +57,7 @@ fn a_failing_file_gives_an_error_object_and_exit_1() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.lines().any(|l| l.starts_with(&bad.display().to_string())),
+        stderr.lines().any(|l| l.starts_with(&format!("error: {}", bad.display()))),
         "{stderr}"
     );
 }

@@ -181,7 +181,7 @@ fn the_binary_exits_1_with_a_line_per_refusal() {
     for path in refused {
         let p = path.display().to_string();
         assert!(
-            stderr.lines().any(|l| l.starts_with(&p)),
+            stderr.lines().any(|l| l.starts_with(&format!("error: {p}"))),
             "no line for {}",
             Path::new(&p).display()
         );

@@ -215,7 +215,7 @@ fn a_broken_graph_is_refused_with_file_line_col_and_exit_2() {
         let out = run_sample(&["check".as_ref(), path.as_os_str()], Duration::from_secs(60));
         assert_eq!(out.status.code(), Some(2), "case {i}");
         let stderr = String::from_utf8_lossy(&out.stderr);
-        let prefix = format!("{}:", path.display());
+        let prefix = format!("error: {}:", path.display());
         let located = stderr.lines().any(|l| {
             l.strip_prefix(&prefix)
                 .and_then(|rest| rest.split(':').next())
@@ -377,7 +377,7 @@ fn a_save_over_the_graphs_own_input_is_refused() {
             stderr.contains("node `out` would write") && stderr.contains("node `mesh` reads"),
             "{command}: {stderr}"
         );
-        assert!(stderr.starts_with(&graph.display().to_string()), "{command}: {stderr}");
+        assert!(stderr.starts_with(&format!("error: {}", graph.display())), "{command}: {stderr}");
     }
     assert_eq!(std::fs::read(&mesh).unwrap(), before);
 }
@@ -408,7 +408,7 @@ fn a_non_finite_override_names_its_parameter() {
 fn a_bad_parameter_value_is_described_in_words() {
     let graph = root().join("graphs/similar.ron");
     for (set, want) in [
-        ("similar.k=3.5", "expected a whole number, 0 to 1000000, found 3.5"),
+        ("similar.k=3.5", "expected a whole number from 0 to 1000000, found 3.5"),
         ("similar.threshold=-1", "-1 is less than 0, the least allowed"),
     ] {
         let out = run_sample(

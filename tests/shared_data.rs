@@ -113,7 +113,7 @@ fn bad_inputs_never_panic_or_hang_and_every_refusal_says_why() {
             Some(0) => {}
             Some(1) => {
                 refused += 1;
-                if !stderr.starts_with(&f.display().to_string())
+                if !stderr.starts_with(&format!("error: {}", f.display()))
                     || stderr.trim().len() <= f.display().to_string().len() + 2
                 {
                     failures.push(format!("{}: refusal without a message: {stderr}", f.display()));

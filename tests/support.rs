@@ -23,7 +23,16 @@ pub fn shared_data(test: &str) -> Option<PathBuf> {
 
 /// Runs `sample` with `args`, killing it (and failing) after `limit`.
 pub fn run_sample(args: &[&std::ffi::OsStr], limit: Duration) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sample"))
+    run_sample_in(None, args, limit)
+}
+
+/// [`run_sample`] in a working folder (`None`: this process's).
+pub fn run_sample_in(dir: Option<&Path>, args: &[&std::ffi::OsStr], limit: Duration) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_sample"));
+    if let Some(dir) = dir {
+        command.current_dir(dir);
+    }
+    let mut child = command
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())

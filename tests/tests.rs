@@ -4,6 +4,7 @@ mod cache;
 mod code_map;
 mod info;
 mod malformed;
+mod messages;
 mod propagation;
 mod run;
 mod shared_data;

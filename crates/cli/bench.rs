@@ -255,7 +255,7 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
     if let Some(n) = args.threads
         && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
     {
-        eprintln!("sample bench: cannot set {n} threads: {e}");
+        eprintln!("error: sample bench: cannot set {n} threads: {e}");
         return ExitCode::from(2);
     }
     let say = |line: String| say!("{line}");
@@ -273,7 +273,7 @@ pub(crate) fn main(args: BenchArgs) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("sample bench: {e:#}");
+            eprintln!("error: sample bench: {e:#}");
             ExitCode::FAILURE
         }
     }

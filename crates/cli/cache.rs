@@ -103,7 +103,7 @@ pub(crate) fn main(command: &CacheCommand) -> ExitCode {
     let cache = match DiskCache::open(&dir, DEFAULT_LIMIT) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("{e}");
+            eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -124,7 +124,7 @@ pub(crate) fn main(command: &CacheCommand) -> ExitCode {
                 let _ = writeln!(out, "{}: removed {n} entries", dir.display());
             }
             Err(e) => {
-                eprintln!("{e}");
+                eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
         },

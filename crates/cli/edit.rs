@@ -34,7 +34,7 @@ pub(crate) fn edit(args: &EditArgs) -> ExitCode {
     if args.graph.exists()
         && let Err(e) = sample_graph_file::read(&args.graph)
     {
-        eprintln!("{e}");
+        eprintln!("error: {e}");
         return ExitCode::from(2);
     }
     let options = sample_editor::Options {
@@ -51,7 +51,7 @@ pub(crate) fn edit(args: &EditArgs) -> ExitCode {
     match sample_editor::run(options, run) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("sample edit: {e}");
+            eprintln!("error: sample edit: {e}");
             ExitCode::FAILURE
         }
     }

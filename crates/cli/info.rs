@@ -18,7 +18,7 @@ fn parse_point(text: &str) -> Result<glam::Vec3, String> {
     match numbers.as_deref() {
         Some(&[x, y, z]) => Ok(glam::Vec3::new(x, y, z)),
         _ => Err(format!(
-            "error: --pick `{text}`: expected three finite numbers X,Y,Z (mesh units)"
+            "--pick `{text}`: expected three finite numbers X,Y,Z (mesh units)"
         )),
     }
 }
@@ -129,7 +129,7 @@ pub(crate) fn run(files: &[PathBuf], as_json: bool, pick: Option<&str>) -> ExitC
     let pick = match pick.map(parse_point).transpose() {
         Ok(p) => p,
         Err(message) => {
-            eprintln!("{message}");
+            eprintln!("error: {message}");
             return ExitCode::from(2);
         }
     };
@@ -151,7 +151,7 @@ pub(crate) fn run(files: &[PathBuf], as_json: bool, pick: Option<&str>) -> ExitC
             }
             Err(message) => {
                 all_ok = false;
-                eprintln!("{message}");
+                eprintln!("error: {message}");
                 if as_json {
                     out.push(json!({"path": path.display().to_string(), "error": message}));
                 }

@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use sample_engine::{Engine, Evaluation, Graph, Registry, RunOptions};
+use sample_engine::{Engine, Evaluation, Graph, Registry, RunOptions, Status};
 use sample_graph_file::GraphFile;
 use serde_json::json;
 
@@ -22,12 +22,12 @@ pub(crate) fn read_graph(path: &Path) -> Result<Vec<u8>, String> {
 /// Reads, overrides, resolves paths and validates; on failure prints `file:line:col: ...`.
 pub(crate) fn load(path: &Path, sets: &[String], registry: &Registry) -> Result<(GraphFile, Graph), ExitCode> {
     let bytes = read_graph(path).map_err(|e| {
-        eprintln!("{e}");
+        eprintln!("error: {e}");
         ExitCode::from(2)
     })?;
     prepare(path, bytes, sets, registry).map_err(|errors| {
         for e in errors {
-            eprintln!("{e}");
+            eprintln!("error: {e}");
         }
         ExitCode::from(2)
     })
@@ -90,7 +90,7 @@ pub(crate) fn set_threads(threads: Option<usize>) -> Result<(), ExitCode> {
     if let Some(n) = threads
         && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
     {
-        eprintln!("sample: cannot set {n} threads: {e}");
+        eprintln!("error: cannot set {n} threads: {e}");
         return Err(ExitCode::from(2));
     }
     Ok(())
@@ -165,16 +165,20 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
     drop(bars);
     let mut out = std::io::stdout().lock();
     for e in &evaluation.log {
+        let why = match (e.status, &e.error) {
+            (Status::Skipped, Some(err)) => format!("  ({err})"),
+            _ => String::new(),
+        };
         let _ = writeln!(
             out,
-            "{:<9} {:<16} {:<13} {:>8.3} s",
+            "{:<9} {:<16} {:<15} {:>8.3} s{why}",
             e.status.name(),
             e.node,
             e.kind,
             e.secs
         );
-        if let Some(err) = &e.error {
-            eprintln!("{}: node `{}` failed: {err}", args.graph.display(), e.node);
+        if let (Status::Failed, Some(err)) = (e.status, &e.error) {
+            eprintln!("error: {}: node `{}` failed: {err}", args.graph.display(), e.node);
         }
         if let Some(line) = matches_summary(&graph, &evaluation, &e.node) {
             let _ = writeln!(out, "          {line}");
@@ -189,7 +193,7 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
     if let Some(log) = &args.log_json
         && let Err(e) = write_log(log, &evaluation)
     {
-        eprintln!("{e}");
+        eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
     if evaluation.ok() {

@@ -147,9 +147,9 @@ impl Watch {
         block.push_str(&format!("\n  {verdict}"));
         self.say(&block);
         for e in &evaluation.log {
-            if let Some(err) = &e.error {
+            if let (Status::Failed, Some(err)) = (e.status, &e.error) {
                 self.shout(&format!(
-                    "{}: node `{}` failed: {err}",
+                    "error: {}: node `{}` failed: {err}",
                     self.graph_path.display(),
                     e.node
                 ));
@@ -183,7 +183,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
         Some(p) => match std::fs::OpenOptions::new().create(true).append(true).open(p) {
             Ok(f) => Some(f),
             Err(e) => {
-                eprintln!("{}: {e}", p.display());
+                eprintln!("error: {}: {e}", p.display());
                 return ExitCode::from(2);
             }
         },
@@ -195,7 +195,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
     }) {
         Ok(d) => d,
         Err(e) => {
-            eprintln!("sample watch: cannot watch files: {e}");
+            eprintln!("error: sample watch: cannot watch files: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -203,7 +203,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
     if let Err(e) = ctrlc::set_handler(move || {
         let _ = interrupt_tx.send(Message::Interrupt);
     }) {
-        eprintln!("sample watch: cannot handle Ctrl-C: {e}");
+        eprintln!("error: sample watch: cannot handle Ctrl-C: {e}");
     }
     let registry = registry();
     let mut engine_slot: Option<Engine> = Some(engine(&args.run));

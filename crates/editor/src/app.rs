@@ -300,6 +300,9 @@ impl Editor {
             for e in &o.log {
                 let st = match e.status {
                     Status::Failed => NodeStatus::Failed(e.error.clone().unwrap_or_default()),
+                    Status::Skipped => {
+                        NodeStatus::Failed(format!("skipped: {}", e.error.as_deref().unwrap_or_default()))
+                    }
                     Status::Cancelled => NodeStatus::Cancelled,
                     other => NodeStatus::Done(other.name(), e.secs),
                 };

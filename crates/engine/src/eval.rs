@@ -34,20 +34,24 @@ pub enum Status {
     Cached,
     /// Evaluated, and the result equals the previous one: dependants are not recomputed.
     Cutoff,
-    /// Evaluation failed (or an input failed).
+    /// Evaluation failed.
     Failed,
+    /// Not evaluated because an input failed (the error names it): one cause, one failure.
+    Skipped,
     /// Not finished: the evaluation was cancelled.
     Cancelled,
 }
 
 impl Status {
-    /// The lower-case name used in logs (`computed`, `cached`, `cutoff`, `failed`).
+    /// The lower-case name used in logs (`computed`, `cached`, `cutoff`, `failed`,
+    /// `skipped`, `cancelled`).
     pub fn name(self) -> &'static str {
         match self {
             Status::Computed => "computed",
             Status::Cached => "cached",
             Status::Cutoff => "cutoff",
             Status::Failed => "failed",
+            Status::Skipped => "skipped",
             Status::Cancelled => "cancelled",
         }
     }
@@ -135,7 +139,7 @@ impl Evaluation {
     pub fn ok(&self) -> bool {
         self.log
             .iter()
-            .all(|e| !matches!(e.status, Status::Failed | Status::Cancelled))
+            .all(|e| !matches!(e.status, Status::Failed | Status::Skipped | Status::Cancelled))
     }
 
     /// The ids of nodes with a status, in evaluation order.
@@ -169,6 +173,7 @@ struct Slot {
 /// Where a node's key led.
 enum Found {
     Failed(String),
+    Skipped(String),
     Memory(Fingerprint, Entry),
     Disk(Fingerprint, Vec<Fingerprint>),
     Miss(Fingerprint),
@@ -463,9 +468,36 @@ impl Engine {
             .par_iter()
             .map(|&i| {
                 let start = Instant::now();
-                let found = match self.key(run.graph, i, &run.slots) {
-                    Ok(key) => self.find(run.graph, i, key),
-                    Err(e) => Found::Failed(e),
+                let failed_input = run
+                    .graph
+                    .node(i)
+                    .inputs
+                    .iter()
+                    .find(|(from, _)| !run.slots.contains_key(from));
+                let found = match failed_input {
+                    Some(&(from, _)) => {
+                        // Up to the node that failed: the one cause worth naming.
+                        let mut root = from;
+                        while let Some(&(up, _)) = run
+                            .graph
+                            .node(root)
+                            .inputs
+                            .iter()
+                            .find(|(f, _)| !run.slots.contains_key(f))
+                        {
+                            root = up;
+                        }
+                        let (input, cause) = (&run.graph.node(from).id, &run.graph.node(root).id);
+                        Found::Skipped(if root == from {
+                            format!("input `{input}` failed")
+                        } else {
+                            format!("input `{input}` was skipped: `{cause}` failed")
+                        })
+                    }
+                    None => match self.key(run.graph, i, &run.slots) {
+                        Ok(key) => self.find(run.graph, i, key),
+                        Err(e) => Found::Failed(e),
+                    },
                 };
                 (i, start, found)
             })
@@ -475,6 +507,7 @@ impl Engine {
             level.starts.insert(i, start);
             match found {
                 Found::Failed(e) => level.log(run, i, Status::Failed, Some(e)),
+                Found::Skipped(e) => level.log(run, i, Status::Skipped, Some(e)),
                 Found::Miss(key) => tasks.push(Task {
                     node: i,
                     key,

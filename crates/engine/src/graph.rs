@@ -267,6 +267,9 @@ impl Graph {
                         graph.add_edge(from, to, ());
                         resolved.push((from, out));
                     }
+                    // A node whose kind is unknown was reported once; its dependants' wires
+                    // to it are not a second problem.
+                    Err(GraphError::Dangling { target, .. }) if spec.nodes.iter().any(|m| m.id == target) => {}
                     Err(e) => errors.push(e),
                 }
             }

@@ -224,12 +224,13 @@ impl ParamSpec {
     }
 }
 
-/// A range in words: `0 to 1000000`, or `0 or more` when the top is a sentinel (1e15 and up).
+/// A range in words: `from 0 to 1000000`, or `0 or more` when the top is a sentinel (1e15
+/// and up).
 fn range(min: f64, max: f64) -> String {
     if max >= 1e15 {
         format!("{min} or more")
     } else {
-        format!("{min} to {max}")
+        format!("from {min} to {max}")
     }
 }
 
@@ -248,8 +249,8 @@ fn out_of_range(x: f64, min: f64, max: f64) -> String {
 fn describe(kind: &ParamKind) -> String {
     match kind {
         ParamKind::Bool => "true or false".into(),
-        ParamKind::Int { min, max } => format!("a whole number, {}", range(*min as f64, *max as f64)),
-        ParamKind::Float { min, max } => format!("a number, {}", range(*min, *max)),
+        ParamKind::Int { min, max } => format!("a whole number {}", range(*min as f64, *max as f64)),
+        ParamKind::Float { min, max } => format!("a number {}", range(*min, *max)),
         ParamKind::Text => "a string (quoted)".into(),
         ParamKind::Path => "a path (a quoted string)".into(),
         ParamKind::Vertex => "a vertex index (a whole number, 0 or more) or a point [x, y, z]".into(),
@@ -578,7 +579,7 @@ mod tests {
         );
         // In words, not the Rust type.
         let e = p.check(&ParamValue::Float(3.5)).unwrap_err();
-        assert_eq!(e, "expected a whole number, 1 to 10, found 3.5");
+        assert_eq!(e, "expected a whole number from 1 to 10, found 3.5");
         let f = ParamSpec {
             name: "t",
             kind: ParamKind::Float { min: 0.0, max: 1.0 },

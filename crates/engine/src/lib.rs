@@ -20,7 +20,7 @@ pub use eval::{Engine, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
 pub use kind::{
     Kind, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, UndeclaredParam,
-    VertexParam, can_connect, output_index,
+    VertexParam, can_connect, output_index, suggest,
 };
 pub use store::{Store, StoredOutput};
 pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};

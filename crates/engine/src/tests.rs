@@ -235,7 +235,8 @@ fn a_failure_fails_its_dependants_only() {
     let g = Graph::build(&spec, &reg).unwrap();
     let e = Engine::new().run(&g);
     assert!(!e.ok());
-    assert_eq!(e.with_status(Status::Failed), ["f", "g"]);
+    assert_eq!(e.with_status(Status::Failed), ["f"], "one cause, one failure");
+    assert_eq!(e.with_status(Status::Skipped), ["g"]);
     let f = e.log.iter().find(|l| l.node == "f").unwrap();
     assert_eq!(f.error.as_deref(), Some("this node always fails"));
     let gl = e.log.iter().find(|l| l.node == "g").unwrap();
@@ -729,4 +730,20 @@ fn a_note_is_a_warning_of_the_run_that_computed_its_node() {
     assert!(e.warnings.is_empty(), "{:?}", e.warnings);
     let e = engine.run(&Graph::build(&spec(3.0), &reg).unwrap());
     assert!(e.warnings.is_empty(), "{:?}", e.warnings);
+}
+
+#[test]
+fn an_unknown_kind_is_one_error_not_one_more_per_dependant() {
+    let reg = registry();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("a", "numbr", &[], &[]),
+            node("c", "clamp", &[], &[("x", "a")]),
+            node("d", "clamp", &[], &[("x", "nowhere")]),
+        ],
+    };
+    let errors = Graph::build(&spec, &reg).err().unwrap();
+    assert_eq!(errors.len(), 2, "{errors:?}");
+    assert!(matches!(&errors[0], GraphError::UnknownKind { node, .. } if node == "a"));
+    assert!(matches!(&errors[1], GraphError::Dangling { target, .. } if target == "nowhere"));
 }

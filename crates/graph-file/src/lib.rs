@@ -174,6 +174,58 @@ fn line_col(s: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// A RON error in words a graph's author uses (the format's names, not this crate's types).
+fn in_words(code: &ron::error::Error) -> String {
+    use ron::error::Error as E;
+    let place = |outer: &Option<String>| match outer.as_deref() {
+        Some("Document") | None => "at the top of the file".to_owned(),
+        Some("NodeDoc") => "in a node".to_owned(),
+        Some(other) => format!("in `{other}`"),
+    };
+    let list = |names: &[&str]| names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ");
+    match code {
+        E::ExpectedComma => "expected a `,` between two entries (or a closing bracket)".into(),
+        E::ExpectedString => "expected a quoted string here (names, kinds, paths and references are quoted)".into(),
+        E::ExpectedMapColon => "expected a `:` between a key and its value".into(),
+        E::ExpectedMapEnd => "expected `}` closing a `{ ... }` map".into(),
+        E::ExpectedStructLikeEnd => "expected `)` closing a `( ... )` group".into(),
+        E::ExpectedArrayEnd => "expected `]` closing a `[ ... ]` list".into(),
+        E::ExpectedMap => "expected a `{ ... }` map".into(),
+        E::ExpectedStructLike | E::ExpectedNamedStructLike(_) => "expected a `( ... )` group".into(),
+        E::ExpectedInteger => "expected a whole number".into(),
+        E::ExpectedFloat => "expected a number".into(),
+        E::ExpectedBoolean => "expected true or false".into(),
+        E::ExpectedStringEnd => "a string is not closed: expected a `\"`".into(),
+        E::Eof => "the file ends too early: a bracket or a string is not closed".into(),
+        E::TrailingCharacters => "unexpected text after the graph's closing `)`".into(),
+        E::UnexpectedChar(c) => format!("unexpected character `{c}`"),
+        E::NoSuchStructField { expected, found, outer } => {
+            let suggestion = sample_engine::suggest(found, expected.iter().copied())
+                .map(|s| format!(" (did you mean `{s}`?)"))
+                .unwrap_or_default();
+            format!(
+                "unknown field `{found}` {}{suggestion}; the fields are {}",
+                place(outer),
+                list(expected)
+            )
+        }
+        E::MissingStructField { field, outer } => format!("missing field `{field}` {}", place(outer)),
+        E::DuplicateStructField { field, outer } => format!("field `{field}` given twice {}", place(outer)),
+        other => other.to_string(),
+    }
+}
+
+/// The line an error is on and a caret under its column, for the message.
+fn quote_line(text: &str, line: usize, column: usize) -> String {
+    let Some(source) = text.lines().nth(line.saturating_sub(1)) else {
+        return String::new();
+    };
+    let number = line.to_string();
+    let pad = " ".repeat(number.len());
+    let caret = " ".repeat(column.saturating_sub(1));
+    format!("\n{pad} |\n{number} | {source}\n{pad} | {caret}^")
+}
+
 fn param_value(v: &ron::Value) -> Result<ParamValue, String> {
     use ron::Value as V;
     Ok(match v {
@@ -217,8 +269,14 @@ pub fn parse(path: &Path, text: &str) -> Result<GraphFile, FileError> {
         column,
         message,
     };
-    let doc: Document =
-        ron::from_str(text).map_err(|e| err(e.span.start.line, e.span.start.col, e.code.to_string()))?;
+    let doc: Document = ron::from_str(text).map_err(|e| {
+        let (line, column) = (e.span.start.line, e.span.start.col);
+        err(
+            line,
+            column,
+            format!("{}{}", in_words(&e.code), quote_line(text, line, column)),
+        )
+    })?;
     if doc.format != FORMAT_VERSION {
         let (l, c) = find_key(text, "format", 0)
             .or_else(|| text.find("format"))
@@ -379,13 +437,17 @@ pub fn write(spec: &GraphSpec, layout: &BTreeMap<String, (f32, f32)>) -> String 
 pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), String> {
     let (target, value) = s
         .split_once('=')
-        .ok_or_else(|| format!("`{s}`: expected NODE.PARAM=VALUE"))?;
+        .ok_or_else(|| format!("{s}: expected NODE.PARAM=VALUE"))?;
     let (node, param) = target
         .split_once('.')
-        .ok_or_else(|| format!("`{s}`: expected NODE.PARAM=VALUE"))?;
-    let v: ron::Value = ron::from_str(value)
-        .map_err(|e| format!("`{s}`: `{value}` is not a RON literal ({}); quote strings", e.code))?;
-    let value = param_value(&v).map_err(|e| format!("`{s}`: parameter `{target}`: {e}"))?;
+        .ok_or_else(|| format!("{s}: expected NODE.PARAM=VALUE"))?;
+    let v: ron::Value = ron::from_str(value).map_err(|e| {
+        format!(
+            "{s}: `{value}` is not a value: {} (text is quoted: NODE.PARAM='\"text\"')",
+            in_words(&e.code)
+        )
+    })?;
+    let value = param_value(&v).map_err(|e| format!("{s}: parameter `{param}` of node `{node}`: {e}"))?;
     Ok((node.to_owned(), param.to_owned(), value))
 }
 
@@ -398,13 +460,30 @@ pub fn prepare(
     registry: &Registry,
 ) -> Result<(GraphFile, Graph), Vec<String>> {
     let mut file = parse_bytes(path, bytes).map_err(|e| vec![e.to_string()])?;
+    // Which parameters the command line set, to point their errors at the argument.
+    let mut from_command_line: Vec<(String, String, &str)> = Vec::new();
     for s in sets {
         let (node, param, value) = parse_override(s).map_err(|e| vec![format!("--set {e}")])?;
         let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
-            return Err(vec![format!("--set {s}: {}: no node `{node}`", path.display())]);
+            let ids = file.spec.nodes.iter().map(|n| n.id.as_str());
+            let suggestion = sample_engine::suggest(&node, ids)
+                .map(|s| format!(" (did you mean `{s}`?)"))
+                .unwrap_or_default();
+            return Err(vec![format!(
+                "--set {s}: {} has no node `{node}`{suggestion}",
+                path.display()
+            )]);
         };
-        n.params.insert(param, value);
+        n.params.insert(param.clone(), value);
+        from_command_line.push((node, param, s.as_str()));
     }
+    let set_by_command_line = |node: &str, param: &str| {
+        from_command_line
+            .iter()
+            .rev()
+            .find(|(n, p, _)| n == node && p == param)
+            .map(|(_, _, s)| *s)
+    };
     // Paths are relative to the graph file.
     let base = file.base_dir().to_owned();
     for n in &mut file.spec.nodes {
@@ -426,8 +505,32 @@ pub fn prepare(
             }
         }
     }
-    let graph = Graph::build(&file.spec, registry)
-        .map_err(|errors| errors.iter().map(|e| file.locate(e).to_string()).collect::<Vec<_>>())?;
+    let graph = Graph::build(&file.spec, registry).map_err(|errors| {
+        errors
+            .iter()
+            .map(|e| match e {
+                GraphError::BadParam { node, param, why } => match set_by_command_line(node, param) {
+                    Some(s) => format!("--set {s}: parameter `{param}` of node `{node}`: {why}"),
+                    None => file.locate(e).to_string(),
+                },
+                GraphError::UnknownParam {
+                    node,
+                    param,
+                    suggestion,
+                } => match set_by_command_line(node, param) {
+                    Some(s) => format!(
+                        "--set {s}: node `{node}` has no parameter `{param}`{}",
+                        suggestion
+                            .as_ref()
+                            .map(|s| format!(" (did you mean `{s}`?)"))
+                            .unwrap_or_default()
+                    ),
+                    None => file.locate(e).to_string(),
+                },
+                e => file.locate(e).to_string(),
+            })
+            .collect::<Vec<_>>()
+    })?;
     let overwrites = inputs_overwritten(&file, &graph);
     if overwrites.is_empty() {
         Ok((file, graph))

@@ -112,12 +112,12 @@ fn overrides_are_ron_literals() {
         let e = parse_override(not_a_point).unwrap_err();
         assert!(e.contains("three finite numbers [x, y, z]"), "{not_a_point}: {e}");
     }
-    assert!(parse_override("s.path=a.obj").unwrap_err().contains("quote strings"));
+    assert!(parse_override("s.path=a.obj").unwrap_err().contains("text is quoted"));
     assert!(parse_override("nodot=1").is_err());
     // A value out of range names the parameter it was meant for.
     let e = parse_override("hm.radius=1e999").unwrap_err();
     assert!(
-        e.contains("parameter `hm.radius`") && e.contains("not a finite number"),
+        e.contains("parameter `radius` of node `hm`") && e.contains("not a finite number"),
         "{e}"
     );
 }
