@@ -57,7 +57,9 @@ fn a_failing_file_gives_an_error_object_and_exit_1() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.lines().any(|l| l.starts_with(&format!("error: {}", bad.display()))),
+        stderr
+            .lines()
+            .any(|l| l.starts_with(&format!("error: {}", bad.display()))),
         "{stderr}"
     );
 }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::support::{root, run_sample};
+use crate::support::{root, run_sample, run_sample_with};
 
 /// A copy of `graphs/` in a temporary folder, so that runs write their outputs there.
 pub fn graphs_copy() -> (tempfile::TempDir, PathBuf) {
@@ -377,7 +377,10 @@ fn a_save_over_the_graphs_own_input_is_refused() {
             stderr.contains("node `out` would write") && stderr.contains("node `mesh` reads"),
             "{command}: {stderr}"
         );
-        assert!(stderr.starts_with(&format!("error: {}", graph.display())), "{command}: {stderr}");
+        assert!(
+            stderr.starts_with(&format!("error: {}", graph.display())),
+            "{command}: {stderr}"
+        );
     }
     assert_eq!(std::fs::read(&mesh).unwrap(), before);
 }
@@ -423,4 +426,36 @@ fn a_bad_parameter_value_is_described_in_words() {
             "{set}: {stderr}"
         );
     }
+}
+
+/// Without a terminal (a log, CI), a long node still shows it is alive: progress lines, with
+/// the fraction moving.
+#[test]
+fn progress_lines_when_stderr_is_not_a_terminal() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("texture_scales.ron");
+    let out = run_sample_with(
+        None,
+        &[("SAMPLE_PROGRESS_EVERY", "0.1")],
+        &[
+            "run".as_ref(),
+            graph.as_os_str(),
+            "--no-cache".as_ref(),
+            "--threads".as_ref(),
+            "1".as_ref(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let percents: Vec<u32> = stderr
+        .lines()
+        .filter_map(|l| l.strip_prefix("progress: zernike "))
+        .filter_map(|rest| rest.split('%').next()?.parse().ok())
+        .collect();
+    assert!(percents.len() >= 2, "{stderr}");
+    assert!(
+        percents.windows(2).all(|w| w[0] <= w[1]) && percents[0] < *percents.last().unwrap(),
+        "{percents:?}"
+    );
 }

@@ -28,10 +28,16 @@ pub fn run_sample(args: &[&std::ffi::OsStr], limit: Duration) -> Output {
 
 /// [`run_sample`] in a working folder (`None`: this process's).
 pub fn run_sample_in(dir: Option<&Path>, args: &[&std::ffi::OsStr], limit: Duration) -> Output {
+    run_sample_with(dir, &[], args, limit)
+}
+
+/// [`run_sample_in`] with environment variables set.
+pub fn run_sample_with(dir: Option<&Path>, env: &[(&str, &str)], args: &[&std::ffi::OsStr], limit: Duration) -> Output {
     let mut command = Command::new(env!("CARGO_BIN_EXE_sample"));
     if let Some(dir) = dir {
         command.current_dir(dir);
     }
+    command.envs(env.iter().copied());
     let mut child = command
         .args(args)
         .stdin(Stdio::null())

@@ -1,6 +1,7 @@
-//! Progress bars (indicatif) for nodes that run longer than a second, drawn only when stderr
-//! is a terminal. The engine reports 0 when a node starts and 1 when it ends; long kinds
-//! report fractions in between.
+//! Progress for nodes that run longer than a second: bars (indicatif) when stderr is a
+//! terminal; otherwise (a log file, CI) a line `progress: NODE 42% after 12 s` every few
+//! seconds for each node still running. The engine reports 0 when a node starts and 1 when it
+//! ends; long kinds report fractions in between.
 
 use std::collections::HashMap;
 use std::io::IsTerminal as _;
@@ -12,6 +13,16 @@ use sample_engine::ProgressSink;
 
 /// A bar appears once a node has run this long.
 const SHOW_AFTER: Duration = Duration::from_secs(1);
+
+/// Without a terminal, a progress line for each long node this often (`SAMPLE_PROGRESS_EVERY`
+/// seconds when set, for logs that want more or fewer).
+fn line_every() -> Duration {
+    std::env::var("SAMPLE_PROGRESS_EVERY")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .map_or(Duration::from_secs(5), Duration::from_secs_f64)
+}
 
 #[derive(Default)]
 struct Running {
@@ -31,7 +42,7 @@ impl Bars {
     pub(crate) fn new(quiet: bool) -> (Self, Option<ProgressSink>) {
         let state = Arc::new(Mutex::new(Running::default()));
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        if quiet || !std::io::stderr().is_terminal() {
+        if quiet {
             return (
                 Self {
                     state,
@@ -54,6 +65,18 @@ impl Bars {
                 s.started.insert(node.to_owned(), (start, fraction));
             }
         });
+        if !std::io::stderr().is_terminal() {
+            let (tick_state, tick_stop) = (state.clone(), stop.clone());
+            let ticker = std::thread::spawn(move || lines(&tick_state, &tick_stop));
+            return (
+                Self {
+                    state,
+                    stop,
+                    ticker: Some(ticker),
+                },
+                Some(sink),
+            );
+        }
         let multi = MultiProgress::new();
         let style = ProgressStyle::with_template("{prefix:>16} [{bar:30}] {percent:>3}% {elapsed}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -86,6 +109,34 @@ impl Bars {
             },
             Some(sink),
         )
+    }
+}
+
+/// Every [`line_every`], a line on stderr for each node running longer than that, in name
+/// order, until `stop`.
+fn lines(state: &Mutex<Running>, stop: &std::sync::atomic::AtomicBool) {
+    let every = line_every();
+    let mut last = Instant::now();
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(20).min(every));
+        if last.elapsed() < every {
+            continue;
+        }
+        last = Instant::now();
+        let s = state.lock().unwrap_or_else(|e| e.into_inner());
+        let mut running: Vec<(&String, &(Instant, f32))> = s
+            .started
+            .iter()
+            .filter(|(_, (start, _))| start.elapsed() >= every)
+            .collect();
+        running.sort_by(|a, b| a.0.cmp(b.0));
+        for (node, (start, fraction)) in running {
+            eprintln!(
+                "progress: {node} {:.0}% after {:.1} s",
+                fraction * 100.0,
+                start.elapsed().as_secs_f64()
+            );
+        }
     }
 }
 

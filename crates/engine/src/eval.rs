@@ -434,8 +434,7 @@ impl Engine {
         self.recomputed.clear();
         for nodes in levels(graph) {
             if opts.cancel.is_cancelled() {
-                let now = Instant::now();
-                let cancelled = nodes.iter().map(|&i| run.entry(i, now, Status::Cancelled, None));
+                let cancelled = nodes.iter().map(|&i| run.entry(i, 0.0, Status::Cancelled, None));
                 run.log.extend(cancelled.collect::<Vec<_>>());
                 continue;
             }
@@ -443,11 +442,12 @@ impl Engine {
             let (mut tasks, hits) = self.look_up(&run, &nodes, &mut level);
             tasks.extend(self.accept_hits(&mut run, hits, &mut level));
             let ready = self.load_inputs(&mut run, tasks, &mut level);
-            let results: Vec<(Task, Result<Entry, String>)> = ready
+            let results: Vec<(Task, Result<Entry, String>, f64)> = ready
                 .into_par_iter()
                 .map(|t| {
+                    let start = Instant::now();
                     let r = self.compute(graph, t.node, &run.slots, opts);
-                    (t, r)
+                    (t, r, start.elapsed().as_secs_f64())
                 })
                 .collect();
             let fresh = self.record_results(&mut run, results, &mut level);
@@ -464,7 +464,7 @@ impl Engine {
     /// Each node's key, and where it leads (in parallel): failures are logged, misses become
     /// tasks, and what memory or the store holds is returned as hits.
     fn look_up(&self, run: &Run<'_>, nodes: &[NodeIndex], level: &mut Level) -> (Vec<Task>, Vec<Hit>) {
-        let found: Vec<(NodeIndex, Instant, Found)> = nodes
+        let found: Vec<(NodeIndex, Instant, f64, Found)> = nodes
             .par_iter()
             .map(|&i| {
                 let start = Instant::now();
@@ -499,12 +499,13 @@ impl Engine {
                         Err(e) => Found::Failed(e),
                     },
                 };
-                (i, start, found)
+                (i, start, start.elapsed().as_secs_f64(), found)
             })
             .collect();
         let (mut tasks, mut hits) = (Vec::new(), Vec::new());
-        for (i, start, found) in found {
+        for (i, start, secs, found) in found {
             level.starts.insert(i, start);
+            level.own.insert(i, secs);
             match found {
                 Found::Failed(e) => level.log(run, i, Status::Failed, Some(e)),
                 Found::Skipped(e) => level.log(run, i, Status::Skipped, Some(e)),
@@ -615,12 +616,13 @@ impl Engine {
     fn record_results(
         &mut self,
         run: &mut Run<'_>,
-        results: Vec<(Task, Result<Entry, String>)>,
+        results: Vec<(Task, Result<Entry, String>, f64)>,
         level: &mut Level,
     ) -> Vec<(NodeIndex, Fingerprint, Entry)> {
         let mut fresh = Vec::new();
-        for (t, r) in results {
+        for (t, r, secs) in results {
             let i = t.node;
+            *level.own.entry(i).or_default() += secs;
             let id = &run.graph.node(i).id;
             match (r, t.expected) {
                 (Err(e), _) => {
@@ -755,13 +757,13 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
-    fn entry(&self, i: NodeIndex, start: Instant, status: Status, error: Option<String>) -> LogEntry {
+    fn entry(&self, i: NodeIndex, secs: f64, status: Status, error: Option<String>) -> LogEntry {
         let node = self.graph.node(i);
         LogEntry {
             node: node.id.clone(),
             kind: node.kind.id().to_owned(),
             status,
-            secs: start.elapsed().as_secs_f64(),
+            secs,
             error,
         }
     }
@@ -776,16 +778,24 @@ struct Hit {
     values: Option<Vec<Value>>,
 }
 
-/// One level's log lines as its nodes settle, and when each node started.
+/// One level's log lines as its nodes settle, when each node started and the time spent on
+/// its own work (its key, with any file it reads, and its evaluation), which is what its log
+/// line reports: not the level's, which the slowest of its nodes sets.
 #[derive(Default)]
 struct Level {
     entries: HashMap<NodeIndex, LogEntry>,
     starts: HashMap<NodeIndex, Instant>,
+    own: HashMap<NodeIndex, f64>,
 }
 
 impl Level {
     fn log(&mut self, run: &Run<'_>, i: NodeIndex, status: Status, error: Option<String>) {
-        let entry = run.entry(i, self.starts[&i], status, error);
+        // (A hit's decoding is reported for the whole run, as `decode_secs`.)
+        let secs = match self.own.get(&i) {
+            Some(&own) => own,
+            None => self.starts[&i].elapsed().as_secs_f64(),
+        };
+        let entry = run.entry(i, secs, status, error);
         self.entries.insert(i, entry);
     }
 }

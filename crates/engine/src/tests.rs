@@ -747,3 +747,58 @@ fn an_unknown_kind_is_one_error_not_one_more_per_dependant() {
     assert!(matches!(&errors[0], GraphError::UnknownKind { node, .. } if node == "a"));
     assert!(matches!(&errors[1], GraphError::Dangling { target, .. } if target == "nowhere"));
 }
+
+/// Sleeps before passing its input on.
+struct Slow;
+
+impl NodeKind for Slow {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "slow",
+            version: 1,
+            doc: "passes a number on after 300 ms",
+            inputs: vec![PortSpec {
+                name: "x",
+                ty: NUM,
+                doc: "",
+            }],
+            outputs: vec![PortSpec {
+                name: "y",
+                ty: NUM,
+                doc: "",
+            }],
+            params: vec![],
+        }
+    }
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        Ok(vec![Arc::new(Num(num(&inputs[0])))])
+    }
+}
+
+/// Not a benchmark: which node the time is charged to. On one thread a slow node and a quick
+/// one of the same level run one after the other; the quick one reports its own time, not the
+/// level's.
+#[test]
+fn each_node_reports_its_own_time_not_its_levels() {
+    let mut reg = registry();
+    reg.register(Arc::new(Slow)).unwrap();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("a", "number", &[("value", ParamValue::Float(1.0))], &[]),
+            node("slow", "slow", &[], &[("x", "a")]),
+            node("quick", "clamp", &[], &[("x", "a")]),
+        ],
+    };
+    let g = Graph::build(&spec, &reg).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let e = pool.install(|| Engine::new().run(&g));
+    let secs = |id: &str| e.log.iter().find(|l| l.node == id).unwrap().secs;
+    assert!(secs("slow") >= 0.3, "{}", secs("slow"));
+    assert!(
+        secs("quick") < secs("slow") / 2.0,
+        "quick {} slow {}",
+        secs("quick"),
+        secs("slow")
+    );
+}
