@@ -180,6 +180,10 @@ fn text(v: &Value) -> String {
     if !fields.is_empty() {
         attrs.push(&field_text);
     }
+    let texture = match v["texture"].as_str() {
+        Some(t) => format!("\n  texture               {t}"),
+        None => String::new(),
+    };
     let pick = match &v["pick"] {
         Value::Null => String::new(),
         p => {
@@ -202,7 +206,7 @@ fn text(v: &Value) -> String {
         }
     };
     format!(
-        "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}{pick}",
+        "{path}\n  format                {format}\n  vertices              {vertices}\n  faces                 {faces}\n  bounding box          {min} .. {max}\n  diagonal              {diag}\n  components            {components}\n  boundary edges        {boundary}\n  non-manifold edges    {nonmanifold}\n  non-manifold vertices {nm_vertices}\n  inconsistent edges    {inconsistent}\n  degenerate faces      {degenerate}\n  duplicate faces       {dup_faces}\n  isolated vertices     {isolated}\n  duplicate positions   {dup_positions}\n  attributes            {attrs}{texture}{pick}",
         path = v["path"].as_str().unwrap_or(""),
         format = v["format"].as_str().unwrap_or(""),
         vertices = v["vertices"],
