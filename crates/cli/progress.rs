@@ -32,6 +32,8 @@ struct Running {
 
 /// Draws the bars while alive.
 pub(crate) struct Bars {
+    /// The bars' canvas on a terminal (lines printed through it do not tear the bars).
+    multi: Option<MultiProgress>,
     state: Arc<Mutex<Running>>,
     stop: Arc<std::sync::atomic::AtomicBool>,
     ticker: Option<std::thread::JoinHandle<()>>,
@@ -45,6 +47,7 @@ impl Bars {
         if quiet {
             return (
                 Self {
+                    multi: None,
                     state,
                     stop,
                     ticker: None,
@@ -70,6 +73,7 @@ impl Bars {
             let ticker = std::thread::spawn(move || lines(&tick_state, &tick_stop));
             return (
                 Self {
+                    multi: None,
                     state,
                     stop,
                     ticker: Some(ticker),
@@ -78,6 +82,7 @@ impl Bars {
             );
         }
         let multi = MultiProgress::new();
+        let canvas = multi.clone();
         let style = ProgressStyle::with_template("{prefix:>16} [{bar:30}] {percent:>3}% {elapsed}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> ");
@@ -103,12 +108,33 @@ impl Bars {
         });
         (
             Self {
+                multi: Some(canvas),
                 state,
                 stop,
                 ticker: Some(ticker),
             },
             Some(sink),
         )
+    }
+
+    /// Prints a line on stdout while the bars are drawn (above them on a terminal).
+    pub(crate) fn printer(&self) -> Arc<dyn Fn(&str) + Send + Sync> {
+        match &self.multi {
+            Some(multi) => {
+                let multi = multi.clone();
+                Arc::new(move |line: &str| {
+                    if multi.println(line).is_err() {
+                        println!("{line}");
+                    }
+                })
+            }
+            None => Arc::new(|line: &str| {
+                use std::io::Write as _;
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(out, "{line}");
+                let _ = out.flush();
+            }),
+        }
     }
 }
 

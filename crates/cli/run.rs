@@ -4,6 +4,7 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use sample_engine::{Engine, Evaluation, Graph, Registry, RunOptions, Status};
 use sample_graph_file::GraphFile;
@@ -156,32 +157,37 @@ pub(crate) fn run(args: &RunArgs) -> ExitCode {
     sweep_output_folders(&graph);
     let mut engine = engine(args);
     let (bars, progress) = Bars::new(false);
+    // Each node's line as soon as its node has settled; what needs its values after.
+    let print = bars.printer();
+    let graph_name = args.graph.display().to_string();
+    let on_entry: sample_engine::EntrySink = Arc::new(move |e: &sample_engine::LogEntry| {
+        let why = match (e.status, &e.error) {
+            (Status::Skipped, Some(err)) => format!("  ({err})"),
+            _ => String::new(),
+        };
+        print(&format!(
+            "{:<9} {:<16} {:<15} {:>8.3} s{why}",
+            e.status.name(),
+            e.node,
+            e.kind,
+            e.secs
+        ));
+        if let (Status::Failed, Some(err)) = (e.status, &e.error) {
+            eprintln!("error: {graph_name}: node `{}` failed: {err}", e.node);
+        }
+    });
     let opts = RunOptions {
         progress,
         verify: args.cache.verify(),
+        on_entry: Some(on_entry),
         ..RunOptions::default()
     };
     let evaluation = engine.run_with(&graph, &opts);
     drop(bars);
     let mut out = std::io::stdout().lock();
     for e in &evaluation.log {
-        let why = match (e.status, &e.error) {
-            (Status::Skipped, Some(err)) => format!("  ({err})"),
-            _ => String::new(),
-        };
-        let _ = writeln!(
-            out,
-            "{:<9} {:<16} {:<15} {:>8.3} s{why}",
-            e.status.name(),
-            e.node,
-            e.kind,
-            e.secs
-        );
-        if let (Status::Failed, Some(err)) = (e.status, &e.error) {
-            eprintln!("error: {}: node `{}` failed: {err}", args.graph.display(), e.node);
-        }
         if let Some(line) = matches_summary(&graph, &evaluation, &e.node) {
-            let _ = writeln!(out, "          {line}");
+            let _ = writeln!(out, "{}: {line}", e.node);
         }
     }
     for w in &evaluation.warnings {

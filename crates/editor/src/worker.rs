@@ -195,6 +195,7 @@ fn serve(
                     progress: Some(progress),
                     verify,
                     want: graph.order().iter().map(|&i| graph.node(i).id.clone()).collect(),
+                    on_entry: None,
                 };
                 let evaluation = engine.run_with(&graph, &opts);
                 let values = graph

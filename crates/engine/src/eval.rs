@@ -93,7 +93,13 @@ pub struct RunOptions {
     /// Node ids whose values the caller reads from [`Evaluation::outputs`]: decoded from the
     /// store on a hit (other hits are only decoded when a node that computes needs them).
     pub want: Vec<String>,
+    /// Called with each log entry as soon as its node has settled (a level at a time, in the
+    /// log's order), for output that shows the run as it goes.
+    pub on_entry: Option<EntrySink>,
 }
+
+/// Receives log entries as nodes settle ([`RunOptions::on_entry`]).
+pub type EntrySink = Arc<dyn Fn(&LogEntry) + Send + Sync>;
 
 /// Holds results between evaluations: in memory (the entries the last evaluation used) and,
 /// optionally, in a persistent [`Store`].
@@ -434,8 +440,14 @@ impl Engine {
         self.recomputed.clear();
         for nodes in levels(graph) {
             if opts.cancel.is_cancelled() {
-                let cancelled = nodes.iter().map(|&i| run.entry(i, 0.0, Status::Cancelled, None));
-                run.log.extend(cancelled.collect::<Vec<_>>());
+                let cancelled: Vec<LogEntry> = nodes
+                    .iter()
+                    .map(|&i| run.entry(i, 0.0, Status::Cancelled, None))
+                    .collect();
+                if let Some(sink) = &opts.on_entry {
+                    cancelled.iter().for_each(|e| sink(e));
+                }
+                run.log.extend(cancelled);
                 continue;
             }
             let mut level = Level::default();
@@ -456,7 +468,11 @@ impl Engine {
                 .filter_map(|(i, key, e)| self.persist(graph, *i, *key, e))
                 .collect();
             run.warnings.extend(failed_writes);
-            run.log.extend(nodes.iter().filter_map(|i| level.entries.remove(i)));
+            let settled: Vec<LogEntry> = nodes.iter().filter_map(|i| level.entries.remove(i)).collect();
+            if let Some(sink) = &opts.on_entry {
+                settled.iter().for_each(|e| sink(e));
+            }
+            run.log.extend(settled);
         }
         self.finish(run)
     }
@@ -683,9 +699,11 @@ impl Engine {
             mut log,
             warnings,
             used,
+            opts,
             ..
         } = run;
-        // A cached node recomputed because its entry was unusable says so, with its time.
+        // A cached node recomputed because its entry was unusable says so, with its time (and
+        // a caller shown the `cached` line as it settled gets the corrected one).
         for (i, secs) in std::mem::take(&mut self.recomputed) {
             let id = &graph.node(i).id;
             if let Some(e) = log
@@ -694,6 +712,9 @@ impl Engine {
             {
                 e.status = Status::Computed;
                 e.secs += secs;
+                if let Some(sink) = &opts.on_entry {
+                    sink(e);
+                }
             }
         }
         for (&i, slot) in &slots {

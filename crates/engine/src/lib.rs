@@ -16,7 +16,7 @@ pub mod store;
 pub mod value;
 
 pub use context::{CancelToken, Context, ProgressSink};
-pub use eval::{Engine, Evaluation, LogEntry, RunOptions, Status};
+pub use eval::{Engine, EntrySink, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
 pub use kind::{
     Kind, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, UndeclaredParam,

@@ -802,3 +802,21 @@ fn each_node_reports_its_own_time_not_its_levels() {
         secs("slow")
     );
 }
+
+#[test]
+fn every_entry_reaches_the_sink_as_its_node_settles_in_log_order() {
+    let reg = registry();
+    let g = Graph::build(&chain(3.0, 4.0), &reg).unwrap();
+    let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink_seen = seen.clone();
+    let opts = RunOptions {
+        on_entry: Some(Arc::new(move |e: &LogEntry| {
+            sink_seen.lock().unwrap().push((e.node.clone(), e.status));
+        })),
+        ..RunOptions::default()
+    };
+    let e = Engine::new().run_with(&g, &opts);
+    let logged: Vec<(String, Status)> = e.log.iter().map(|l| (l.node.clone(), l.status)).collect();
+    assert_eq!(*seen.lock().unwrap(), logged);
+    assert_eq!(logged.len(), 5);
+}
