@@ -683,24 +683,29 @@ proptest::proptest! {
 /// Notes the value it passes on when that value is negative.
 struct Noting;
 
+/// A kind with one number in (`x`) and one out (`y`).
+fn pass_through(id: &'static str, doc: &'static str) -> KindSpec {
+    KindSpec {
+        id,
+        version: 1,
+        doc,
+        inputs: vec![PortSpec {
+            name: "x",
+            ty: NUM,
+            doc: "",
+        }],
+        outputs: vec![PortSpec {
+            name: "y",
+            ty: NUM,
+            doc: "",
+        }],
+        params: vec![],
+    }
+}
+
 impl NodeKind for Noting {
     fn spec(&self) -> KindSpec {
-        KindSpec {
-            id: "noting",
-            version: 1,
-            doc: "passes a number on, noting when it is negative",
-            inputs: vec![PortSpec {
-                name: "x",
-                ty: NUM,
-                doc: "",
-            }],
-            outputs: vec![PortSpec {
-                name: "y",
-                ty: NUM,
-                doc: "",
-            }],
-            params: vec![],
-        }
+        pass_through("noting", "passes a number on, noting when it is negative")
     }
     fn eval(&self, inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let x = num(&inputs[0]);
@@ -753,22 +758,7 @@ struct Slow;
 
 impl NodeKind for Slow {
     fn spec(&self) -> KindSpec {
-        KindSpec {
-            id: "slow",
-            version: 1,
-            doc: "passes a number on after 300 ms",
-            inputs: vec![PortSpec {
-                name: "x",
-                ty: NUM,
-                doc: "",
-            }],
-            outputs: vec![PortSpec {
-                name: "y",
-                ty: NUM,
-                doc: "",
-            }],
-            params: vec![],
-        }
+        pass_through("slow", "passes a number on after 300 ms")
     }
     fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         std::thread::sleep(std::time::Duration::from_millis(300));

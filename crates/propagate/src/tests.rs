@@ -89,6 +89,18 @@ fn planar_disc(rings: usize) -> Mesh {
     Mesh::new(positions, triangles).unwrap()
 }
 
+/// `planar_disc(6)` without the faces around a vertex of ring 3: a hole 0.5 from the centre.
+fn holed_disc(mesh: &Mesh) -> Mesh {
+    let hole_vertex = 1 + 6 + 12 + 4;
+    let tris: Vec<[u32; 3]> = mesh
+        .triangles()
+        .iter()
+        .copied()
+        .filter(|t| !t.contains(&(hole_vertex as u32)))
+        .collect();
+    Mesh::new(mesh.positions().to_vec(), tris).unwrap()
+}
+
 #[test]
 fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
     let mesh = planar_disc(6);
@@ -114,14 +126,7 @@ fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
     }
 
     // A hole: drop the triangles around a vertex of ring 3.
-    let hole_vertex = 1 + 6 + 12 + 4;
-    let tris: Vec<[u32; 3]> = mesh
-        .triangles()
-        .iter()
-        .copied()
-        .filter(|t| !t.contains(&(hole_vertex as u32)))
-        .collect();
-    let holed = Mesh::new(mesh.positions().to_vec(), tris).unwrap();
+    let holed = holed_disc(&mesh);
     let p = patch(&holed, &holed.vertex_faces(), 0, 2.0).unwrap();
     assert_eq!(p.check_disc(), Err(PatchError::Holes(2)));
 
@@ -513,14 +518,7 @@ fn a_disc_patch_fills_islands_the_ball_left_out_and_shrinks_past_holes() {
 
     // A real hole (the faces around a vertex of ring 3 removed): the largest radius that
     // stays inside the hole's rim.
-    let hole_vertex = 1 + 6 + 12 + 4;
-    let tris: Vec<[u32; 3]> = mesh
-        .triangles()
-        .iter()
-        .copied()
-        .filter(|t| !t.contains(&(hole_vertex as u32)))
-        .collect();
-    let holed = Mesh::new(mesh.positions().to_vec(), tris).unwrap();
+    let holed = holed_disc(&mesh);
     let adj = holed.vertex_faces();
     let d = disc_patch(&holed, &adj, 0, 2.0).unwrap();
     assert!(d.radius < 2.0, "{}", d.radius);
