@@ -9,11 +9,18 @@
 //! average is not rotation-invariant.
 //!
 //! Each pair of vertices within eps is visited once and its weight added to both vertices'
-//! sums (w_ij = w_ji), the weights by a four-lane polynomial exponential. Determinism: every
+//! sums (w_ij = w_ji), the weights by a four-lane polynomial exponential. The tasks writing
+//! at once write disjoint cells (a colouring of the grid); each holds its cells' slices of the
+//! sums through uncontended locks, so the sharing is checked by the compiler, not by `unsafe`.
+//! Measured against the `unsafe` pointer version it replaced, on the 100k-vertex fixture at
+//! eps = 2.5% (2 threads, `sample bench --radius 0.025`, alternating binaries, 3 runs each):
+//! 0.242-0.250 s against 0.206-0.217 s, +17% on the blur and about 1.5% of the whole feature
+//! space (2.5 s); the results are bit-identical. Determinism: every
 //! sum receives its terms in a fixed order (see [`region_blur_with_progress`]), whatever the
 //! thread count.
 
 use std::collections::HashMap;
+use std::sync::Mutex;
 
 use glam::{IVec3, Vec3, Vec4};
 use rayon::prelude::*;
@@ -101,7 +108,6 @@ pub fn region_blur_with_progress(
     assert_eq!(positions.len(), moments.len());
     assert_eq!(positions.len(), valid.len());
     let grid = SpatialGrid::new(positions, eps);
-    let slots = grid.order.len();
     // Coordinates by axis in grid order, for the four-at-a-time distance test; three NaN at the
     // end let a range's last group load four (NaN passes no distance test).
     let axis = |a: usize| -> Vec<f32> {
@@ -140,7 +146,9 @@ pub fn region_blur_with_progress(
         minus_inv_two_sigma2: -2.0 / (eps * eps),
         r2: eps * eps,
     };
-    let shared = SharedSums(sums.as_mut_ptr(), slots);
+    // Each occupied cell's index in `cells`, to find a neighbour's lock.
+    let index_of: HashMap<IVec3, usize> = cells.iter().enumerate().map(|(k, &(c, _))| (c, k)).collect();
+    let shared = CellSums::new(&mut sums, &cells);
     let mut done = 0;
     for colour in &colours {
         colour.par_iter().for_each_init(Scratch::default, |scratch, &k| {
@@ -148,13 +156,18 @@ pub fn region_blur_with_progress(
             // The cell itself first, then its forward neighbours in a fixed order.
             scratch.ranges.clear();
             scratch.ranges.push((s as usize, e as usize));
+            // The slices it writes, in the order of `scratch.ranges`.
+            let mut held = vec![shared.0[k].lock().unwrap_or_else(|p| p.into_inner())];
             for d in forward_offsets() {
-                if let Some(&(bs, be)) = grid.ranges.get(&(c + d)) {
+                if let Some(&n) = index_of.get(&(c + d)) {
+                    let (_, (bs, be)) = cells[n];
                     scratch.ranges.push((bs as usize, be as usize));
+                    held.push(shared.0[n].lock().unwrap_or_else(|p| p.into_inner()));
                 }
             }
+            let mut views: Vec<&mut [Padded]> = held.iter_mut().map(|g| &mut ***g).collect();
             for i in s as usize..e as usize {
-                kernel.vertex(&shared, i, scratch);
+                kernel.vertex(&mut views, i, scratch);
             }
         });
         done += colour.len();
@@ -229,26 +242,30 @@ pub fn blur_from_sources(
     Some(out)
 }
 
-/// The sums in grid order, written by the tasks of one colour at once.
-struct SharedSums(*mut Padded, usize);
+/// The sums in grid order, one slice per occupied cell (cells are contiguous in grid order),
+/// each behind its own lock. A task holds the locks of its cell and its forward neighbours;
+/// tasks of one colour never share a cell (see `colour`), so no lock is ever contended or
+/// waited for: the locks only let the compiler prove what the colouring guarantees.
+struct CellSums<'a>(Vec<Mutex<&'a mut [Padded]>>);
 
-// SAFETY: the pointer is only written through `SharedSums::add`, whose callers (the tasks of one
-// colour) write disjoint slots; see `colour`.
-#[allow(unsafe_code)]
-unsafe impl Sync for SharedSums {}
-
-impl SharedSums {
-    /// `sums[slot] += w * v`.
-    #[allow(unsafe_code)]
-    fn add(&self, slot: usize, w: Vec4, v: &Padded) {
-        assert!(slot < self.1);
-        // SAFETY: in bounds (asserted); no other thread touches this slot during the current
-        // colour (cells of one colour write disjoint cells), and this thread holds no other
-        // reference to it.
-        let sum = unsafe { &mut *self.0.add(slot) };
-        for (s, v) in sum.iter_mut().zip(v) {
-            *s += w * *v;
+impl<'a> CellSums<'a> {
+    /// Splits `sums` at the cells' ends (`cells` in grid order, covering every slot).
+    fn new(mut sums: &'a mut [Padded], cells: &[(IVec3, (u32, u32))]) -> Self {
+        let mut out = Vec::with_capacity(cells.len());
+        for &(_, (s, e)) in cells {
+            let (cell, rest) = sums.split_at_mut((e - s) as usize);
+            out.push(Mutex::new(cell));
+            sums = rest;
         }
+        Self(out)
+    }
+}
+
+/// `sum += w * v`.
+#[inline(always)]
+fn add(sum: &mut Padded, w: Vec4, v: &Padded) {
+    for (s, v) in sum.iter_mut().zip(v) {
+        *s += w * *v;
     }
 }
 
@@ -265,7 +282,7 @@ struct PairKernel<'a> {
 impl PairKernel<'_> {
     /// Adds each pair (i, j) within eps to both vertices' sums, for j in `scratch.ranges` (the
     /// first one i's own cell, of which only j > i).
-    fn vertex(&self, sums: &SharedSums, i: usize, scratch: &mut Scratch) {
+    fn vertex(&self, sums: &mut [&mut [Padded]], i: usize, scratch: &mut Scratch) {
         let (px, py, pz) = (
             Vec4::splat(self.xs[i]),
             Vec4::splat(self.ys[i]),
@@ -274,7 +291,7 @@ impl PairKernel<'_> {
         let r2 = Vec4::splat(self.r2);
         // The neighbours within eps, in a fixed order (ranges, then slots).
         let reach: usize = scratch.ranges.iter().map(|&(s, e)| e - s + 3).sum();
-        scratch.near.resize(reach + 3, (0, 0.0));
+        scratch.near.resize(reach + 3, Near::default());
         let near = &mut scratch.near[..];
         let mut n = 0;
         for (r, &(s, e)) in scratch.ranges.iter().enumerate() {
@@ -301,16 +318,21 @@ impl PairKernel<'_> {
                 // Without a branch per lane: write all four, keep those inside.
                 let d2 = d2.to_array();
                 for (l, &d2) in d2.iter().enumerate() {
-                    near[n] = ((slot + l) as u32, d2);
+                    near[n] = Near {
+                        slot: (slot + l) as u32,
+                        offset: (slot + l - s) as u32,
+                        range: r as u8,
+                        d2,
+                    };
                     n += (mask >> l) as usize & 1;
                 }
             }
         }
         // The weights four at a time (the last group padded with zero distances).
-        near[n..n + 3].fill((0, 0.0));
+        near[n..n + 3].fill(Near::default());
         scratch.weights.clear();
         for group in near[..n.next_multiple_of(4)].chunks_exact(4) {
-            let d2 = Vec4::new(group[0].1, group[1].1, group[2].1, group[3].1);
+            let d2 = Vec4::new(group[0].d2, group[1].d2, group[2].d2, group[3].d2);
             scratch
                 .weights
                 .extend(exp_0_to_minus_2(d2 * self.minus_inv_two_sigma2).to_array());
@@ -318,17 +340,28 @@ impl PairKernel<'_> {
         let mine = &self.padded[i];
         let gives = mine[MOMENTS / 4][MOMENTS % 4] > 0.0;
         let mut own: Padded = [Vec4::ZERO; LANES / 4];
-        for (&(j, _), &w) in near[..n].iter().zip(&scratch.weights) {
+        for (near, &w) in near[..n].iter().zip(&scratch.weights) {
             let w = Vec4::splat(w);
-            for (o, v) in own.iter_mut().zip(&self.padded[j as usize]) {
-                *o += w * *v;
-            }
+            add(&mut own, w, &self.padded[near.slot as usize]);
             if gives {
-                sums.add(j as usize, w, mine);
+                add(&mut sums[near.range as usize][near.offset as usize], w, mine);
             }
         }
-        sums.add(i, Vec4::ONE, &own);
+        add(&mut sums[0][i - scratch.ranges[0].0], Vec4::ONE, &own);
     }
+}
+
+/// A slot within eps of the vertex being blurred.
+#[derive(Clone, Copy, Default)]
+struct Near {
+    /// Its slot in grid order (for its moments).
+    slot: u32,
+    /// Its place in its range (for its sums).
+    offset: u32,
+    /// Which of the held ranges it is in (at most 14).
+    range: u8,
+    /// Its squared distance.
+    d2: f32,
 }
 
 /// A blurring thread's reused buffers.
@@ -336,8 +369,8 @@ impl PairKernel<'_> {
 struct Scratch {
     /// The slot ranges of the cell being blurred and of its forward neighbours.
     ranges: Vec<(usize, usize)>,
-    /// Slots within eps of the vertex being blurred, with their squared distances.
-    near: Vec<(u32, f32)>,
+    /// The slots within eps of the vertex being blurred.
+    near: Vec<Near>,
     weights: Vec<f32>,
 }
 
