@@ -9,7 +9,9 @@ use std::sync::Arc;
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
 use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
-use sample_render::{Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render};
+use sample_render::{
+    Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render_with_progress,
+};
 
 use crate::files::{png, target, texture, texture_param, written_port};
 use crate::port_type;
@@ -148,7 +150,11 @@ fn picture(m: &MeshValue, marks: Option<&Matches>, params: &Params, ctx: &Contex
         ambient: params.float("ambient")? as f32,
         background: [255, 255, 255],
     };
-    let mut image = render(&m.mesh, &scene, &settings);
+    let mut image = render_with_progress(&m.mesh, &scene, &settings, &|f| {
+        ctx.progress(f);
+        !ctx.is_cancelled()
+    })
+    .ok_or(sample_engine::context::CANCELLED)?;
     if let Some(matches) = marks {
         let ring = |centre: Vec3, rank| Mark {
             centre,

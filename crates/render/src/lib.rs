@@ -228,6 +228,17 @@ const GREY: Vec3 = Vec3::new(0.78, 0.78, 0.76);
 
 /// Renders the mesh.
 pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
+    render_with_progress(mesh, scene, s, &|_| true).expect("never stopped")
+}
+
+/// [`render`], calling `progress` with the fraction of rows done (from any thread, about a
+/// hundred times a picture); `None` when it returns false (the caller cancelled).
+pub fn render_with_progress(
+    mesh: &Mesh,
+    scene: &Scene<'_>,
+    s: &Settings,
+    progress: &(dyn Fn(f32) -> bool + Sync),
+) -> Option<RgbImage> {
     let cam = s.camera;
     let far = mesh.bounding_box().map_or(1e6, |b| {
         (b.max - b.min).length() + (cam.eye - (b.min + b.max) / 2.0).length()
@@ -235,14 +246,28 @@ pub fn render(mesh: &Mesh, scene: &Scene<'_>, s: &Settings) -> RgbImage {
     let width = s.width as usize;
     let rays = Rays::new(&cam, s.width, s.height);
     let mut pixels = vec![0u8; width * s.height as usize * 3];
+    let rows = s.height.max(1) as usize;
+    let report_every = rows.div_ceil(100);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let stopped = std::sync::atomic::AtomicBool::new(false);
     pixels.par_chunks_mut(width * 3).enumerate().for_each(|(y, row)| {
+        if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+            return;
+        }
         for x in 0..width {
             let dir = rays.direction(x as f32 + 0.5, y as f32 + 0.5);
             let c = shade(mesh, scene, s, cam.eye, dir, far);
             row[x * 3..x * 3 + 3].copy_from_slice(&c);
         }
+        let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if n.is_multiple_of(report_every) && !progress(n as f32 / rows as f32) {
+            stopped.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
     });
-    RgbImage::from_raw(s.width, s.height, pixels).expect("the buffer has width x height pixels")
+    if stopped.into_inner() {
+        return None;
+    }
+    Some(RgbImage::from_raw(s.width, s.height, pixels).expect("the buffer has width x height pixels"))
 }
 
 fn shade(mesh: &Mesh, scene: &Scene<'_>, s: &Settings, eye: Vec3, dir: Vec3, far: f32) -> [u8; 3] {

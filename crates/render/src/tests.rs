@@ -213,3 +213,26 @@ fn marks_ring_the_query_in_red_and_are_dashed_where_hidden() {
         .count();
     assert!((100..300).contains(&drawn), "dashed: {drawn} of 360");
 }
+
+#[test]
+fn a_render_reports_its_rows_and_stops_when_asked() {
+    let mesh = square(true);
+    let bvh = TriangleBvh::build(&mesh);
+    let scene = Scene {
+        bvh: &bvh,
+        texture: None,
+        textured: None,
+    };
+    let s = settings(200);
+    let seen = std::sync::Mutex::new(Vec::new());
+    let image = render_with_progress(&mesh, &scene, &s, &|f| {
+        seen.lock().unwrap().push(f);
+        true
+    })
+    .unwrap();
+    assert_eq!(image, render(&mesh, &scene, &s));
+    let seen = seen.into_inner().unwrap();
+    assert_eq!(seen.len(), 100, "a report every two of the 200 rows");
+    assert_eq!(seen.iter().copied().fold(0.0, f32::max), 1.0);
+    assert!(render_with_progress(&mesh, &scene, &s, &|f| f < 0.5).is_none());
+}
