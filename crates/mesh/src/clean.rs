@@ -107,9 +107,9 @@ fn edge_face_counts(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
 /// Splits every vertex whose faces form more than one fan, faces joined through the edges at
 /// the vertex that have exactly two faces (an edge with more joins none of them). The fan
 /// holding the vertex's lowest face keeps it; each other fan gets a copy, numbered after
-/// every existing vertex in (vertex, fan) order. Returns the copies' sources.
-fn split_fans(vertex_count: usize, triangles: &mut [[u32; 3]]) -> Vec<u32> {
-    let counts = edge_face_counts(triangles);
+/// every existing vertex in (vertex, fan) order. `counts` are [`edge_face_counts`] of the
+/// triangles. Returns the copies' sources.
+fn split_fans(vertex_count: usize, triangles: &mut [[u32; 3]], counts: &[[u32; 3]]) -> Vec<u32> {
     let adjacency = VertexFaces::new(vertex_count, triangles);
     let tris: &[[u32; 3]] = triangles;
     // Per vertex: the fan of each of its faces (in adjacency order) and the number of fans.
@@ -256,7 +256,7 @@ impl Mesh {
             report.nonmanifold_edges = keys.len();
         }
         let before = source.len();
-        let copies = split_fans(source.len(), &mut triangles);
+        let copies = split_fans(source.len(), &mut triangles, &counts);
         let copied: Vec<u32> = copies.iter().map(|&v| source[v as usize]).collect();
         source.extend(copied);
         report.split_vertices = source.len() - before;

@@ -118,18 +118,19 @@ pub fn geodesic_ball(mesh: &Mesh, adjacency: &VertexFaces, centre: u32, radius: 
 /// sheet on an edge is not entered through that edge. Not checked for topology; see
 /// [`Patch::check_disc`].
 pub fn patch(mesh: &Mesh, adjacency: &VertexFaces, centre: u32, radius: f32) -> Result<Patch, PatchError> {
-    let (kept, ball) = patch_faces(mesh, adjacency, centre, radius)?;
+    let ball = geodesic_ball(mesh, adjacency, centre, radius);
+    let kept = patch_faces(mesh, adjacency, centre, radius, &ball)?;
     Ok(assemble(mesh, centre, &kept, &ball))
 }
 
-/// [`patch`]'s faces (mesh indices) and the geodesic ball they were cut from.
+/// [`patch`]'s faces (mesh indices), cut from `ball`, the geodesic ball of `radius`.
 fn patch_faces(
     mesh: &Mesh,
     adjacency: &VertexFaces,
     centre: u32,
     radius: f32,
-) -> Result<(BTreeSet<u32>, BTreeMap<u32, f32>), PatchError> {
-    let ball = geodesic_ball(mesh, adjacency, centre, radius);
+    ball: &BTreeMap<u32, f32>,
+) -> Result<BTreeSet<u32>, PatchError> {
     let triangles = mesh.triangles();
     let inside = |f: u32| triangles[f as usize].iter().all(|v| ball.contains_key(v));
     let mut faces: Vec<u32> = ball
@@ -195,7 +196,7 @@ fn patch_faces(
             }
         }
     }
-    Ok((kept, ball))
+    Ok(kept)
 }
 
 /// The patch made of the faces `kept`, with each vertex's geodesic distance: from `ball`, or
@@ -266,10 +267,14 @@ const SHRINK: f32 = 0.85;
 /// does, is the one at the radius asked for.
 pub fn disc_patch(mesh: &Mesh, adjacency: &VertexFaces, centre: u32, radius: f32) -> Result<DiscPatch, PatchError> {
     let mut first_error = None;
+    // One Dijkstra: a smaller radius's ball is this one's vertices within it, at the same
+    // distances (their shortest paths stay inside the smaller ball).
+    let whole = geodesic_ball(mesh, adjacency, centre, radius);
     let mut r = radius;
     for _ in 0..=SHRINK_STEPS {
-        match patch_faces(mesh, adjacency, centre, r) {
-            Ok((mut kept, ball)) => {
+        let ball: BTreeMap<u32, f32> = whole.iter().filter(|e| *e.1 <= r).map(|(&v, &d)| (v, d)).collect();
+        match patch_faces(mesh, adjacency, centre, r, &ball) {
+            Ok(mut kept) => {
                 let before = kept.len();
                 fill_islands(mesh, adjacency, &mut kept);
                 let p = assemble(mesh, centre, &kept, &ball);
