@@ -118,4 +118,47 @@ mod tests {
         }
         assert_eq!(count, 19);
     }
+
+    /// Saving a large mesh moves its progress bar: fractions strictly between 0 and 1 reach
+    /// the run's progress sink while `save` writes (not only the engine's 0 and 1).
+    #[test]
+    fn save_reports_progress_while_it_writes() {
+        use sample_engine::{Engine, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, RunOptions};
+        let mut r = Registry::new();
+        register_all(&mut r).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("big.ply");
+        let spec = GraphSpec {
+            nodes: vec![
+                NodeSpec {
+                    id: "mesh".into(),
+                    kind: "fixture".into(),
+                    params: [("vertices".to_owned(), ParamValue::Int(200_000))].into(),
+                    inputs: Default::default(),
+                },
+                NodeSpec {
+                    id: "save".into(),
+                    kind: "save".into(),
+                    params: [("path".to_owned(), ParamValue::Path(out.display().to_string()))].into(),
+                    inputs: [("mesh".to_owned(), PortRef::parse("mesh"))].into(),
+                },
+            ],
+        };
+        let graph = Graph::build(&spec, &r).unwrap();
+        let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = seen.clone();
+        let opts = RunOptions {
+            progress: Some(Arc::new(move |node: &str, f: f32| {
+                if node == "save" {
+                    sink.lock().unwrap().push(f);
+                }
+            })),
+            ..RunOptions::default()
+        };
+        let e = Engine::new().run_with(&graph, &opts);
+        assert!(e.ok(), "{:?}", e.log);
+        let seen = seen.lock().unwrap();
+        let between = seen.iter().filter(|&&f| f > 0.0 && f < 1.0).count();
+        assert!(between >= 2, "{seen:?}");
+    }
 }

@@ -29,7 +29,7 @@ impl NodeKind for Save {
         }
     }
     crate::files::writes_path_reads_texture!();
-    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let path = target(params)?;
         let mut options = sample_mesh_io::SaveOptions::default();
@@ -46,7 +46,8 @@ impl NodeKind for Save {
             sample_mesh_io::write_atomically(&tex, &png).map_err(|e| e.to_string())?;
             options.texture = Some(tex);
         }
-        sample_mesh_io::save(&m.mesh, &path, &options).map_err(|e| e.to_string())?;
+        sample_mesh_io::save_with_progress(&m.mesh, &path, &options, &|f| ctx.progress(f))
+            .map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(Written::record(path, m.fingerprint())?)])
     }
 }

@@ -1,4 +1,5 @@
-//! Evaluation: nodes in dependency order, independent ones in parallel (rayon), each result
+//! Evaluation: each node as soon as its inputs are ready, independent ones in parallel
+//! (rayon), so a slow branch never holds up another; each result
 //! cached under a key made of exactly what the node reads (kind id and version, parameter
 //! values, input fingerprints). Because keys use the inputs' fingerprints rather than the
 //! upstream keys, a node that recomputes to an equal output stops the recompute from
@@ -12,8 +13,9 @@
 
 use std::collections::{HashMap, HashSet};
 use std::hash::Hash;
+use std::panic::AssertUnwindSafe;
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use petgraph::stable_graph::NodeIndex;
@@ -93,8 +95,9 @@ pub struct RunOptions {
     /// Node ids whose values the caller reads from [`Evaluation::outputs`]: decoded from the
     /// store on a hit (other hits are only decoded when a node that computes needs them).
     pub want: Vec<String>,
-    /// Called with each log entry as soon as its node has settled (a level at a time, in the
-    /// log's order), for output that shows the run as it goes.
+    /// Called with each log entry as soon as its node has settled (in the order nodes settle,
+    /// which depends on timing; [`Evaluation::log`] is in the graph's order), for output that
+    /// shows the run as it goes.
     pub on_entry: Option<EntrySink>,
 }
 
@@ -118,7 +121,8 @@ pub struct Engine {
 
 /// The outcome of one evaluation.
 pub struct Evaluation {
-    /// One entry per node, in evaluation order.
+    /// One entry per node, in the graph's order: by level (a node's level is one more than its
+    /// deepest input's), file order within a level, whatever order the nodes finished in.
     pub log: Vec<LogEntry>,
     /// Problems that did not fail a node (an unusable cache entry, a failed cache write).
     pub warnings: Vec<String>,
@@ -248,7 +252,7 @@ impl Engine {
         }
     }
 
-    /// Evaluates a node's kind on its (loaded) inputs.
+    /// Evaluates a node's kind on its (loaded) inputs, here and now.
     fn compute(
         &self,
         graph: &Graph,
@@ -256,34 +260,7 @@ impl Engine {
         slots: &HashMap<NodeIndex, Slot>,
         opts: &RunOptions,
     ) -> Result<Entry, String> {
-        let node = graph.node(i);
-        let mut inputs = Vec::with_capacity(node.inputs.len());
-        for &(from, out) in &node.inputs {
-            let values = slots
-                .get(&from)
-                .and_then(|s| s.values.as_ref())
-                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id))?;
-            inputs.push(values[out].clone());
-        }
-        if opts.cancel.is_cancelled() {
-            return Err(CANCELLED.to_owned());
-        }
-        let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
-        let declared = node.kind.outputs().len();
-        // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
-        ctx.progress(0.0);
-        let outputs = node.kind.eval(&inputs, &node.params, &ctx);
-        ctx.progress(1.0);
-        let outputs = outputs?;
-        if outputs.len() != declared {
-            return Err(format!("returned {} outputs, declares {declared}", outputs.len()));
-        }
-        let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
-        Ok(Entry {
-            outputs,
-            fingerprints,
-            notes: ctx.take_notes(),
-        })
+        evaluate(graph, i, input_values(graph, i, slots)?, opts)
     }
 
     /// Decodes a node's outputs from the store, checking they are what the entry recorded.
@@ -308,28 +285,6 @@ impl Engine {
             fingerprints: fps.to_vec(),
             notes: Vec::new(),
         })
-    }
-
-    /// Writes a fresh entry to the store when every output can be encoded.
-    fn persist(&self, graph: &Graph, i: NodeIndex, key: Fingerprint, entry: &Entry) -> Option<String> {
-        let store = self.store.as_ref()?;
-        let node = graph.node(i);
-        let mut outs = Vec::with_capacity(entry.outputs.len());
-        for ((spec, v), &fp) in node.kind.outputs().iter().zip(&entry.outputs).zip(&entry.fingerprints) {
-            graph.registry().decoder(spec.ty)?;
-            let bytes = v.encode()?;
-            outs.push((
-                StoredOutput {
-                    ty: spec.ty.to_owned(),
-                    fingerprint: fp,
-                },
-                bytes,
-            ));
-        }
-        store
-            .save(key, node.kind.id(), &outs)
-            .err()
-            .map(|e| format!("`{}`: could not write its cache entry: {e}", node.id))
     }
 
     /// Makes a node's values available: from memory, by decoding its stored entry, or, when
@@ -378,7 +333,9 @@ impl Engine {
                              its kind is not deterministic or changed without a version bump (a bug)"
                     ));
                 }
-                warnings.extend(self.persist(graph, i, key, &e));
+                if let Some(store) = &self.store {
+                    warnings.extend(persist(&**store, graph, i, key, &e));
+                }
                 e
             }
         };
@@ -427,59 +384,37 @@ impl Engine {
     }
 
     /// Evaluates every node of the graph with options.
+    ///
+    /// A node starts as soon as its own inputs have settled, not when a whole level has: each
+    /// computation runs on the pool with its input values, and when it finishes, the thread
+    /// that ran it takes the evaluation's lock, settles the node and starts the dependants it
+    /// released. No thread waits for another's work, so this holds with any number of threads
+    /// (one included), and a slow branch does not hold up an independent one.
     pub fn run_with(&mut self, graph: &Graph, opts: &RunOptions) -> Evaluation {
-        let mut run = Run {
-            graph,
-            opts,
-            slots: HashMap::new(),
-            log: Vec::new(),
-            warnings: Vec::new(),
-            used: HashSet::new(),
-        };
         self.decode_secs = 0.0;
         self.recomputed.clear();
-        for nodes in levels(graph) {
-            if opts.cancel.is_cancelled() {
-                let cancelled: Vec<LogEntry> = nodes
-                    .iter()
-                    .map(|&i| run.entry(i, 0.0, Status::Cancelled, None))
-                    .collect();
-                if let Some(sink) = &opts.on_entry {
-                    cancelled.iter().for_each(|e| sink(e));
-                }
-                run.log.extend(cancelled);
-                continue;
-            }
-            let mut level = Level::default();
-            let (mut tasks, hits) = self.look_up(&run, &nodes, &mut level);
-            tasks.extend(self.accept_hits(&mut run, hits, &mut level));
-            let ready = self.load_inputs(&mut run, tasks, &mut level);
-            let results: Vec<(Task, Result<Entry, String>, f64)> = ready
-                .into_par_iter()
-                .map(|t| {
-                    let start = Instant::now();
-                    let r = self.compute(graph, t.node, &run.slots, opts);
-                    (t, r, start.elapsed().as_secs_f64())
-                })
-                .collect();
-            let fresh = self.record_results(&mut run, results, &mut level);
-            let failed_writes: Vec<String> = fresh
-                .par_iter()
-                .filter_map(|(i, key, e)| self.persist(graph, *i, *key, e))
-                .collect();
-            run.warnings.extend(failed_writes);
-            let settled: Vec<LogEntry> = nodes.iter().filter_map(|i| level.entries.remove(i)).collect();
-            if let Some(sink) = &opts.on_entry {
-                settled.iter().for_each(|e| sink(e));
-            }
-            run.log.extend(settled);
-        }
-        self.finish(run)
+        let state = Mutex::new(Scheduler {
+            engine: &mut *self,
+            plan: Plan::new(graph),
+            book: Book::default(),
+            run: Run {
+                graph,
+                opts,
+                slots: HashMap::new(),
+                log: Vec::new(),
+                warnings: Vec::new(),
+                notes: Vec::new(),
+                used: HashSet::new(),
+            },
+        });
+        rayon::in_place_scope(|scope| advance(&state, scope, None));
+        let Scheduler { run, plan, .. } = state.into_inner().unwrap_or_else(|e| e.into_inner());
+        self.finish(run, &plan)
     }
 
     /// Each node's key, and where it leads (in parallel): failures are logged, misses become
     /// tasks, and what memory or the store holds is returned as hits.
-    fn look_up(&self, run: &Run<'_>, nodes: &[NodeIndex], level: &mut Level) -> (Vec<Task>, Vec<Hit>) {
+    fn look_up(&self, run: &Run<'_>, nodes: &[NodeIndex], book: &mut Book) -> (Vec<Task>, Vec<Hit>) {
         let found: Vec<(NodeIndex, Instant, f64, Found)> = nodes
             .par_iter()
             .map(|&i| {
@@ -520,11 +455,11 @@ impl Engine {
             .collect();
         let (mut tasks, mut hits) = (Vec::new(), Vec::new());
         for (i, start, secs, found) in found {
-            level.starts.insert(i, start);
-            level.own.insert(i, secs);
+            book.starts.insert(i, start);
+            book.own.insert(i, secs);
             match found {
-                Found::Failed(e) => level.log(run, i, Status::Failed, Some(e)),
-                Found::Skipped(e) => level.log(run, i, Status::Skipped, Some(e)),
+                Found::Failed(e) => book.log(run, i, Status::Failed, Some(e)),
+                Found::Skipped(e) => book.log(run, i, Status::Skipped, Some(e)),
                 Found::Miss(key) => tasks.push(Task {
                     node: i,
                     key,
@@ -551,7 +486,7 @@ impl Engine {
     /// result loaded and checked, and one that no longer holds is recomputed; wanted values
     /// are decoded; under verify every hit is recomputed and compared. Returns the hits to
     /// compute.
-    fn accept_hits(&mut self, run: &mut Run<'_>, hits: Vec<Hit>, level: &mut Level) -> Vec<Task> {
+    fn accept_hits(&mut self, run: &mut Run<'_>, hits: Vec<Hit>, book: &mut Book) -> Vec<Task> {
         let graph = run.graph;
         let mut tasks = Vec::new();
         for hit in hits {
@@ -580,7 +515,7 @@ impl Engine {
                 && let Err(e) = self.materialize(graph, i, &mut run.slots, run.opts, &mut run.warnings)
             {
                 run.slots.remove(&i);
-                level.log(run, i, Status::Failed, Some(e));
+                book.log(run, i, Status::Failed, Some(e));
                 continue;
             }
             if !valid {
@@ -597,7 +532,7 @@ impl Engine {
                     expected: Some(fingerprints),
                 });
             } else {
-                level.log(run, i, Status::Cached, None);
+                book.log(run, i, Status::Cached, None);
             }
         }
         tasks
@@ -606,7 +541,7 @@ impl Engine {
     /// Loads what the tasks read: first every stored input in parallel (a feature space is
     /// several large values), then whatever is left one by one (an unusable entry is
     /// recomputed there). Returns the tasks whose inputs are all at hand.
-    fn load_inputs(&mut self, run: &mut Run<'_>, tasks: Vec<Task>, level: &mut Level) -> Vec<Task> {
+    fn load_inputs(&mut self, run: &mut Run<'_>, tasks: Vec<Task>, book: &mut Book) -> Vec<Task> {
         let graph = run.graph;
         self.prefetch(graph, &tasks, &mut run.slots);
         let mut ready = Vec::new();
@@ -619,97 +554,83 @@ impl Engine {
                 Ok(()) => ready.push(t),
                 Err(e) => {
                     run.slots.remove(&t.node);
-                    level.log(run, t.node, Status::Failed, Some(e));
+                    book.log(run, t.node, Status::Failed, Some(e));
                 }
             }
         }
         ready
     }
 
-    /// Logs what each computation gave: a failure or a cancel; under verify, a match with the
+    /// Logs what a computation gave: a failure or a cancel; under verify, a match with the
     /// cached result or the bug it reveals; otherwise a fresh result (or an early cutoff when it
-    /// equals the last one), kept in memory and returned for the store.
-    fn record_results(
-        &mut self,
-        run: &mut Run<'_>,
-        results: Vec<(Task, Result<Entry, String>, f64)>,
-        level: &mut Level,
-    ) -> Vec<(NodeIndex, Fingerprint, Entry)> {
-        let mut fresh = Vec::new();
-        for (t, r, secs) in results {
-            let i = t.node;
-            *level.own.entry(i).or_default() += secs;
-            let id = &run.graph.node(i).id;
-            match (r, t.expected) {
-                (Err(e), _) => {
+    /// equals the last one), kept in memory (the worker that computed it writes it to the store).
+    fn record_result(&mut self, run: &mut Run<'_>, t: Task, r: Result<Entry, String>, secs: f64, book: &mut Book) {
+        let i = t.node;
+        *book.own.entry(i).or_default() += secs;
+        let id = &run.graph.node(i).id;
+        match (r, t.expected) {
+            (Err(e), _) => {
+                run.slots.remove(&i);
+                let status = if e == CANCELLED && run.opts.cancel.is_cancelled() {
+                    Status::Cancelled
+                } else {
+                    Status::Failed
+                };
+                book.log(run, i, status, (status == Status::Failed).then_some(e));
+            }
+            (Ok(e), Some(expected)) => {
+                if e.fingerprints == expected {
+                    book.log(run, i, Status::Cached, None);
+                    let slot = run.slots.get_mut(&i).expect("a hit has a slot");
+                    slot.values.get_or_insert(e.outputs.clone());
+                    self.memory.entry(t.key).or_insert(e);
+                } else {
                     run.slots.remove(&i);
-                    let status = if e == CANCELLED && run.opts.cancel.is_cancelled() {
-                        Status::Cancelled
-                    } else {
-                        Status::Failed
-                    };
-                    level.log(run, i, status, (status == Status::Failed).then_some(e));
-                }
-                (Ok(e), Some(expected)) => {
-                    if e.fingerprints == expected {
-                        level.log(run, i, Status::Cached, None);
-                        let slot = run.slots.get_mut(&i).expect("a hit has a slot");
-                        slot.values.get_or_insert(e.outputs.clone());
-                        self.memory.entry(t.key).or_insert(e);
-                    } else {
-                        run.slots.remove(&i);
-                        let msg = format!(
-                            "cache verification failed: `{id}` recomputed to a result other than its cached \
-                             one (its kind is not deterministic or changed without a version bump: a bug)"
-                        );
-                        level.log(run, i, Status::Failed, Some(msg));
-                    }
-                }
-                (Ok(e), None) => {
-                    let status = if self.previous.get(id) == Some(&e.fingerprints) {
-                        Status::Cutoff
-                    } else {
-                        Status::Computed
-                    };
-                    level.log(run, i, status, None);
-                    run.warnings.extend(e.notes.iter().map(|n| format!("`{id}`: {n}")));
-                    run.used.insert(t.key);
-                    run.slots.insert(
-                        i,
-                        Slot {
-                            key: t.key,
-                            fingerprints: e.fingerprints.clone(),
-                            values: Some(e.outputs.clone()),
-                        },
+                    let msg = format!(
+                        "cache verification failed: `{id}` recomputed to a result other than its cached \
+                         one (its kind is not deterministic or changed without a version bump: a bug)"
                     );
-                    self.memory.insert(t.key, e.clone());
-                    fresh.push((i, t.key, e));
+                    book.log(run, i, Status::Failed, Some(msg));
                 }
             }
+            (Ok(e), None) => {
+                let status = if self.previous.get(id) == Some(&e.fingerprints) {
+                    Status::Cutoff
+                } else {
+                    Status::Computed
+                };
+                book.log(run, i, status, None);
+                run.notes.extend(e.notes.iter().map(|n| (i, format!("`{id}`: {n}"))));
+                run.used.insert(t.key);
+                run.slots.insert(
+                    i,
+                    Slot {
+                        key: t.key,
+                        fingerprints: e.fingerprints.clone(),
+                        values: Some(e.outputs.clone()),
+                    },
+                );
+                self.memory.insert(t.key, e);
+            }
         }
-        fresh
     }
 
     /// The evaluation: recomputed hits relabelled, fingerprints remembered for early cutoff,
     /// memory trimmed to what this evaluation used when a store keeps the rest.
-    fn finish(&mut self, run: Run<'_>) -> Evaluation {
+    fn finish(&mut self, run: Run<'_>, plan: &Plan) -> Evaluation {
         let Run {
             graph,
             slots,
             mut log,
-            warnings,
+            mut warnings,
+            mut notes,
             used,
             opts,
-            ..
         } = run;
         // A cached node recomputed because its entry was unusable says so, with its time (and
         // a caller shown the `cached` line as it settled gets the corrected one).
         for (i, secs) in std::mem::take(&mut self.recomputed) {
-            let id = &graph.node(i).id;
-            if let Some(e) = log
-                .iter_mut()
-                .find(|e: &&mut LogEntry| e.node == *id && e.status == Status::Cached)
-            {
+            if let Some((_, e)) = log.iter_mut().find(|(n, e)| *n == i && e.status == Status::Cached) {
                 e.status = Status::Computed;
                 e.secs += secs;
                 if let Some(sink) = &opts.on_entry {
@@ -717,6 +638,12 @@ impl Engine {
                 }
             }
         }
+        // Nodes settle in the order their work finished; the log and the nodes' notes read in
+        // the graph's order, the same whatever the timing.
+        log.sort_by_key(|(i, _)| plan.rank[i]);
+        notes.sort_by_key(|(i, _)| plan.rank[i]);
+        warnings.extend(notes.into_iter().map(|(_, n)| n));
+        let log = log.into_iter().map(|(_, e)| e).collect();
         for (&i, slot) in &slots {
             self.previous
                 .insert(graph.node(i).id.clone(), slot.fingerprints.clone());
@@ -741,38 +668,72 @@ impl Engine {
     }
 }
 
-/// The graph's levels: a node's level is one more than its deepest input's, and a level runs
-/// in parallel. Within a level, file order: logs read in the order the graph was written.
-fn levels(graph: &Graph) -> Vec<Vec<NodeIndex>> {
-    let mut level: HashMap<NodeIndex, usize> = HashMap::new();
-    let mut levels: Vec<Vec<NodeIndex>> = Vec::new();
-    for &i in graph.order() {
-        let l = graph
-            .node(i)
-            .inputs
-            .iter()
-            .map(|(from, _)| level[from] + 1)
-            .max()
-            .unwrap_or(0);
-        level.insert(i, l);
-        if levels.len() <= l {
-            levels.resize(l + 1, Vec::new());
-        }
-        levels[l].push(i);
-    }
-    for l in &mut levels {
-        l.sort_unstable();
-    }
-    levels
+/// Which nodes may start: each node's count of inputs not yet settled, its dependants, and
+/// its rank in the graph's order (by level, a node's level being one more than its deepest
+/// input's; file order within a level), which the log is sorted by.
+struct Plan {
+    rank: HashMap<NodeIndex, usize>,
+    waiting: HashMap<NodeIndex, usize>,
+    dependants: HashMap<NodeIndex, Vec<NodeIndex>>,
+    ready: Vec<NodeIndex>,
 }
 
-/// One evaluation's state as it moves through the levels.
+impl Plan {
+    fn new(graph: &Graph) -> Self {
+        let mut level: HashMap<NodeIndex, usize> = HashMap::new();
+        let mut waiting = HashMap::new();
+        let mut dependants: HashMap<NodeIndex, Vec<NodeIndex>> = HashMap::new();
+        for &i in graph.order() {
+            let mut inputs: Vec<NodeIndex> = graph.node(i).inputs.iter().map(|&(from, _)| from).collect();
+            inputs.sort_unstable();
+            inputs.dedup();
+            level.insert(i, inputs.iter().map(|from| level[from] + 1).max().unwrap_or(0));
+            for &from in &inputs {
+                dependants.entry(from).or_default().push(i);
+            }
+            waiting.insert(i, inputs.len());
+        }
+        let mut order: Vec<NodeIndex> = graph.order().to_vec();
+        order.sort_unstable_by_key(|i| (level[i], *i));
+        let rank = order.iter().enumerate().map(|(r, &i)| (i, r)).collect();
+        let ready = order.into_iter().filter(|i| waiting[i] == 0).collect();
+        Self {
+            rank,
+            waiting,
+            dependants,
+            ready,
+        }
+    }
+
+    /// The nodes whose inputs have all settled and that have not been taken, in rank order.
+    fn take_ready(&mut self) -> Vec<NodeIndex> {
+        let mut ready = std::mem::take(&mut self.ready);
+        ready.sort_unstable_by_key(|i| self.rank[i]);
+        ready
+    }
+
+    /// Marks a node settled: the dependants it was the last input of become ready.
+    fn settled(&mut self, i: NodeIndex) {
+        for d in self.dependants.remove(&i).unwrap_or_default() {
+            let left = self.waiting.get_mut(&d).expect("every node has a count");
+            *left -= 1;
+            if *left == 0 {
+                self.ready.push(d);
+            }
+        }
+    }
+}
+
+/// One evaluation's state as its nodes settle.
 struct Run<'a> {
     graph: &'a Graph,
     opts: &'a RunOptions,
     slots: HashMap<NodeIndex, Slot>,
-    log: Vec<LogEntry>,
+    /// Entries in the order their nodes settled.
+    log: Vec<(NodeIndex, LogEntry)>,
     warnings: Vec<String>,
+    /// What nodes noted for the user, and failed cache writes, by node.
+    notes: Vec<(NodeIndex, String)>,
     /// The keys this evaluation read or wrote: what memory keeps when a store holds the rest.
     used: HashSet<Fingerprint>,
 }
@@ -788,6 +749,15 @@ impl Run<'_> {
             error,
         }
     }
+
+    /// A node's entry is final: the caller sees it now, and its dependants may start.
+    fn settle(&mut self, plan: &mut Plan, i: NodeIndex, entry: LogEntry) {
+        if let Some(sink) = &self.opts.on_entry {
+            sink(&entry);
+        }
+        self.log.push((i, entry));
+        plan.settled(i);
+    }
 }
 
 /// A node whose key memory or the store holds.
@@ -799,17 +769,24 @@ struct Hit {
     values: Option<Vec<Value>>,
 }
 
-/// One level's log lines as its nodes settle, when each node started and the time spent on
-/// its own work (its key, with any file it reads, and its evaluation), which is what its log
-/// line reports: not the level's, which the slowest of its nodes sets.
+/// A computation the pool has finished.
+struct Done {
+    task: Task,
+    result: Result<Entry, String>,
+    secs: f64,
+}
+
+/// Log lines of nodes not yet settled, when each node started and the time spent on its own
+/// work (its key, with any file it reads, and its evaluation), which is what its log line
+/// reports: not the time it waited for a thread.
 #[derive(Default)]
-struct Level {
+struct Book {
     entries: HashMap<NodeIndex, LogEntry>,
     starts: HashMap<NodeIndex, Instant>,
     own: HashMap<NodeIndex, f64>,
 }
 
-impl Level {
+impl Book {
     fn log(&mut self, run: &Run<'_>, i: NodeIndex, status: Status, error: Option<String>) {
         // (A hit's decoding is reported for the whole run, as `decode_secs`.)
         let secs = match self.own.get(&i) {
@@ -818,5 +795,145 @@ impl Level {
         };
         let entry = run.entry(i, secs, status, error);
         self.entries.insert(i, entry);
+    }
+}
+
+/// The values a node reads, from its inputs' slots (loaded before it is handed to the pool).
+fn input_values(graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Vec<Value>, String> {
+    graph
+        .node(i)
+        .inputs
+        .iter()
+        .map(|&(from, out)| {
+            slots
+                .get(&from)
+                .and_then(|s| s.values.as_ref())
+                .map(|values| values[out].clone())
+                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id))
+        })
+        .collect()
+}
+
+/// Evaluates a node's kind on its input values. A kind that panics (a bug) fails its node
+/// with the panic's message instead of taking the run down.
+fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) -> Result<Entry, String> {
+    let node = graph.node(i);
+    if opts.cancel.is_cancelled() {
+        return Err(CANCELLED.to_owned());
+    }
+    let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
+    let declared = node.kind.outputs().len();
+    // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
+    ctx.progress(0.0);
+    let outputs = std::panic::catch_unwind(AssertUnwindSafe(|| node.kind.eval(&inputs, &node.params, &ctx)));
+    ctx.progress(1.0);
+    let outputs = outputs.map_err(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".to_owned());
+        format!("panicked ({why}): a bug in kind `{}`", node.kind.id())
+    })??;
+    if outputs.len() != declared {
+        return Err(format!("returned {} outputs, declares {declared}", outputs.len()));
+    }
+    let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
+    Ok(Entry {
+        outputs,
+        fingerprints,
+        notes: ctx.take_notes(),
+    })
+}
+
+/// Writes a fresh entry to the store when every output can be encoded; the problem, if the
+/// write failed.
+fn persist(store: &dyn Store, graph: &Graph, i: NodeIndex, key: Fingerprint, entry: &Entry) -> Option<String> {
+    let node = graph.node(i);
+    let mut outs = Vec::with_capacity(entry.outputs.len());
+    for ((spec, v), &fp) in node.kind.outputs().iter().zip(&entry.outputs).zip(&entry.fingerprints) {
+        graph.registry().decoder(spec.ty)?;
+        let bytes = v.encode()?;
+        outs.push((
+            StoredOutput {
+                ty: spec.ty.to_owned(),
+                fingerprint: fp,
+            },
+            bytes,
+        ));
+    }
+    store
+        .save(key, node.kind.id(), &outs)
+        .err()
+        .map(|e| format!("`{}`: could not write its cache entry: {e}", node.id))
+}
+
+/// One evaluation behind its lock: the engine, which nodes may start, and what has settled.
+struct Scheduler<'e, 'a> {
+    engine: &'e mut Engine,
+    plan: Plan,
+    book: Book,
+    run: Run<'a>,
+}
+
+/// Settles a finished computation (when given one), then starts every node that is ready:
+/// cache lookups and hits here, under the lock; computations on the pool, each of which calls
+/// this again when it is done and then writes its fresh result to the store.
+fn advance<'s>(state: &'s Mutex<Scheduler<'_, '_>>, scope: &rayon::Scope<'s>, done: Option<Done>) {
+    let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+    let Scheduler {
+        engine,
+        plan,
+        book,
+        run,
+    } = &mut *guard;
+    let (graph, opts) = (run.graph, run.opts);
+    if let Some(Done { task, result, secs }) = done {
+        let i = task.node;
+        engine.record_result(run, task, result, secs, book);
+        if let Some(entry) = book.entries.remove(&i) {
+            run.settle(plan, i, entry);
+        }
+    }
+    loop {
+        let batch = plan.take_ready();
+        if batch.is_empty() {
+            return;
+        }
+        if opts.cancel.is_cancelled() {
+            for &i in &batch {
+                book.entries.insert(i, run.entry(i, 0.0, Status::Cancelled, None));
+            }
+        } else {
+            let (mut tasks, hits) = engine.look_up(run, &batch, book);
+            tasks.extend(engine.accept_hits(run, hits, book));
+            for task in engine.load_inputs(run, tasks, book) {
+                let inputs = input_values(graph, task.node, &run.slots);
+                let store = engine.store.clone();
+                scope.spawn(move |scope| {
+                    let start = Instant::now();
+                    let result = inputs.and_then(|inputs| evaluate(graph, task.node, inputs, opts));
+                    let secs = start.elapsed().as_secs_f64();
+                    // A fresh result goes to the store once its dependants have started.
+                    let fresh = match (&result, &task.expected, store) {
+                        (Ok(entry), None, Some(store)) => Some((entry.clone(), store)),
+                        _ => None,
+                    };
+                    let (node, key) = (task.node, task.key);
+                    advance(state, scope, Some(Done { task, result, secs }));
+                    if let Some((entry, store)) = fresh
+                        && let Some(why) = persist(&*store, graph, node, key, &entry)
+                    {
+                        let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+                        guard.run.notes.push((node, why));
+                    }
+                });
+            }
+        }
+        for i in batch {
+            if let Some(entry) = book.entries.remove(&i) {
+                run.settle(plan, i, entry);
+            }
+        }
     }
 }

@@ -810,3 +810,103 @@ fn every_entry_reaches_the_sink_as_its_node_settles_in_log_order() {
     assert_eq!(*seen.lock().unwrap(), logged);
     assert_eq!(logged.len(), 5);
 }
+
+/// Waits (up to 20 s) for a flag another node raises, then passes its input on.
+struct Gate(Arc<std::sync::atomic::AtomicBool>);
+
+impl NodeKind for Gate {
+    fn spec(&self) -> KindSpec {
+        pass_through("gate", "passes a number on once the signal node has run")
+    }
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        let start = std::time::Instant::now();
+        while !self.0.load(std::sync::atomic::Ordering::SeqCst) {
+            if start.elapsed().as_secs() >= 20 {
+                return Err("the signal never came".into());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        Ok(vec![Arc::new(Num(num(&inputs[0])))])
+    }
+}
+
+/// Raises the gate's flag.
+struct Signal(Arc<std::sync::atomic::AtomicBool>);
+
+impl NodeKind for Signal {
+    fn spec(&self) -> KindSpec {
+        pass_through("signal", "lets the gate through")
+    }
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        self.0.store(true, std::sync::atomic::Ordering::SeqCst);
+        Ok(vec![Arc::new(Num(num(&inputs[0])))])
+    }
+}
+
+/// `gate` (level 1) waits for `signal`, which is two levels deep on an independent branch:
+/// run level by level, `signal` could not start before `gate` ended, and `gate` fails after
+/// 20 s. Nodes that start when their own inputs are ready let it through at once.
+#[test]
+fn a_slow_branch_does_not_hold_up_an_independent_one() {
+    let flag = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut reg = registry();
+    reg.register(Arc::new(Gate(flag.clone()))).unwrap();
+    reg.register(Arc::new(Signal(flag))).unwrap();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("a", "number", &[("value", ParamValue::Float(1.0))], &[]),
+            node("gate", "gate", &[], &[("x", "a")]),
+            node("c", "clamp", &[], &[("x", "a")]),
+            node("signal", "signal", &[], &[("x", "c")]),
+        ],
+    };
+    let g = Graph::build(&spec, &reg).unwrap();
+    let settled = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink_settled = settled.clone();
+    let opts = RunOptions {
+        on_entry: Some(Arc::new(move |e: &LogEntry| {
+            sink_settled.lock().unwrap().push(e.node.clone())
+        })),
+        ..RunOptions::default()
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let e = pool.install(|| Engine::new().run_with(&g, &opts));
+    assert!(e.ok(), "{:?}", e.log);
+    // Settled as they finished; logged in the graph's order.
+    assert_eq!(*settled.lock().unwrap(), ["a", "c", "signal", "gate"]);
+    let logged: Vec<&str> = e.log.iter().map(|l| l.node.as_str()).collect();
+    assert_eq!(logged, ["a", "gate", "c", "signal"]);
+}
+
+/// Panics: a bug in a kind.
+struct Panicking;
+
+impl NodeKind for Panicking {
+    fn spec(&self) -> KindSpec {
+        pass_through("panicking", "panics")
+    }
+    fn eval(&self, _inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+        panic!("boom")
+    }
+}
+
+#[test]
+fn a_kind_that_panics_fails_its_node_and_the_run_goes_on() {
+    let mut reg = registry();
+    reg.register(Arc::new(Panicking)).unwrap();
+    let spec = GraphSpec {
+        nodes: vec![
+            node("a", "number", &[("value", ParamValue::Float(1.0))], &[]),
+            node("p", "panicking", &[], &[("x", "a")]),
+            node("after", "clamp", &[], &[("x", "p")]),
+            node("other", "clamp", &[], &[("x", "a")]),
+        ],
+    };
+    let g = Graph::build(&spec, &reg).unwrap();
+    let e = Engine::new().run(&g);
+    let p = e.log.iter().find(|l| l.node == "p").unwrap();
+    assert_eq!(p.status, Status::Failed);
+    assert_eq!(p.error.as_deref(), Some("panicked (boom): a bug in kind `panicking`"));
+    assert_eq!(e.with_status(Status::Skipped), ["after"]);
+    assert_eq!(value_of(&g, &e, "other"), 1.0);
+}

@@ -30,7 +30,8 @@ pub use error::LoadError;
 pub use format::Format;
 pub use text::read_regular_file;
 pub use write::{
-    STALE_TEMPORARY, SaveError, SaveOptions, TEMPORARY_PREFIX, save, sweep_stale_temporaries, write_atomically,
+    STALE_TEMPORARY, SaveError, SaveOptions, TEMPORARY_PREFIX, save, save_with_progress, sweep_stale_temporaries,
+    write_atomically,
 };
 
 /// A mesh as loaded from a file, with what the loader had to say about it.

@@ -101,6 +101,40 @@ fn save_refuses_unknown_extension_and_bad_field_names() {
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
 
+/// A grid of `n` x `n` vertices, two triangles per cell.
+fn grid(n: u32) -> Mesh {
+    let positions = (0..n * n)
+        .map(|i| Vec3::new((i % n) as f32, (i / n) as f32, 0.0))
+        .collect();
+    let mut triangles = Vec::new();
+    for y in 0..n - 1 {
+        for x in 0..n - 1 {
+            let i = y * n + x;
+            triangles.push([i, i + 1, i + n]);
+            triangles.push([i + 1, i + n + 1, i + n]);
+        }
+    }
+    Mesh::new(positions, triangles).unwrap()
+}
+
+/// A mesh of several MiB reports its progress as it is written, in every format: rising
+/// fractions below 1 that get near the end (the OBJ's is an estimate).
+#[test]
+fn saving_a_large_mesh_reports_rising_progress() {
+    let m = grid(400);
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["ply", "glb", "obj"] {
+        let seen = std::cell::RefCell::new(Vec::new());
+        let path = dir.path().join(format!("m.{ext}"));
+        crate::save_with_progress(&m, &path, &SaveOptions::default(), &|f| seen.borrow_mut().push(f)).unwrap();
+        let seen = seen.into_inner();
+        assert!(seen.len() >= 3, "{ext}: {seen:?}");
+        assert!(seen.windows(2).all(|w| w[0] <= w[1]), "{ext}: {seen:?}");
+        assert!(seen.iter().all(|&f| (0.0..1.0).contains(&f)), "{ext}: {seen:?}");
+        assert!(*seen.last().unwrap() > 0.5, "{ext}: {seen:?}");
+    }
+}
+
 #[test]
 fn gzip_is_read_transparently() {
     use std::io::Write;

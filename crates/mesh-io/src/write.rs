@@ -49,6 +49,17 @@ pub enum SaveError {
 /// Writes `mesh` to `path` in the format its extension names; returns warnings about what
 /// the format could not hold.
 pub fn save(mesh: &Mesh, path: &Path, options: &SaveOptions) -> Result<Vec<String>, SaveError> {
+    save_with_progress(mesh, path, options, &|_| {})
+}
+
+/// [`save`], reporting the fraction of the mesh file written (every MiB; an estimate for
+/// OBJ, whose size depends on the digits printed) to `progress`.
+pub fn save_with_progress(
+    mesh: &Mesh,
+    path: &Path,
+    options: &SaveOptions,
+    progress: &dyn Fn(f32),
+) -> Result<Vec<String>, SaveError> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
     let mut warnings = Vec::new();
     for name in mesh.fields().keys() {
@@ -61,8 +72,12 @@ pub fn save(mesh: &Mesh, path: &Path, options: &SaveOptions) -> Result<Vec<Strin
         }
     }
     match ext.as_deref() {
-        Some("ply") => atomic_write(path, |w| write_ply(mesh, w))?,
-        Some("glb") => atomic_write(path, |w| write_glb(mesh, w))?,
+        Some("ply") => atomic_write(path, |w| {
+            write_ply(mesh, &mut Reporting::new(w, binary_size(mesh), progress))
+        })?,
+        Some("glb") => atomic_write(path, |w| {
+            write_glb(mesh, &mut Reporting::new(w, binary_size(mesh), progress))
+        })?,
         Some("obj") => {
             let stem = path
                 .file_stem()
@@ -85,11 +100,69 @@ pub fn save(mesh: &Mesh, path: &Path, options: &SaveOptions) -> Result<Vec<Strin
                     mesh.fields().keys().cloned().collect::<Vec<_>>().join(", ")
                 ));
             }
-            atomic_write(path, |w| write_obj(mesh, mtl.as_ref().map(|m| m.0.as_str()), w))?;
+            // Printed, a float takes about 2.5 times its 4 bytes (`-0.123456` and a space).
+            let expected = binary_size(mesh) * 5 / 2;
+            atomic_write(path, |w| {
+                write_obj(
+                    mesh,
+                    mtl.as_ref().map(|m| m.0.as_str()),
+                    &mut Reporting::new(w, expected, progress),
+                )
+            })?;
         }
         _ => return Err(SaveError::UnknownFormat { path: path.to_owned() }),
     }
     Ok(warnings)
+}
+
+/// About the bytes of the mesh's data in a binary file: what [`Reporting`] measures against.
+fn binary_size(mesh: &Mesh) -> u64 {
+    let mut per_vertex = 12 + 4 * mesh.fields().len() as u64;
+    per_vertex += if mesh.normals().is_some() { 12 } else { 0 };
+    per_vertex += if mesh.colors().is_some() { 3 } else { 0 };
+    per_vertex += if mesh.uvs().is_some() { 8 } else { 0 };
+    (mesh.vertex_count() as u64 * per_vertex + mesh.triangle_count() as u64 * 13).max(1)
+}
+
+/// A writer that reports the fraction of an expected size written so far, each MiB, never
+/// reaching 1 before the end (the caller reports the end).
+struct Reporting<'a> {
+    inner: &'a mut dyn Write,
+    written: u64,
+    expected: u64,
+    next_report: u64,
+    progress: &'a dyn Fn(f32),
+}
+
+impl<'a> Reporting<'a> {
+    const EVERY: u64 = 1 << 20;
+
+    fn new(inner: &'a mut dyn Write, expected: u64, progress: &'a dyn Fn(f32)) -> Self {
+        Self {
+            inner,
+            written: 0,
+            expected,
+            next_report: Self::EVERY,
+            progress,
+        }
+    }
+}
+
+impl Write for Reporting<'_> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        // At most a report's worth at a time, so one large buffer (a GLB's) moves the bar too.
+        let n = self.inner.write(&buf[..buf.len().min(Self::EVERY as usize)])?;
+        self.written += n as u64;
+        if self.written >= self.next_report {
+            (self.progress)((self.written as f64 / self.expected as f64).min(0.99) as f32);
+            self.next_report = self.written + Self::EVERY;
+        }
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
 }
 
 fn relative_to(file: &Path, dir: &Path) -> String {
