@@ -1,6 +1,6 @@
 //! Writers: PLY binary little-endian (everything, fields as float properties), OBJ (+ MTL
 //! when a texture is given) and GLB (POSITION, NORMAL, COLOR_0, TEXCOORD_0, and each field as
-//! an application-specific `_NAME` attribute). Each writes a temporary file beside the
+//! an application-specific `_NAME` attribute; its JSON and container by the `gltf` crate). Each writes a temporary file beside the
 //! target, syncs it and renames it into place.
 
 use std::fmt::Write as _;
@@ -333,134 +333,150 @@ fn write_obj(mesh: &Mesh, mtl: Option<&str>, w: &mut dyn Write) -> io::Result<()
 }
 
 fn write_glb(mesh: &Mesh, w: &mut dyn Write) -> io::Result<()> {
+    use gltf::json::validation::{Checked, USize64};
+    use gltf::json::{self, accessor, buffer, mesh as jmesh};
+    let mut root = json::Root {
+        asset: json::Asset {
+            generator: Some("sample".into()),
+            version: "2.0".into(),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let buffer = root.push(json::Buffer {
+        byte_length: USize64(0),
+        name: None,
+        uri: None,
+        extensions: None,
+        extras: Default::default(),
+    });
     let mut bin: Vec<u8> = Vec::new();
-    let mut views = Vec::new();
-    let mut accessors = Vec::new();
-    let n = mesh.vertex_count();
     // Each attribute: its own buffer view, 4-byte aligned.
-    let mut push = |bytes: Vec<u8>, count: usize, ty: &str, component: u32, extra: String, target: u32| {
-        let offset = bin.len();
+    let mut push = |root: &mut json::Root,
+                    bytes: Vec<u8>,
+                    count: usize,
+                    ty: accessor::Type,
+                    component: accessor::ComponentType,
+                    target: buffer::Target| {
+        let view = root.push(buffer::View {
+            buffer,
+            byte_length: USize64::from(bytes.len()),
+            byte_offset: Some(USize64::from(bin.len())),
+            byte_stride: None,
+            name: None,
+            target: Some(Checked::Valid(target)),
+            extensions: None,
+            extras: Default::default(),
+        });
         bin.extend(&bytes);
         while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
-        views.push(format!(
-            r#"{{"buffer":0,"byteOffset":{offset},"byteLength":{},"target":{target}}}"#,
-            bytes.len()
-        ));
-        accessors.push(format!(
-            r#"{{"bufferView":{},"componentType":{component},"count":{count},"type":"{ty}"{extra}}}"#,
-            views.len() - 1
-        ));
-        accessors.len() - 1
+        root.push(accessor::Accessor {
+            buffer_view: Some(view),
+            byte_offset: None,
+            count: USize64::from(count),
+            component_type: Checked::Valid(accessor::GenericComponentType(component)),
+            extensions: None,
+            extras: Default::default(),
+            type_: Checked::Valid(ty),
+            min: None,
+            max: None,
+            name: None,
+            normalized: false,
+            sparse: None,
+        })
     };
     let floats = |v: &mut dyn Iterator<Item = f32>| v.flat_map(f32::to_le_bytes).collect::<Vec<u8>>();
-    let mut attributes = Vec::new();
-    let bbox = mesh.bounding_box();
-    let minmax = bbox.map_or(String::new(), |b| {
-        format!(
-            r#","min":[{},{},{}],"max":[{},{},{}]"#,
-            b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z
-        )
-    });
-    let pos = push(
-        floats(&mut mesh.positions().iter().flat_map(|p| p.to_array())),
-        n,
-        "VEC3",
-        5126,
-        minmax,
-        34962,
-    );
-    attributes.push(format!(r#""POSITION":{pos}"#));
+    let n = mesh.vertex_count();
+    let (vec2, vec3, scalar) = (accessor::Type::Vec2, accessor::Type::Vec3, accessor::Type::Scalar);
+    let (f32_, u32_) = (accessor::ComponentType::F32, accessor::ComponentType::U32);
+    let vertices = buffer::Target::ArrayBuffer;
+    let mut attributes = std::collections::BTreeMap::new();
+    let mut attribute = |root: &mut json::Root, semantic, bytes, ty| {
+        let a = push(root, bytes, n, ty, f32_, vertices);
+        attributes.insert(Checked::Valid(semantic), a);
+        a
+    };
+    let positions = floats(&mut mesh.positions().iter().flat_map(|p| p.to_array()));
+    let pos = attribute(&mut root, jmesh::Semantic::Positions, positions, vec3);
+    // glTF requires POSITION's bounds.
+    if let Some(b) = mesh.bounding_box() {
+        let accessor = &mut root.accessors[pos.value()];
+        accessor.min = Some(json::Value::from(b.min.to_array().to_vec()));
+        accessor.max = Some(json::Value::from(b.max.to_array().to_vec()));
+    }
     if let Some(nn) = mesh.normals() {
-        let a = push(
-            floats(&mut nn.iter().flat_map(|p| p.to_array())),
-            n,
-            "VEC3",
-            5126,
-            String::new(),
-            34962,
-        );
-        attributes.push(format!(r#""NORMAL":{a}"#));
+        let bytes = floats(&mut nn.iter().flat_map(|p| p.to_array()));
+        attribute(&mut root, jmesh::Semantic::Normals, bytes, vec3);
     }
     if let Some(c) = mesh.colors() {
-        let a = push(
-            floats(&mut c.iter().flat_map(|p| p.to_array())),
-            n,
-            "VEC3",
-            5126,
-            String::new(),
-            34962,
-        );
-        attributes.push(format!(r#""COLOR_0":{a}"#));
+        let bytes = floats(&mut c.iter().flat_map(|p| p.to_array()));
+        attribute(&mut root, jmesh::Semantic::Colors(0), bytes, vec3);
     }
     if let Some(uv) = mesh.uvs() {
-        let a = push(
-            floats(&mut uv.iter().flat_map(|p| p.to_array())),
-            n,
-            "VEC2",
-            5126,
-            String::new(),
-            34962,
-        );
-        attributes.push(format!(r#""TEXCOORD_0":{a}"#));
+        let bytes = floats(&mut uv.iter().flat_map(|p| p.to_array()));
+        attribute(&mut root, jmesh::Semantic::TexCoords(0), bytes, vec2);
     }
     for (name, values) in mesh.fields() {
-        let a = push(
-            floats(&mut values.iter().copied()),
-            n,
-            "SCALAR",
-            5126,
-            String::new(),
-            34962,
-        );
-        attributes.push(format!(r#""_{}":{a}"#, json_escape(name)));
+        let bytes = floats(&mut values.iter().copied());
+        attribute(&mut root, jmesh::Semantic::Extras(name.clone()), bytes, scalar);
     }
-    let idx_bytes: Vec<u8> = mesh
+    let indices: Vec<u8> = mesh
         .triangles()
         .iter()
         .flatten()
         .flat_map(|i| i.to_le_bytes())
         .collect();
-    let idx = push(
-        idx_bytes,
+    let indices = push(
+        &mut root,
+        indices,
         mesh.triangle_count() * 3,
-        "SCALAR",
-        5125,
-        String::new(),
-        34963,
+        scalar,
+        u32_,
+        buffer::Target::ElementArrayBuffer,
     );
-    let json = format!(
-        r#"{{"asset":{{"version":"2.0","generator":"sample"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{{}}},"indices":{idx},"mode":4}}]}}],"buffers":[{{"byteLength":{}}}],"bufferViews":[{}],"accessors":[{}]}}"#,
-        attributes.join(","),
-        bin.len(),
-        views.join(","),
-        accessors.join(",")
-    );
-    let mut json = json.into_bytes();
-    while !json.len().is_multiple_of(4) {
-        json.push(b' ');
+    root.buffers[buffer.value()].byte_length = USize64::from(bin.len());
+    let primitive = jmesh::Primitive {
+        attributes,
+        extensions: None,
+        extras: Default::default(),
+        indices: Some(indices),
+        material: None,
+        mode: Checked::Valid(jmesh::Mode::Triangles),
+        targets: None,
+    };
+    let mesh_index = root.push(json::Mesh {
+        extensions: None,
+        extras: Default::default(),
+        name: None,
+        primitives: vec![primitive],
+        weights: None,
+    });
+    let node = root.push(json::Node {
+        mesh: Some(mesh_index),
+        ..Default::default()
+    });
+    let scene = root.push(json::Scene {
+        extensions: None,
+        extras: Default::default(),
+        name: None,
+        nodes: vec![node],
+    });
+    root.scene = Some(scene);
+    let json = root.to_vec().map_err(io::Error::other)?;
+    // The container's sizes are 32-bit.
+    if 12 + 8 + json.len() + 3 + 8 + bin.len() > u32::MAX as usize {
+        return Err(io::Error::other("mesh too large for a GLB (4 GiB)"));
     }
-    let total = 12 + 8 + json.len() + 8 + bin.len();
-    let total = u32::try_from(total).map_err(|_| io::Error::other("mesh too large for a GLB (4 GiB)"))?;
-    w.write_all(b"glTF")?;
-    w.write_all(&2u32.to_le_bytes())?;
-    w.write_all(&total.to_le_bytes())?;
-    w.write_all(&(json.len() as u32).to_le_bytes())?;
-    w.write_all(b"JSON")?;
-    w.write_all(&json)?;
-    w.write_all(&(bin.len() as u32).to_le_bytes())?;
-    w.write_all(b"BIN\0")?;
-    w.write_all(&bin)?;
-    Ok(())
-}
-
-fn json_escape(s: &str) -> String {
-    s.chars()
-        .flat_map(|c| match c {
-            '"' => vec!['\\', '"'],
-            '\\' => vec!['\\', '\\'],
-            c => vec![c],
-        })
-        .collect()
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: 0, // computed by the writer
+        },
+        json: json.into(),
+        bin: Some(bin.into()),
+    };
+    glb.to_writer(w).map_err(io::Error::other)
 }
