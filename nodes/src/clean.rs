@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_mesh::CleanOptions;
 
 use crate::MeshValue;
@@ -44,7 +44,7 @@ impl NodeKind for Clean {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let options = CleanOptions {
             weld: params.bool("weld")?,
@@ -55,7 +55,8 @@ impl NodeKind for Clean {
             return Err(format!(
                 "no face is left after cleaning ({}): lower `min_component_faces`",
                 cleaned.report.changes().join(", ")
-            ));
+            )
+            .into());
         }
         if cleaned.report.changed() {
             ctx.note(format!(

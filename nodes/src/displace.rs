@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::edits::{Profile, difference, procedural};
 
 use crate::port_type;
@@ -59,15 +59,13 @@ impl NodeKind for Displace {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
         let profile = match params.text("shape")? {
             "gaussian" => Profile::Gaussian,
             "crater" => Profile::Crater,
             other => {
-                return Err(format!(
-                    "parameter `shape`: `{other}` is neither `gaussian` nor `crater`"
-                ));
+                return Err(format!("parameter `shape`: `{other}` is neither `gaussian` nor `crater`").into());
             }
         };
         let radius = params.float("radius")? as f32 * e.radius;
@@ -99,14 +97,15 @@ impl NodeKind for EditDifference {
             params: vec![],
         }
     }
-    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
         let edited = downcast::<MeshValue>(&inputs[1]).ok_or("input `edited` has the wrong type")?;
         let (n, m) = (e.mesh.vertex_count(), edited.mesh.vertex_count());
         if n != m {
             return Err(format!(
                 "the edited copy has {m} vertices, the original {n}: an edit transfer needs the same vertices"
-            ));
+            )
+            .into());
         }
         Ok(vec![Arc::new(FieldValue {
             kind: FieldKind::Displacement,

@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::patch::disc_patch;
 use sample_propagate::transfer::Frame;
 
@@ -20,12 +20,10 @@ use crate::{ExemplarValue, FramesValue, Matches};
 pub(crate) struct Exemplar;
 
 /// The local frame of a vertex at the scale a query chose.
-pub(crate) fn vertex_frame(h: &FramesValue, level: &Level, v: usize) -> Result<Frame, String> {
+pub(crate) fn vertex_frame(h: &FramesValue, level: &Level, v: usize) -> Result<Frame, NodeError> {
     let frames = &level.frames;
     if !frames.is_valid(v) {
-        return Err(format!(
-            "vertex {v} has no frame (isolated, or only degenerate faces around it)"
-        ));
+        return Err(format!("vertex {v} has no frame (isolated, or only degenerate faces around it)").into());
     }
     Ok(Frame {
         origin: h.mesh.positions()[v],
@@ -66,7 +64,7 @@ impl NodeKind for Exemplar {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
         let centre = m.query as usize;

@@ -8,7 +8,7 @@ use std::io::Cursor;
 use crate::port_type;
 
 use image::RgbImage;
-use sample_engine::{Fingerprint, ParamSpec, Params, PortSpec, fingerprint_of};
+use sample_engine::{Fingerprint, NodeError, ParamSpec, Params, PortSpec, fingerprint_of};
 use sample_render::checker;
 
 /// The output both save kinds have: the file they wrote.
@@ -39,7 +39,7 @@ pub(crate) fn target_path(params: &Params) -> Vec<std::path::PathBuf> {
     named_file(params, "path")
 }
 
-pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, String> {
+pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, NodeError> {
     let p = Some(params.text("path")?)
         .filter(|p| !p.is_empty())
         .ok_or("parameter `path` is empty")?;
@@ -51,17 +51,17 @@ pub(crate) fn target(params: &Params) -> Result<std::path::PathBuf, String> {
 }
 
 /// The texture a UV-mapped mesh is shown (or saved) with: the file given, or the checker.
-pub(crate) fn texture(params: &Params) -> Result<RgbImage, String> {
+pub(crate) fn texture(params: &Params) -> Result<RgbImage, NodeError> {
     match Some(params.text("texture")?).filter(|t| !t.is_empty()) {
         None => Ok(checker(512)),
         Some(path) => image::open(path)
             .map(|i| i.to_rgb8())
-            .map_err(|e| format!("{path}: cannot read the texture: {e}")),
+            .map_err(|e| format!("{path}: cannot read the texture: {e}").into()),
     }
 }
 
 /// An image as PNG bytes.
-pub(crate) fn png(image: &RgbImage) -> Result<Vec<u8>, String> {
+pub(crate) fn png(image: &RgbImage) -> Result<Vec<u8>, NodeError> {
     let mut bytes = Vec::new();
     image
         .write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png)
@@ -75,7 +75,7 @@ pub(crate) fn texture_reads(params: &Params) -> Vec<std::path::PathBuf> {
 }
 
 /// The texture file's content, for the cache key of a node that reads it.
-pub(crate) fn texture_fingerprint(params: &Params) -> Result<Option<Fingerprint>, String> {
+pub(crate) fn texture_fingerprint(params: &Params) -> Result<Option<Fingerprint>, NodeError> {
     match Some(params.text("texture")?).filter(|t| !t.is_empty()) {
         None => Ok(None),
         Some(p) => {
@@ -105,7 +105,10 @@ macro_rules! writes_path_reads_texture {
         fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
             $crate::files::texture_reads(params)
         }
-        fn external_fingerprint(&self, params: &Params) -> Result<Option<sample_engine::Fingerprint>, String> {
+        fn external_fingerprint(
+            &self,
+            params: &Params,
+        ) -> Result<Option<sample_engine::Fingerprint>, sample_engine::NodeError> {
             $crate::files::texture_fingerprint(params)
         }
     };

@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use sample_descriptor::fixture::{Fixture as Planted, Shape};
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value};
 
 use crate::MeshValue;
 use crate::port_type;
@@ -33,7 +33,7 @@ impl NodeKind for Fixture {
             ],
         }
     }
-    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let p = |n| params.int(n).map(|v| v as usize);
         let f = Planted::generate(p("seed")? as u64, p("keys")?, p("distractors")?, p("vertices")?);
         let mut mesh = f.mesh;

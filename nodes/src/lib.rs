@@ -29,7 +29,7 @@ mod zernike;
 
 use std::sync::Arc;
 
-use sample_engine::Registry;
+use sample_engine::{Registry, RegistryError};
 
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
@@ -65,7 +65,7 @@ pub fn registry() -> Registry {
 }
 
 /// Registers every kind of the catalogue.
-pub fn register_all(registry: &mut Registry) -> Result<(), String> {
+pub fn register_all(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register(Arc::new(load::Load::default()))?;
     registry.register(Arc::new(clean::Clean))?;
     registry.register(Arc::new(heightmap::Heightmap))?;

@@ -6,7 +6,9 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use sample_engine::{Context, Fingerprint, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, fingerprint_of};
+use sample_engine::{
+    Context, Fingerprint, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, fingerprint_of,
+};
 
 use crate::MeshValue;
 use crate::port_type;
@@ -17,10 +19,10 @@ pub(crate) struct Load {
     read: Mutex<HashMap<String, Vec<u8>>>,
 }
 
-fn path(params: &Params) -> Result<&str, String> {
+fn path(params: &Params) -> Result<&str, NodeError> {
     Some(params.text("path")?)
         .filter(|p| !p.is_empty())
-        .ok_or_else(|| "parameter `path` is empty".to_owned())
+        .ok_or_else(|| "parameter `path` is empty".into())
 }
 
 impl NodeKind for Load {
@@ -41,7 +43,7 @@ impl NodeKind for Load {
     fn reads(&self, params: &Params) -> Vec<std::path::PathBuf> {
         path(params).map(|p| vec![p.into()]).unwrap_or_default()
     }
-    fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, String> {
+    fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, NodeError> {
         let p = path(params)?;
         let bytes = sample_mesh_io::read_regular_file(std::path::Path::new(p)).map_err(|e| e.to_string())?;
         let fp = fingerprint_of(&bytes[..]);
@@ -50,7 +52,7 @@ impl NodeKind for Load {
         read.insert(p.to_owned(), bytes);
         Ok(Some(fp))
     }
-    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let p = path(params)?;
         let held = self.read.lock().unwrap_or_else(|e| e.into_inner()).remove(p);
         let path = std::path::Path::new(p);

@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use glam::{Vec2, Vec3};
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 use sample_propagate::transfer::{PlaneLocator, Source, Target, assign, interpolate};
 
 use crate::exemplar::vertex_frame;
@@ -57,7 +57,7 @@ impl NodeKind for Propagate {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let e = downcast::<ExemplarValue>(&inputs[1]).ok_or("input `exemplar` has the wrong type")?;
         let f = downcast::<FieldValue>(&inputs[2]).ok_or("input `field` has the wrong type")?;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
 use sample_descriptor::blur::standardize;
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
 use crate::port_type;
 use crate::{FramesValue, LevelMoments, MomentsValue};
@@ -42,7 +42,7 @@ impl NodeKind for RegionBlur {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let m = downcast::<MomentsValue>(&inputs[1]).ok_or("input `moments` has the wrong type")?;
         if m.levels.len() != h.levels.len() {
@@ -50,7 +50,8 @@ impl NodeKind for RegionBlur {
                 "moments at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",
                 m.levels.len(),
                 h.levels.len()
-            ));
+            )
+            .into());
         }
         let count = h.levels.len().max(1) as f32;
         let mut levels = Vec::with_capacity(h.levels.len());
@@ -61,7 +62,8 @@ impl NodeKind for RegionBlur {
                     moments.values.len(),
                     level.source_count(),
                     level.eps
-                ));
+                )
+                .into());
             }
             let mut progress = |f: f32| {
                 ctx.progress((i as f32 + f) / count);
@@ -70,8 +72,8 @@ impl NodeKind for RegionBlur {
             let mut d = level
                 .blur(&h.mesh, &moments.values, &mut progress)
                 .map_err(|e| match e {
-                    DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
-                    e => e.to_string(),
+                    DescriptorError::Cancelled => NodeError::Cancelled,
+                    e => NodeError::Failed(e.to_string()),
                 })?;
             if params.bool("standardize")? {
                 standardize(&mut d);

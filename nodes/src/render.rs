@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
 use sample_render::{
     Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render_with_progress,
 };
@@ -21,7 +21,7 @@ pub(crate) struct Render;
 
 pub(crate) struct RenderMatches;
 
-fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, String> {
+fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, NodeError> {
     let s = params.text(name)?.trim();
     if s.is_empty() {
         return Ok(None);
@@ -33,9 +33,7 @@ fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, String> {
         .map_err(|_| format!("parameter `{name}`: `{s}` is not `x, y, z`"))?;
     match parts[..] {
         [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => Ok(Some(Vec3::new(x, y, z))),
-        _ => Err(format!(
-            "parameter `{name}`: `{s}` is not three finite numbers `x, y, z`"
-        )),
+        _ => Err(format!("parameter `{name}`: `{s}` is not three finite numbers `x, y, z`").into()),
     }
 }
 
@@ -78,13 +76,13 @@ fn picture_params() -> Vec<ParamSpec> {
 }
 
 /// The legend's five values for a field coloured by rank or by value.
-fn legend(mesh: &sample_mesh::Mesh, name: &str, by_rank: bool) -> Result<Legend, String> {
+fn legend(mesh: &sample_mesh::Mesh, name: &str, by_rank: bool) -> Result<Legend, NodeError> {
     let f = mesh
         .field(name)
         .ok_or_else(|| format!("parameter `legend`: the mesh has no field `{name}`"))?;
     let mut finite: Vec<f32> = f.iter().copied().filter(|x| x.is_finite()).collect();
     if finite.is_empty() {
-        return Err(format!("parameter `legend`: field `{name}` has no finite value"));
+        return Err(format!("parameter `legend`: field `{name}` has no finite value").into());
     }
     finite.sort_by(f32::total_cmp);
     let (lo, hi) = (finite[0], finite[finite.len() - 1]);
@@ -107,7 +105,12 @@ fn legend(mesh: &sample_mesh::Mesh, name: &str, by_rank: bool) -> Result<Legend,
 }
 
 /// Renders the picture, draws the marks and the legend, writes the PNG.
-fn picture(m: &MeshValue, marks: Option<&Matches>, params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+fn picture(
+    m: &MeshValue,
+    marks: Option<&Matches>,
+    params: &Params,
+    ctx: &Context<'_>,
+) -> Result<Vec<Value>, NodeError> {
     let fov = params.float("fov")? as f32;
     let camera = match (vec3(params, "eye")?, vec3(params, "target")?) {
         (Some(eye), Some(target)) => Camera {
@@ -154,7 +157,7 @@ fn picture(m: &MeshValue, marks: Option<&Matches>, params: &Params, ctx: &Contex
         ctx.progress(f);
         !ctx.is_cancelled()
     })
-    .ok_or(sample_engine::context::CANCELLED)?;
+    .ok_or(NodeError::Cancelled)?;
     if let Some(matches) = marks {
         let ring = |centre: Vec3, rank| Mark {
             centre,
@@ -201,7 +204,7 @@ impl NodeKind for Render {
         }
     }
     crate::files::writes_path_reads_texture!();
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         picture(m, None, params, ctx)
     }
@@ -230,7 +233,7 @@ impl NodeKind for RenderMatches {
         }
     }
     crate::files::writes_path_reads_texture!();
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let matches = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
         picture(m, Some(matches), params, ctx)

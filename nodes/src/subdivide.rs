@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
 use crate::MeshValue;
 use crate::port_type;
@@ -36,7 +36,7 @@ impl NodeKind for Subdivide {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
         let levels = params.int("levels")?;
         let mut mesh = (*m.mesh).clone();
@@ -46,7 +46,8 @@ impl NodeKind for Subdivide {
                 return Err(format!(
                     "{} triangles: subdividing further would exceed 64M",
                     mesh.triangle_count()
-                ));
+                )
+                .into());
             }
             mesh = mesh.subdivide_midpoint();
         }

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
-use sample_engine::{Context, KindSpec, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
 
 use crate::port_type;
 use crate::{FramesValue, LevelMoments, MomentsValue};
@@ -34,7 +34,7 @@ impl NodeKind for Zernike {
             )],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
         let signed_m0 = params.bool("signed_m0")?;
         let count = h.levels.len().max(1) as f32;
@@ -47,8 +47,8 @@ impl NodeKind for Zernike {
             let values = level
                 .moments(&h.mesh, &h.bvh, h.resolution, signed_m0, &mut progress)
                 .map_err(|e| match e {
-                    DescriptorError::Cancelled => sample_engine::context::CANCELLED.to_owned(),
-                    e => e.to_string(),
+                    DescriptorError::Cancelled => NodeError::Cancelled,
+                    e => NodeError::Failed(e.to_string()),
                 })?;
             levels.push(LevelMoments { eps: level.eps, values });
         }

@@ -31,7 +31,7 @@ use std::time::{Duration, SystemTime};
 
 use sample_engine::codec::{ByteReader, ByteWriter};
 use sample_engine::value::FingerprintHasher;
-use sample_engine::{Fingerprint, Store, StoredOutput};
+use sample_engine::{Fingerprint, Store, StoreError, StoredOutput};
 
 /// The on-disk format version: entries of another version are ignored.
 pub const FORMAT: u32 = 2;
@@ -158,20 +158,24 @@ fn parse_header(file: &mut File, len: u64) -> Result<Header, String> {
         return Err("header checksum mismatch".into());
     }
     let mut r = ByteReader::new(body);
-    let key = Fingerprint(r.u128()?);
-    let kind = r.str()?;
-    let n = r.u32()?;
-    let mut outputs = Vec::new();
-    for _ in 0..n {
-        outputs.push(OutputRecord {
-            ty: r.str()?,
-            fingerprint: Fingerprint(r.u128()?),
-            offset: r.u64()?,
-            len: r.u64()?,
-            checksum: r.u64()?,
-        });
-    }
-    r.finish()?;
+    let (key, kind, outputs) = (|| -> Result<_, sample_engine::CodecError> {
+        let key = Fingerprint(r.u128()?);
+        let kind = r.str()?;
+        let n = r.u32()?;
+        let mut outputs = Vec::new();
+        for _ in 0..n {
+            outputs.push(OutputRecord {
+                ty: r.str()?,
+                fingerprint: Fingerprint(r.u128()?),
+                offset: r.u64()?,
+                len: r.u64()?,
+                checksum: r.u64()?,
+            });
+        }
+        r.finish()?;
+        Ok((key, kind, outputs))
+    })()
+    .map_err(|e| e.to_string())?;
     let mut at = PREFIX as u64 + u64::from(header_len) + 8;
     for o in &outputs {
         if o.offset != at {
@@ -424,12 +428,12 @@ impl Store for DiskCache {
         }
     }
 
-    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String> {
-        self.load_output(key, output).map_err(|e| e.to_string())
+    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError> {
+        Ok(self.load_output(key, output)?)
     }
 
-    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
-        let written = self.write_entry(key, kind, outputs).map_err(|e| e.to_string())?;
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), StoreError> {
+        let written = self.write_entry(key, kind, outputs)?;
         self.evict(&written);
         Ok(())
     }

@@ -3,6 +3,8 @@
 //! floats: a text format would dominate a warm run). Every read is bounds-checked and
 //! returns an error on truncated or malformed input, never panics.
 
+use crate::error::CodecError;
+
 /// Appends values to a byte buffer.
 #[derive(Default)]
 pub struct ByteWriter {
@@ -96,82 +98,81 @@ impl<'a> ByteReader<'a> {
         Self { bytes, at: 0 }
     }
 
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], CodecError> {
         let end = self
             .at
             .checked_add(n)
             .filter(|&e| e <= self.bytes.len())
-            .ok_or_else(|| {
-                format!(
-                    "truncated at byte {} (wanted {n} more of {})",
-                    self.at,
-                    self.bytes.len()
-                )
+            .ok_or(CodecError::Truncated {
+                at: self.at,
+                wanted: n,
+                len: self.bytes.len(),
             })?;
         let s = &self.bytes[self.at..end];
         self.at = end;
         Ok(s)
     }
 
-    fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], CodecError> {
         Ok(self.take(N)?.try_into().expect("took N bytes"))
     }
 
     /// A length that must fit in what is left, `size` bytes per item.
-    fn len(&mut self, size: usize) -> Result<usize, String> {
+    fn len(&mut self, size: usize) -> Result<usize, CodecError> {
         let n = self.u64()?;
         let left = (self.bytes.len() - self.at) as u64;
         if n.checked_mul(size as u64).is_none_or(|b| b > left) {
-            return Err(format!(
-                "length {n} at byte {} exceeds the {left} bytes left",
-                self.at - 8
-            ));
+            return Err(CodecError::Length {
+                count: n,
+                at: self.at - 8,
+                left,
+            });
         }
         Ok(n as usize)
     }
 
     /// Fails unless every byte was read.
-    pub fn finish(self) -> Result<(), String> {
+    pub fn finish(self) -> Result<(), CodecError> {
         if self.at == self.bytes.len() {
             Ok(())
         } else {
-            Err(format!("{} trailing bytes", self.bytes.len() - self.at))
+            Err(CodecError::Trailing(self.bytes.len() - self.at))
         }
     }
 
     /// One byte.
-    pub fn u8(&mut self) -> Result<u8, String> {
+    pub fn u8(&mut self) -> Result<u8, CodecError> {
         Ok(self.take(1)?[0])
     }
 
     /// A 32-bit integer.
-    pub fn u32(&mut self) -> Result<u32, String> {
+    pub fn u32(&mut self) -> Result<u32, CodecError> {
         Ok(u32::from_le_bytes(self.array()?))
     }
 
     /// A 64-bit integer.
-    pub fn u64(&mut self) -> Result<u64, String> {
+    pub fn u64(&mut self) -> Result<u64, CodecError> {
         Ok(u64::from_le_bytes(self.array()?))
     }
 
     /// A 128-bit integer.
-    pub fn u128(&mut self) -> Result<u128, String> {
+    pub fn u128(&mut self) -> Result<u128, CodecError> {
         Ok(u128::from_le_bytes(self.array()?))
     }
 
     /// A float.
-    pub fn f32(&mut self) -> Result<f32, String> {
+    pub fn f32(&mut self) -> Result<f32, CodecError> {
         Ok(f32::from_bits(self.u32()?))
     }
 
     /// A string.
-    pub fn str(&mut self) -> Result<String, String> {
+    pub fn str(&mut self) -> Result<String, CodecError> {
         let n = self.len(1)?;
-        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| format!("invalid UTF-8 before byte {}", self.at))
+        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CodecError::Utf8(self.at))
     }
 
     /// A sequence of floats.
-    pub fn f32s(&mut self) -> Result<Vec<f32>, String> {
+    pub fn f32s(&mut self) -> Result<Vec<f32>, CodecError> {
         let n = self.len(4)?;
         Ok(self
             .take(n * 4)?
@@ -181,7 +182,7 @@ impl<'a> ByteReader<'a> {
     }
 
     /// A sequence of 32-bit integers.
-    pub fn u32s(&mut self) -> Result<Vec<u32>, String> {
+    pub fn u32s(&mut self) -> Result<Vec<u32>, CodecError> {
         let n = self.len(4)?;
         Ok(self
             .take(n * 4)?
@@ -191,7 +192,7 @@ impl<'a> ByteReader<'a> {
     }
 
     /// A sequence of bytes.
-    pub fn bytes(&mut self) -> Result<&'a [u8], String> {
+    pub fn bytes(&mut self) -> Result<&'a [u8], CodecError> {
         let n = self.len(1)?;
         self.take(n)
     }
@@ -224,7 +225,7 @@ mod tests {
         assert_eq!(r.finish(), Ok(()));
         for cut in 0..bytes.len() {
             let mut r = ByteReader::new(&bytes[..cut]);
-            let all = (|| -> Result<(), String> {
+            let all = (|| -> Result<(), CodecError> {
                 r.u8()?;
                 r.u32()?;
                 r.u64()?;

@@ -5,6 +5,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
+use crate::error::NodeError;
+
 /// A flag shared between whoever starts an evaluation and the nodes it runs. Cancelling is
 /// sticky: make a new token for the next evaluation.
 #[derive(Clone, Debug, Default)]
@@ -29,9 +31,6 @@ impl CancelToken {
 
 /// Receives progress: (node id, fraction done in 0..=1).
 pub type ProgressSink = Arc<dyn Fn(&str, f32) + Send + Sync>;
-
-/// The message of a node that stopped because it was cancelled.
-pub const CANCELLED: &str = "cancelled";
 
 /// Handed to [`crate::NodeKind::eval`].
 pub struct Context<'a> {
@@ -68,10 +67,11 @@ impl<'a> Context<'a> {
         self.cancel.is_cancelled()
     }
 
-    /// `Err(CANCELLED)` when the node should stop: `ctx.check()?` between chunks of work.
-    pub fn check(&self) -> Result<(), String> {
+    /// `Err(NodeError::Cancelled)` when the node should stop: `ctx.check()?` between chunks
+    /// of work.
+    pub fn check(&self) -> Result<(), NodeError> {
         if self.is_cancelled() {
-            Err(CANCELLED.to_owned())
+            Err(NodeError::Cancelled)
         } else {
             Ok(())
         }

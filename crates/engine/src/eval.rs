@@ -21,7 +21,8 @@ use std::time::Instant;
 use petgraph::stable_graph::NodeIndex;
 use rayon::prelude::*;
 
-use crate::context::{CANCELLED, CancelToken, Context, ProgressSink};
+use crate::context::{CancelToken, Context, ProgressSink};
+use crate::error::NodeError;
 use crate::graph::Graph;
 use crate::kind::ParamValue;
 use crate::store::{Store, StoredOutput};
@@ -212,7 +213,7 @@ impl Engine {
 
     /// A node's cache key: kind id and version, parameters, what it reads outside the graph,
     /// and its inputs' fingerprints.
-    fn key(&self, graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Fingerprint, String> {
+    fn key(&self, graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Fingerprint, NodeError> {
         let node = graph.node(i);
         let mut key = FingerprintHasher::default();
         node.kind.id().hash(&mut key);
@@ -227,7 +228,7 @@ impl Engine {
         for &(from, out) in &node.inputs {
             let Some(slot) = slots.get(&from) else {
                 // An input that failed fails this node too, without evaluating it.
-                return Err(format!("input `{}` failed", graph.node(from).id));
+                return Err(format!("input `{}` failed", graph.node(from).id).into());
             };
             slot.fingerprints[out].hash(&mut key);
         }
@@ -259,7 +260,7 @@ impl Engine {
         i: NodeIndex,
         slots: &HashMap<NodeIndex, Slot>,
         opts: &RunOptions,
-    ) -> Result<Entry, String> {
+    ) -> Result<Entry, NodeError> {
         evaluate(graph, i, input_values(graph, i, slots)?, opts)
     }
 
@@ -269,7 +270,7 @@ impl Engine {
         let node = graph.node(i);
         let mut outputs = Vec::with_capacity(fps.len());
         for (port, (spec, &fp)) in node.kind.outputs().iter().zip(fps).enumerate() {
-            let bytes = store.load(key, port)?;
+            let bytes = store.load(key, port).map_err(|e| e.to_string())?;
             let decoder = graph
                 .registry()
                 .decoder(spec.ty)
@@ -296,10 +297,10 @@ impl Engine {
         slots: &mut HashMap<NodeIndex, Slot>,
         opts: &RunOptions,
         warnings: &mut Vec<String>,
-    ) -> Result<(), String> {
+    ) -> Result<(), NodeError> {
         let slot = slots
             .get(&i)
-            .ok_or_else(|| format!("input `{}` failed", graph.node(i).id))?;
+            .ok_or_else(|| NodeError::from(format!("input `{}` failed", graph.node(i).id)))?;
         if slot.values.is_some() {
             return Ok(());
         }
@@ -331,7 +332,8 @@ impl Engine {
                     return Err(format!(
                         "`{id}` recomputed to a result other than the one its cache entry records: \
                              its kind is not deterministic or changed without a version bump (a bug)"
-                    ));
+                    )
+                    .into());
                 }
                 if let Some(store) = &self.store {
                     warnings.extend(persist(&**store, graph, i, key, &e));
@@ -447,7 +449,7 @@ impl Engine {
                     }
                     None => match self.key(run.graph, i, &run.slots) {
                         Ok(key) => self.find(run.graph, i, key),
-                        Err(e) => Found::Failed(e),
+                        Err(e) => Found::Failed(e.to_string()),
                     },
                 };
                 (i, start, start.elapsed().as_secs_f64(), found)
@@ -515,7 +517,7 @@ impl Engine {
                 && let Err(e) = self.materialize(graph, i, &mut run.slots, run.opts, &mut run.warnings)
             {
                 run.slots.remove(&i);
-                book.log(run, i, Status::Failed, Some(e));
+                book.log(run, i, Status::Failed, Some(e.to_string()));
                 continue;
             }
             if !valid {
@@ -554,7 +556,7 @@ impl Engine {
                 Ok(()) => ready.push(t),
                 Err(e) => {
                     run.slots.remove(&t.node);
-                    book.log(run, t.node, Status::Failed, Some(e));
+                    book.log(run, t.node, Status::Failed, Some(e.to_string()));
                 }
             }
         }
@@ -564,19 +566,19 @@ impl Engine {
     /// Logs what a computation gave: a failure or a cancel; under verify, a match with the
     /// cached result or the bug it reveals; otherwise a fresh result (or an early cutoff when it
     /// equals the last one), kept in memory (the worker that computed it writes it to the store).
-    fn record_result(&mut self, run: &mut Run<'_>, t: Task, r: Result<Entry, String>, secs: f64, book: &mut Book) {
+    fn record_result(&mut self, run: &mut Run<'_>, t: Task, r: Result<Entry, NodeError>, secs: f64, book: &mut Book) {
         let i = t.node;
         *book.own.entry(i).or_default() += secs;
         let id = &run.graph.node(i).id;
         match (r, t.expected) {
             (Err(e), _) => {
                 run.slots.remove(&i);
-                let status = if e == CANCELLED && run.opts.cancel.is_cancelled() {
+                let status = if e == NodeError::Cancelled && run.opts.cancel.is_cancelled() {
                     Status::Cancelled
                 } else {
                     Status::Failed
                 };
-                book.log(run, i, status, (status == Status::Failed).then_some(e));
+                book.log(run, i, status, (status == Status::Failed).then(|| e.to_string()));
             }
             (Ok(e), Some(expected)) => {
                 if e.fingerprints == expected {
@@ -772,7 +774,7 @@ struct Hit {
 /// A computation the pool has finished.
 struct Done {
     task: Task,
-    result: Result<Entry, String>,
+    result: Result<Entry, NodeError>,
     secs: f64,
 }
 
@@ -799,7 +801,7 @@ impl Book {
 }
 
 /// The values a node reads, from its inputs' slots (loaded before it is handed to the pool).
-fn input_values(graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Vec<Value>, String> {
+fn input_values(graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -> Result<Vec<Value>, NodeError> {
     graph
         .node(i)
         .inputs
@@ -809,17 +811,17 @@ fn input_values(graph: &Graph, i: NodeIndex, slots: &HashMap<NodeIndex, Slot>) -
                 .get(&from)
                 .and_then(|s| s.values.as_ref())
                 .map(|values| values[out].clone())
-                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id))
+                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id).into())
         })
         .collect()
 }
 
 /// Evaluates a node's kind on its input values. A kind that panics (a bug) fails its node
 /// with the panic's message instead of taking the run down.
-fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) -> Result<Entry, String> {
+fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) -> Result<Entry, NodeError> {
     let node = graph.node(i);
     if opts.cancel.is_cancelled() {
-        return Err(CANCELLED.to_owned());
+        return Err(NodeError::Cancelled);
     }
     let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
     let declared = node.kind.outputs().len();
@@ -833,10 +835,10 @@ fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) 
             .map(|s| s.to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "no message".to_owned());
-        format!("panicked ({why}): a bug in kind `{}`", node.kind.id())
+        NodeError::Failed(format!("panicked ({why}): a bug in kind `{}`", node.kind.id()))
     })??;
     if outputs.len() != declared {
-        return Err(format!("returned {} outputs, declares {declared}", outputs.len()));
+        return Err(format!("returned {} outputs, declares {declared}", outputs.len()).into());
     }
     let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
     Ok(Entry {

@@ -90,7 +90,7 @@ pub enum GraphError {
         /// The parameter.
         param: String,
         /// What is wrong.
-        why: String,
+        why: crate::kind::ParamError,
     },
     /// An input or output port the kind does not declare.
     #[error("node `{node}`: no {direction} port `{port}` on kind `{kind}`{}", did_you_mean(.suggestion))]

@@ -8,6 +8,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use crate::context::Context;
+use crate::error::{NodeError, RegistryError};
 use crate::value::{Decoder, Value};
 
 /// A named, typed port. Types are names compared for equality (`"Mesh"`, `"Moments"`).
@@ -176,7 +177,7 @@ impl ParamSpec {
         }
     }
     /// Checks a value against the kind and range; integers are accepted where numbers are.
-    pub fn check(&self, value: &ParamValue) -> Result<ParamValue, String> {
+    pub fn check(&self, value: &ParamValue) -> Result<ParamValue, ParamError> {
         match (&self.kind, value) {
             (ParamKind::Bool, ParamValue::Bool(_)) | (ParamKind::Text, ParamValue::Text(_)) => Ok(value.clone()),
             (ParamKind::Path, ParamValue::Path(_)) => Ok(value.clone()),
@@ -185,7 +186,11 @@ impl ParamSpec {
                 if (min..=max).contains(&i) {
                     Ok(value.clone())
                 } else {
-                    Err(out_of_range(*i as f64, *min as f64, *max as f64))
+                    Err(ParamError::OutOfRange(out_of_range(
+                        *i as f64,
+                        *min as f64,
+                        *max as f64,
+                    )))
                 }
             }
             (ParamKind::Float { min, max }, ParamValue::Float(_) | ParamValue::Int(_)) => {
@@ -197,31 +202,51 @@ impl ParamSpec {
                 if x.is_finite() && x >= *min && x <= *max {
                     Ok(ParamValue::Float(x))
                 } else {
-                    Err(out_of_range(x, *min, *max))
+                    Err(ParamError::OutOfRange(out_of_range(x, *min, *max)))
                 }
             }
             (ParamKind::Vertex, ParamValue::Int(i)) => {
                 if (0..=i64::from(u32::MAX)).contains(i) {
                     Ok(value.clone())
                 } else {
-                    Err(format!(
-                        "vertex {i} does not exist: an index is a whole number from 0 to {}",
-                        u32::MAX
-                    ))
+                    Err(ParamError::NoSuchVertex(*i))
                 }
             }
             (ParamKind::Vertex, ParamValue::Point(p)) => {
                 if p.iter().all(|c| c.is_finite()) {
                     Ok(value.clone())
                 } else {
-                    Err(format!(
-                        "{value} is not a point: every coordinate must be a finite number"
-                    ))
+                    Err(ParamError::NotAPoint(value.to_string()))
                 }
             }
-            (kind, v) => Err(format!("expected {}, found {v}", describe(kind))),
+            (kind, v) => Err(ParamError::WrongKind {
+                expected: describe(kind),
+                found: v.to_string(),
+            }),
         }
     }
+}
+
+/// Why a parameter value is refused ([`ParamSpec::check`]), in words a user reads.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ParamError {
+    /// A number outside the parameter's range: the value and the range, in words.
+    #[error("{0}")]
+    OutOfRange(String),
+    /// A vertex index that cannot exist.
+    #[error("vertex {0} does not exist: an index is a whole number from 0 to {max}", max = u32::MAX)]
+    NoSuchVertex(i64),
+    /// A point with a coordinate that is not a finite number.
+    #[error("{0} is not a point: every coordinate must be a finite number")]
+    NotAPoint(String),
+    /// A value of another kind (text for a number, say).
+    #[error("expected {expected}, found {found}")]
+    WrongKind {
+        /// What the parameter takes, in words.
+        expected: String,
+        /// The value given.
+        found: String,
+    },
 }
 
 /// A range in words: `from 0 to 1000000`, or `0 or more` when the top is a sentinel (1e15
@@ -351,11 +376,11 @@ pub trait NodeKind: Send + Sync {
 
     /// Computes the outputs from the inputs; an error is the node's failure message. Long
     /// kinds call `ctx.check()?` between chunks of work and report `ctx.progress`.
-    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String>;
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError>;
 
     /// What the node reads besides its inputs and parameters (a file's content, say), as a
     /// fingerprint that enters its cache key. The engine never reads files itself.
-    fn external_fingerprint(&self, _params: &Params) -> Result<Option<crate::Fingerprint>, String> {
+    fn external_fingerprint(&self, _params: &Params) -> Result<Option<crate::Fingerprint>, NodeError> {
         Ok(None)
     }
 
@@ -433,11 +458,11 @@ impl Kind {
         self.spec.params.iter().find(|p| p.name == name)
     }
     /// See [`NodeKind::eval`].
-    pub fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    pub fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         self.behaviour.eval(inputs, params, ctx)
     }
     /// See [`NodeKind::external_fingerprint`].
-    pub fn external_fingerprint(&self, params: &Params) -> Result<Option<crate::Fingerprint>, String> {
+    pub fn external_fingerprint(&self, params: &Params) -> Result<Option<crate::Fingerprint>, NodeError> {
         self.behaviour.external_fingerprint(params)
     }
     /// See [`NodeKind::reads`].
@@ -469,20 +494,20 @@ impl Registry {
     }
 
     /// Adds a kind; two kinds with one id are a programming error and refused.
-    pub fn register(&mut self, behaviour: Arc<dyn NodeKind>) -> Result<(), String> {
+    pub fn register(&mut self, behaviour: Arc<dyn NodeKind>) -> Result<(), RegistryError> {
         let kind = Kind::new(behaviour);
         let id = kind.id();
         if self.kinds.insert(id, Arc::new(kind)).is_some() {
-            return Err(format!("node kind `{id}` registered twice"));
+            return Err(RegistryError::KindTwice(id));
         }
         Ok(())
     }
 
     /// Says how values of a port type are decoded from the bytes their
     /// [`crate::PortValue::encode`] wrote; two decoders for one type are refused.
-    pub fn register_decoder(&mut self, ty: &'static str, decoder: Decoder) -> Result<(), String> {
+    pub fn register_decoder(&mut self, ty: &'static str, decoder: Decoder) -> Result<(), RegistryError> {
         if self.decoders.insert(ty, decoder).is_some() {
-            return Err(format!("a decoder for `{ty}` registered twice"));
+            return Err(RegistryError::DecoderTwice(ty));
         }
         Ok(())
     }
@@ -551,10 +576,16 @@ mod tests {
         let point = ParamValue::Point([1.0, -2.5, 3.0]);
         assert_eq!(p.check(&point), Ok(point.clone()));
         assert_eq!(point.to_string(), "[1.0, -2.5, 3.0]");
-        assert!(p.check(&ParamValue::Int(-1)).unwrap_err().contains("does not exist"));
+        assert_eq!(p.check(&ParamValue::Int(-1)), Err(ParamError::NoSuchVertex(-1)));
+        assert!(
+            p.check(&ParamValue::Int(-1))
+                .unwrap_err()
+                .to_string()
+                .contains("does not exist")
+        );
         assert!(p.check(&ParamValue::Point([0.0, f64::NAN, 0.0])).is_err());
         assert_eq!(
-            p.check(&ParamValue::Float(2.5)).unwrap_err(),
+            p.check(&ParamValue::Float(2.5)).unwrap_err().to_string(),
             "expected a vertex index (a whole number, 0 or more) or a point [x, y, z], found 2.5"
         );
         let mut set = Params::default();
@@ -574,12 +605,12 @@ mod tests {
         };
         assert!(p.check(&ParamValue::Int(5)).is_ok());
         assert_eq!(
-            p.check(&ParamValue::Int(11)).unwrap_err(),
+            p.check(&ParamValue::Int(11)).unwrap_err().to_string(),
             "11 is more than 10, the most allowed"
         );
         // In words, not the Rust type.
         let e = p.check(&ParamValue::Float(3.5)).unwrap_err();
-        assert_eq!(e, "expected a whole number from 1 to 10, found 3.5");
+        assert_eq!(e.to_string(), "expected a whole number from 1 to 10, found 3.5");
         let f = ParamSpec {
             name: "t",
             kind: ParamKind::Float { min: 0.0, max: 1.0 },
@@ -593,7 +624,7 @@ mod tests {
             ..f
         };
         assert_eq!(
-            g.check(&ParamValue::Float(-1.0)).unwrap_err(),
+            g.check(&ParamValue::Float(-1.0)).unwrap_err().to_string(),
             "-1 is less than 0, the least allowed"
         );
     }

@@ -8,6 +8,7 @@
 
 pub mod codec;
 pub mod context;
+pub mod error;
 pub mod eval;
 pub mod graph;
 pub mod kind;
@@ -16,11 +17,12 @@ pub mod store;
 pub mod value;
 
 pub use context::{CancelToken, Context, ProgressSink};
+pub use error::{CodecError, NodeError, RegistryError, StoreError};
 pub use eval::{Engine, EntrySink, Evaluation, LogEntry, RunOptions, Status};
 pub use graph::{Graph, GraphError, GraphSpec, NodeSpec, PortRef};
 pub use kind::{
-    Kind, KindSpec, NodeKind, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry, UndeclaredParam,
-    VertexParam, can_connect, output_index, suggest,
+    Kind, KindSpec, NodeKind, ParamError, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry,
+    UndeclaredParam, VertexParam, can_connect, output_index, suggest,
 };
 pub use store::{Store, StoredOutput};
 pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};

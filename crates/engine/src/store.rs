@@ -4,6 +4,7 @@
 //! keys downstream are computed from fingerprints alone) and the encoded value (read only when
 //! a node that must compute needs it).
 
+use crate::error::StoreError;
 use crate::value::Fingerprint;
 
 /// What an entry records of one output.
@@ -21,10 +22,10 @@ pub trait Store: Send + Sync {
     fn lookup(&self, key: Fingerprint) -> Option<Vec<StoredOutput>>;
 
     /// The encoded value of one output of an entry; an error when it is gone or corrupt.
-    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String>;
+    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError>;
 
     /// Records a node's outputs under a key. `kind` labels the entry for statistics.
-    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String>;
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), StoreError>;
 
     /// Drops an entry that turned out unusable.
     fn forget(&self, key: Fingerprint);

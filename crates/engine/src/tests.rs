@@ -23,7 +23,7 @@ impl PortValue for Num {
     }
 }
 
-fn decode_num(bytes: &[u8]) -> Result<Value, String> {
+fn decode_num(bytes: &[u8]) -> Result<Value, CodecError> {
     let b: [u8; 8] = bytes.try_into().map_err(|_| format!("{} bytes, not 8", bytes.len()))?;
     Ok(Arc::new(Num(f64::from_bits(u64::from_le_bytes(b)))))
 }
@@ -52,7 +52,7 @@ struct Toy {
     inputs: Vec<&'static str>,
     outputs: Vec<(&'static str, &'static str)>,
     params: Vec<ParamSpec>,
-    f: fn(&[Value], &Params) -> Result<Vec<Value>, String>,
+    f: fn(&[Value], &Params) -> Result<Vec<Value>, NodeError>,
 }
 
 impl NodeKind for Toy {
@@ -78,7 +78,7 @@ impl NodeKind for Toy {
             params: self.params.clone(),
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         (self.f)(inputs, params)
     }
 }
@@ -386,12 +386,12 @@ impl Store for MapStore {
         let e = self.entries.lock().unwrap();
         e.get(&key).map(|outs| outs.iter().map(|(o, _)| o.clone()).collect())
     }
-    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, String> {
+    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError> {
         self.loads.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let e = self.entries.lock().unwrap();
         e.get(&key).map(|outs| outs[output].1.clone()).ok_or("gone".into())
     }
-    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), String> {
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), StoreError> {
         self.kinds.lock().unwrap().insert(key, kind.to_owned());
         self.entries.lock().unwrap().insert(key, outputs.to_vec());
         Ok(())
@@ -553,7 +553,7 @@ impl NodeKind for Spin {
             params: vec![],
         }
     }
-    fn eval(&self, _inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, _inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         for step in 0.. {
             ctx.check()?;
             ctx.progress((step % 100) as f32 / 100.0);
@@ -707,7 +707,7 @@ impl NodeKind for Noting {
     fn spec(&self) -> KindSpec {
         pass_through("noting", "passes a number on, noting when it is negative")
     }
-    fn eval(&self, inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], _params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let x = num(&inputs[0]);
         if x < 0.0 {
             ctx.note(format!("{x} is negative"));
@@ -760,7 +760,7 @@ impl NodeKind for Slow {
     fn spec(&self) -> KindSpec {
         pass_through("slow", "passes a number on after 300 ms")
     }
-    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         std::thread::sleep(std::time::Duration::from_millis(300));
         Ok(vec![Arc::new(Num(num(&inputs[0])))])
     }
@@ -818,7 +818,7 @@ impl NodeKind for Gate {
     fn spec(&self) -> KindSpec {
         pass_through("gate", "passes a number on once the signal node has run")
     }
-    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let start = std::time::Instant::now();
         while !self.0.load(std::sync::atomic::Ordering::SeqCst) {
             if start.elapsed().as_secs() >= 20 {
@@ -837,7 +837,7 @@ impl NodeKind for Signal {
     fn spec(&self) -> KindSpec {
         pass_through("signal", "lets the gate through")
     }
-    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         self.0.store(true, std::sync::atomic::Ordering::SeqCst);
         Ok(vec![Arc::new(Num(num(&inputs[0])))])
     }
@@ -885,7 +885,7 @@ impl NodeKind for Panicking {
     fn spec(&self) -> KindSpec {
         pass_through("panicking", "panics")
     }
-    fn eval(&self, _inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, String> {
+    fn eval(&self, _inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         panic!("boom")
     }
 }

@@ -31,7 +31,7 @@ pub trait PortValue: Any + Send + Sync + Debug {
 }
 
 /// Turns bytes written by [`PortValue::encode`] back into a value.
-pub type Decoder = fn(&[u8]) -> Result<Value, String>;
+pub type Decoder = fn(&[u8]) -> Result<Value, crate::CodecError>;
 
 /// A value on a port.
 pub type Value = Arc<dyn PortValue>;

@@ -74,7 +74,7 @@ pub enum EditError {
         /// `node.name`.
         param: String,
         /// What is wrong, in words.
-        message: String,
+        message: sample_engine::kind::ParamError,
     },
     /// The input has no wire to remove.
     #[error("`{0}` has no wire")]

@@ -2,6 +2,7 @@
 //! scale), with the BVH's cache codec.
 
 use super::*;
+use sample_engine::{CodecError, NodeError};
 
 /// What heightmaps are cast from: the mesh, its BVH, the grid, and one [`Level`] per scale
 /// (eps, frames estimated at that scale, the source vertices).
@@ -46,17 +47,18 @@ impl FramesValue {
     }
 
     /// The level a query chose (by index), or an error naming the mismatch.
-    pub fn level(&self, index: usize) -> Result<&Level, String> {
+    pub fn level(&self, index: usize) -> Result<&Level, NodeError> {
         self.levels.get(index).ok_or_else(|| {
             format!(
                 "the matches were found at scale {index}, but the heightmap field has {} scales (is it the same `heightmap` node?)",
                 self.levels.len()
             )
+            .into()
         })
     }
 
     /// The BVH is stored too: reading it is much faster than building it again.
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
         let mut r = ByteReader::new(bytes);
         let mesh = decode_mesh(&mut r)?;
         let mesh_fp = Fingerprint(r.u128()?);
@@ -75,12 +77,12 @@ impl FramesValue {
                     0 => Ok(FrameKind::Principal),
                     1 => Ok(FrameKind::Fallback),
                     2 => Ok(FrameKind::Invalid),
-                    k => Err(format!("bad frame kind {k}")),
+                    k => Err(CodecError::Invalid(format!("bad frame kind {k}"))),
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             let sources = r.u32s()?;
             if [normal.len(), tangent.len(), bitangent.len(), kind.len()] != [n; 4] {
-                return Err(format!("frames do not match the mesh's {n} vertices"));
+                return Err(format!("frames do not match the mesh's {n} vertices").into());
             }
             if sources.iter().any(|&v| v as usize >= n) {
                 return Err("a source vertex is out of range".into());
@@ -128,7 +130,7 @@ fn encode_bvh(w: &mut ByteWriter, bvh: &TriangleBvh) {
     }
 }
 
-fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
+fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
     let boxes = r.f32s()?;
     let links = r.u32s()?;
     if boxes.len() % 6 != 0 || boxes.len() / 6 * 2 != links.len() {
@@ -174,6 +176,7 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, String> {
         },
         max_depth: counts[3],
     })
+    .map_err(CodecError::Invalid)
 }
 
 impl PortValue for FramesValue {

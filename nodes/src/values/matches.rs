@@ -1,6 +1,7 @@
 //! `Matches`: a query's result, with the scale it was found at.
 
 use super::*;
+use sample_engine::CodecError;
 
 /// A query's matches.
 #[derive(Debug)]
@@ -22,7 +23,7 @@ pub struct Matches {
 }
 
 impl Matches {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
         let mut r = ByteReader::new(bytes);
         let query = r.u32()?;
         let query_position = Vec3::new(r.f32()?, r.f32()?, r.f32()?);

@@ -1,6 +1,7 @@
 //! `MeshValue`: a mesh on a port, fingerprinted once by its content.
 
 use super::*;
+use sample_engine::CodecError;
 
 /// A mesh on a port.
 #[derive(Debug)]
@@ -35,7 +36,7 @@ impl MeshValue {
         }
     }
 
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
         let mut r = ByteReader::new(bytes);
         let mesh = decode_mesh(&mut r)?;
         r.finish()?;

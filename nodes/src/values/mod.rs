@@ -28,7 +28,7 @@ use sample_descriptor::scales::Level;
 use sample_descriptor::zernike::{MOMENTS, Moments};
 use sample_engine::codec::{ByteReader, ByteWriter};
 use sample_engine::value::FingerprintHasher;
-use sample_engine::{Fingerprint, PortValue, Registry, Value};
+use sample_engine::{CodecError, Fingerprint, PortValue, Registry, RegistryError, Value};
 use sample_mesh::Mesh;
 
 /// Hashes floats by their bits, a block of bytes at a time (the hasher is fastest on long
@@ -54,10 +54,10 @@ fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
     w.f32s(&v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
 }
 
-fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, String> {
+fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, CodecError> {
     let f = r.f32s()?;
     if f.len() % 3 != 0 {
-        return Err(format!("{} floats are not triples", f.len()));
+        return Err(format!("{} floats are not triples", f.len()).into());
     }
     Ok(f.chunks_exact(3).map(Vec3::from_slice).collect())
 }
@@ -69,11 +69,11 @@ fn optional_vec3s(w: &mut ByteWriter, v: Option<&[Vec3]>) {
     }
 }
 
-fn read_optional_vec3s(r: &mut ByteReader<'_>) -> Result<Option<Vec<Vec3>>, String> {
+fn read_optional_vec3s(r: &mut ByteReader<'_>) -> Result<Option<Vec<Vec3>>, CodecError> {
     match r.u8()? {
         0 => Ok(None),
         1 => read_vec3s(r).map(Some),
-        b => Err(format!("bad presence byte {b}")),
+        b => Err(format!("bad presence byte {b}").into()),
     }
 }
 
@@ -92,11 +92,11 @@ fn encode_mesh(w: &mut ByteWriter, mesh: &Mesh) {
     }
 }
 
-fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
+fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, CodecError> {
     let positions = read_vec3s(r)?;
     let t = r.u32s()?;
     if t.len() % 3 != 0 {
-        return Err(format!("{} indices are not triangles", t.len()));
+        return Err(format!("{} indices are not triangles", t.len()).into());
     }
     let triangles = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let mut mesh = Mesh::new(positions, triangles).map_err(|e| e.to_string())?;
@@ -110,7 +110,7 @@ fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
             }
             Some(f.chunks_exact(2).map(Vec2::from_slice).collect())
         }
-        b => return Err(format!("bad presence byte {b}")),
+        b => return Err(format!("bad presence byte {b}").into()),
     };
     mesh.set_uvs(uvs).map_err(|e| e.to_string())?;
     mesh.set_colors(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
@@ -124,7 +124,7 @@ fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, String> {
 }
 
 /// Registers how every value type of the catalogue is read back from the persistent cache.
-pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), String> {
+pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register_decoder(port_type::MESH, MeshValue::decode)?;
     registry.register_decoder(port_type::FRAMES, FramesValue::decode)?;
     registry.register_decoder(port_type::MOMENTS, MomentsValue::decode)?;

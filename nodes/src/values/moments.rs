@@ -1,6 +1,7 @@
 //! `MomentsValue`: descriptors per scale, raw (from `zernike`) or blurred (from `region_blur`).
 
 use super::*;
+use sample_engine::CodecError;
 
 /// Moments at one scale: per source vertex (from `zernike`) or per vertex (from
 /// `region_blur`).
@@ -20,7 +21,7 @@ pub struct MomentsValue {
 }
 
 impl MomentsValue {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
         let mut r = ByteReader::new(bytes);
         let count = r.u32()? as usize;
         let mut levels = Vec::with_capacity(count.min(64));
@@ -28,7 +29,7 @@ impl MomentsValue {
             let eps = r.f32()?;
             let flat = r.f32s()?;
             if flat.len() % MOMENTS != 0 {
-                return Err(format!("{} values are not sets of {MOMENTS}", flat.len()));
+                return Err(format!("{} values are not sets of {MOMENTS}", flat.len()).into());
             }
             let values = flat
                 .chunks_exact(MOMENTS)

@@ -2,6 +2,7 @@
 //! fingerprint, so a cached entry is trusted only while the file is unchanged.
 
 use super::*;
+use sample_engine::{CodecError, NodeError};
 
 /// A file a save node wrote.
 #[derive(Debug)]
@@ -16,7 +17,7 @@ pub struct Written {
 
 impl Written {
     /// Records a file just written by someone else, reading back its bytes' fingerprint.
-    pub fn record(path: PathBuf, content: Fingerprint) -> Result<Self, String> {
+    pub fn record(path: PathBuf, content: Fingerprint) -> Result<Self, NodeError> {
         let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(Self::of_bytes(path, content, &bytes))
     }
@@ -30,7 +31,7 @@ impl Written {
         }
     }
 
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, String> {
+    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
         let mut r = ByteReader::new(bytes);
         let path = PathBuf::from(r.str()?);
         let content = Fingerprint(r.u128()?);
