@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 use sample_mesh::CleanOptions;
 
 use crate::MeshValue;
@@ -45,7 +45,7 @@ impl NodeKind for Clean {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let options = CleanOptions {
             weld: params.bool("weld")?,
             min_component_faces: params.int("min_component_faces")? as usize,

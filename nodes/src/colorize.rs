@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use glam::Vec3;
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 use sample_render::ramp;
 
 use crate::MeshValue;
@@ -40,7 +40,7 @@ impl NodeKind for Colorize {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let name = params.text("field")?;
         let f = m
             .mesh

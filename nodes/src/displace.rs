@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 use sample_propagate::edits::{Profile, difference, procedural};
 
 use crate::port_type;
@@ -60,7 +60,7 @@ impl NodeKind for Displace {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
+        let e = input::<ExemplarValue>(inputs, 0, "exemplar")?;
         let profile = match params.text("shape")? {
             "gaussian" => Profile::Gaussian,
             "crater" => Profile::Crater,
@@ -98,8 +98,8 @@ impl NodeKind for EditDifference {
         }
     }
     fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
-        let edited = downcast::<MeshValue>(&inputs[1]).ok_or("input `edited` has the wrong type")?;
+        let e = input::<ExemplarValue>(inputs, 0, "exemplar")?;
+        let edited = input::<MeshValue>(inputs, 1, "edited")?;
         let (n, m) = (e.mesh.vertex_count(), edited.mesh.vertex_count());
         if n != m {
             return Err(format!(

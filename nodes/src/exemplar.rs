@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 use sample_propagate::patch::disc_patch;
 use sample_propagate::transfer::Frame;
 
@@ -65,8 +65,8 @@ impl NodeKind for Exemplar {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let m = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let m = input::<Matches>(inputs, 1, "matches")?;
         let centre = m.query as usize;
         let level = h.level(m.level as usize)?;
         let frame = vertex_frame(h, level, centre)?;

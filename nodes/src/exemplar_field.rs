@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 
 use crate::port_type;
 use crate::{ExemplarValue, FieldKind, FieldValue, MeshValue, PortValue};
@@ -42,8 +42,8 @@ impl NodeKind for ExemplarField {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
-        let m = downcast::<MeshValue>(&inputs[1]).ok_or("input `mesh` has the wrong type")?;
+        let e = input::<ExemplarValue>(inputs, 0, "exemplar")?;
+        let m = input::<MeshValue>(inputs, 1, "mesh")?;
         if m.mesh.vertex_count() != e.mesh.vertex_count() {
             return Err(format!(
                 "the mesh has {} vertices, the exemplar's {}: the attribute must be on the same vertices",

@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use sample_descriptor::Radius;
 use sample_descriptor::scales::{LADDER, Level, Sampling};
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, input};
 
 use crate::port_type;
 use crate::{FramesValue, MeshValue};
@@ -45,7 +45,7 @@ impl NodeKind for Heightmap {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` is not a mesh")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let r = params.float("radius")? as f32;
         let diagonal = m.mesh.diagonal();
         let (ladder, sampling) = if r == 0.0 {

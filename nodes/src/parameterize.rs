@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, PortSpec, Value, input};
 use sample_propagate::mvc::mean_value_uvs;
 
 use crate::port_type;
@@ -37,7 +37,7 @@ impl NodeKind for Parameterize {
         _params: &sample_engine::Params,
         _ctx: &Context<'_>,
     ) -> Result<Vec<Value>, NodeError> {
-        let e = downcast::<ExemplarValue>(&inputs[0]).ok_or("input `exemplar` has the wrong type")?;
+        let e = input::<ExemplarValue>(inputs, 0, "exemplar")?;
         let positions: Vec<_> = e
             .patch
             .vertices

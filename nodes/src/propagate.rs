@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use glam::{Vec2, Vec3};
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 use sample_propagate::transfer::{PlaneLocator, Source, Target, assign, interpolate};
 
 use crate::exemplar::vertex_frame;
@@ -58,10 +58,10 @@ impl NodeKind for Propagate {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let e = downcast::<ExemplarValue>(&inputs[1]).ok_or("input `exemplar` has the wrong type")?;
-        let f = downcast::<FieldValue>(&inputs[2]).ok_or("input `field` has the wrong type")?;
-        let m = downcast::<Matches>(&inputs[3]).ok_or("input `matches` has the wrong type")?;
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let e = input::<ExemplarValue>(inputs, 1, "exemplar")?;
+        let f = input::<FieldValue>(inputs, 2, "field")?;
+        let m = input::<Matches>(inputs, 3, "matches")?;
         if f.exemplar != e.fingerprint() {
             return Err("the field was made on another exemplar than the one given".into());
         }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
 use sample_descriptor::blur::standardize;
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 
 use crate::port_type;
 use crate::{FramesValue, LevelMoments, MomentsValue};
@@ -43,8 +43,8 @@ impl NodeKind for RegionBlur {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let m = downcast::<MomentsValue>(&inputs[1]).ok_or("input `moments` has the wrong type")?;
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let m = input::<MomentsValue>(inputs, 1, "moments")?;
         if m.levels.len() != h.levels.len() {
             return Err(format!(
                 "moments at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",

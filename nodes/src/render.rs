@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, input};
 use sample_render::{
     Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render_with_progress,
 };
@@ -205,7 +205,7 @@ impl NodeKind for Render {
     }
     crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         picture(m, None, params, ctx)
     }
 }
@@ -234,8 +234,8 @@ impl NodeKind for RenderMatches {
     }
     crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
-        let matches = downcast::<Matches>(&inputs[1]).ok_or("input `matches` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
+        let matches = input::<Matches>(inputs, 1, "matches")?;
         picture(m, Some(matches), params, ctx)
     }
 }

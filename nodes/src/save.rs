@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, Params, PortSpec, PortValue, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, Params, PortSpec, PortValue, Value, input};
 use serde_json::json;
 
 use crate::files::{path_param, png, target, target_path, texture, texture_param, written_port};
@@ -30,7 +30,7 @@ impl NodeKind for Save {
     }
     crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let path = target(params)?;
         let mut options = sample_mesh_io::SaveOptions::default();
         // A UV-mapped OBJ gets its texture beside it (the file given, or the checker), which
@@ -74,7 +74,7 @@ impl NodeKind for SaveMatches {
         target_path(params)
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<Matches>(&inputs[0]).ok_or("input `matches` has the wrong type")?;
+        let m = input::<Matches>(inputs, 0, "matches")?;
         let path = target(params)?;
         let doc = json!({
             "query": m.query,

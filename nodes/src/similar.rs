@@ -8,9 +8,7 @@ use std::sync::Arc;
 use glam::Vec3;
 use sample_descriptor::scales::View;
 use sample_descriptor::{Overrides, run_auto_query};
-use sample_engine::{
-    Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, VertexParam, downcast,
-};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, VertexParam, input};
 
 use crate::port_type;
 use crate::{FramesValue, Matches, MeshValue, MomentsValue};
@@ -93,8 +91,8 @@ impl NodeKind for Similar {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
-        let d = downcast::<MomentsValue>(&inputs[1]).ok_or("input `descriptors` has the wrong type")?;
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
         if d.levels.len() != h.levels.len() {
             return Err(format!(
                 "descriptors at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",

@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 
 use crate::MeshValue;
 use crate::port_type;
@@ -37,7 +37,7 @@ impl NodeKind for Subdivide {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let m = downcast::<MeshValue>(&inputs[0]).ok_or("input `mesh` has the wrong type")?;
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let levels = params.int("levels")?;
         let mut mesh = (*m.mesh).clone();
         for _ in 0..levels {

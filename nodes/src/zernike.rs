@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, downcast};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 
 use crate::port_type;
 use crate::{FramesValue, LevelMoments, MomentsValue};
@@ -35,7 +35,7 @@ impl NodeKind for Zernike {
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
-        let h = downcast::<FramesValue>(&inputs[0]).ok_or("input `heightmaps` has the wrong type")?;
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
         let signed_m0 = params.bool("signed_m0")?;
         let count = h.levels.len().max(1) as f32;
         let mut levels = Vec::with_capacity(h.levels.len());

@@ -25,7 +25,7 @@ pub use kind::{
     UndeclaredParam, VertexParam, can_connect, output_index, suggest,
 };
 pub use store::{Store, StoredOutput};
-pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of};
+pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of, input};
 
 #[cfg(test)]
 mod tests;

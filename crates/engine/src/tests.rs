@@ -910,3 +910,17 @@ fn a_kind_that_panics_fails_its_node_and_the_run_goes_on() {
     assert_eq!(e.with_status(Status::Skipped), ["after"]);
     assert_eq!(value_of(&g, &e, "other"), 1.0);
 }
+
+#[test]
+fn an_input_of_another_type_or_missing_is_a_typed_error_naming_the_port() {
+    let inputs: Vec<Value> = vec![Arc::new(Num(2.0))];
+    assert_eq!(input::<Num>(&inputs, 0, "x").map(|n| n.0), Ok(2.0));
+    assert_eq!(
+        input::<String>(&inputs, 0, "x").unwrap_err(),
+        NodeError::WrongInput { port: "x" }
+    );
+    assert_eq!(
+        input::<Num>(&inputs, 1, "y").unwrap_err().to_string(),
+        "input `y` has the wrong type"
+    );
+}

@@ -41,6 +41,15 @@ pub fn downcast<T: 'static>(v: &Value) -> Option<&T> {
     v.as_any().downcast_ref::<T>()
 }
 
+/// A node's input `index` as the concrete type its port promises, or
+/// [`NodeError::WrongInput`](crate::NodeError::WrongInput) naming the port.
+pub fn input<'v, T: 'static>(inputs: &'v [Value], index: usize, port: &'static str) -> Result<&'v T, crate::NodeError> {
+    inputs
+        .get(index)
+        .and_then(downcast::<T>)
+        .ok_or(crate::NodeError::WrongInput { port })
+}
+
 /// Hashes bytes and words into a [`Fingerprint`]: XXH3-128 (the `xxhash-rust` crate),
 /// streamed. A published algorithm, stable across runs, builds and platforms (unlike std's
 /// `DefaultHasher`, whose algorithm may change), so it can key a cache on disk; measured 2.6x
