@@ -9,4 +9,5 @@ mod propagation;
 mod run;
 mod shared_data;
 mod support;
+mod units;
 mod watch;

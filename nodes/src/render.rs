@@ -54,9 +54,9 @@ fn picture_params() -> Vec<ParamSpec> {
         ParamSpec::text(
             "eye",
             "",
-            "`x, y, z`: the camera's position (with `target`; overrides `view`)",
+            "`x, y, z` in mesh units: the camera's position (with `target`; overrides `view`)",
         ),
-        ParamSpec::text("target", "", "`x, y, z`: the point looked at"),
+        ParamSpec::text("target", "", "`x, y, z` in mesh units: the point looked at"),
         ParamSpec::float("fov", 35.0, 1.0..=170.0, "vertical field of view, degrees"),
         ParamSpec::int("width", 1024, 8..=8192, "pixels"),
         ParamSpec::int("height", 1024, 8..=8192, "pixels"),
