@@ -19,16 +19,12 @@ impl NodeKind for Clean {
             id: "clean",
             version: 1,
             doc: "Cleans a scan: removes duplicate and degenerate faces and unreferenced vertices, splits non-manifold edges and vertices (every edge on at most two faces), optionally welds exact positions and drops small components; notes what it changed.",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh",
-            }],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the cleaned mesh: kept vertices in their order, split copies after them",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
+            outputs: vec![PortSpec::new(
+                "mesh",
+                port_type::MESH,
+                "the cleaned mesh: kept vertices in their order, split copies after them",
+            )],
             params: vec![
                 ParamSpec::bool(
                     "weld",

@@ -19,16 +19,8 @@ impl NodeKind for Colorize {
             id: "colorize",
             version: 1,
             doc: "Vertex colours from a scalar field: blue = low (similar) to red = high (dissimilar).",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "a mesh with the field",
-            }],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh with colours",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "a mesh with the field")],
+            outputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh with colours")],
             params: vec![
                 ParamSpec::text("field", "distance", "the field to colour by"),
                 ParamSpec::bool(

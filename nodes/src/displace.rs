@@ -15,19 +15,15 @@ pub(crate) struct Displace;
 pub(crate) struct EditDifference;
 
 fn exemplar_port() -> PortSpec {
-    PortSpec {
-        name: "exemplar",
-        ty: port_type::EXEMPLAR,
-        doc: "from `exemplar`",
-    }
+    PortSpec::new("exemplar", port_type::EXEMPLAR, "from `exemplar`")
 }
 
 fn field_port() -> PortSpec {
-    PortSpec {
-        name: "displacement",
-        ty: port_type::FIELD,
-        doc: "displacement vectors in the exemplar's frame",
-    }
+    PortSpec::new(
+        "displacement",
+        port_type::FIELD,
+        "displacement vectors in the exemplar's frame",
+    )
 }
 
 impl NodeKind for Displace {
@@ -87,11 +83,11 @@ impl NodeKind for EditDifference {
             doc: "An edit made in any modeller: an edited copy of the mesh minus the original, on the exemplar patch.",
             inputs: vec![
                 exemplar_port(),
-                PortSpec {
-                    name: "edited",
-                    ty: port_type::MESH,
-                    doc: "the edited copy (same vertices as the exemplar's mesh)",
-                },
+                PortSpec::new(
+                    "edited",
+                    port_type::MESH,
+                    "the edited copy (same vertices as the exemplar's mesh)",
+                ),
             ],
             outputs: vec![field_port()],
             params: vec![],

@@ -40,22 +40,18 @@ impl NodeKind for Exemplar {
             version: 2,
             doc: "The exemplar region around the query vertex: a geodesic disc, checked to be a topological disc.",
             inputs: vec![
-                PortSpec {
-                    name: "heightmaps",
-                    ty: port_type::FRAMES,
-                    doc: "the mesh with its frames and eps",
-                },
-                PortSpec {
-                    name: "matches",
-                    ty: port_type::MATCHES,
-                    doc: "from `similar`: its query is the exemplar's centre",
-                },
+                PortSpec::new("heightmaps", port_type::FRAMES, "the mesh with its frames and eps"),
+                PortSpec::new(
+                    "matches",
+                    port_type::MATCHES,
+                    "from `similar`: its query is the exemplar's centre",
+                ),
             ],
-            outputs: vec![PortSpec {
-                name: "exemplar",
-                ty: port_type::EXEMPLAR,
-                doc: "the patch with its frame",
-            }],
+            outputs: vec![PortSpec::new(
+                "exemplar",
+                port_type::EXEMPLAR,
+                "the patch with its frame",
+            )],
             params: vec![ParamSpec::float(
                 "radius",
                 2.0,

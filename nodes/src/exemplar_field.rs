@@ -18,22 +18,14 @@ impl NodeKind for ExemplarField {
             version: 1,
             doc: "A mesh's vertex colours or a named scalar field, taken on the exemplar patch for `propagate`.",
             inputs: vec![
-                PortSpec {
-                    name: "exemplar",
-                    ty: port_type::EXEMPLAR,
-                    doc: "from `exemplar`",
-                },
-                PortSpec {
-                    name: "mesh",
-                    ty: port_type::MESH,
-                    doc: "a mesh with the same vertices carrying the attribute (e.g. a painted copy)",
-                },
+                PortSpec::new("exemplar", port_type::EXEMPLAR, "from `exemplar`"),
+                PortSpec::new(
+                    "mesh",
+                    port_type::MESH,
+                    "a mesh with the same vertices carrying the attribute (e.g. a painted copy)",
+                ),
             ],
-            outputs: vec![PortSpec {
-                name: "field",
-                ty: port_type::FIELD,
-                doc: "the attribute on the patch",
-            }],
+            outputs: vec![PortSpec::new("field", port_type::FIELD, "the attribute on the patch")],
             params: vec![ParamSpec::text(
                 "field",
                 "colors",

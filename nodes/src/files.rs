@@ -13,11 +13,7 @@ use sample_render::checker;
 
 /// The output both save kinds have: the file they wrote.
 pub(crate) fn written_port() -> PortSpec {
-    PortSpec {
-        name: "file",
-        ty: port_type::WRITTEN,
-        doc: "the file written",
-    }
+    PortSpec::new("file", port_type::WRITTEN, "the file written")
 }
 
 pub(crate) fn path_param() -> ParamSpec {

@@ -20,11 +20,11 @@ impl NodeKind for Fixture {
             version: 1,
             doc: "A generated planted surface: key shapes at random rotations among distractors (feature radius 1).",
             inputs: vec![],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the surface, with a `centre` field (1 at key centres, 2 at distractor centres)",
-            }],
+            outputs: vec![PortSpec::new(
+                "mesh",
+                port_type::MESH,
+                "the surface, with a `centre` field (1 at key centres, 2 at distractor centres)",
+            )],
             params: vec![
                 ParamSpec::int("seed", 7, 0..=i64::MAX, "the random seed"),
                 ParamSpec::int("keys", 8, 0..=10_000, "copies of the key shape"),

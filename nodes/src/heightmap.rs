@@ -22,16 +22,12 @@ impl NodeKind for Heightmap {
             id: "heightmap",
             version: 2,
             doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 5 scales, or one given `radius`.",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh",
-            }],
-            outputs: vec![PortSpec {
-                name: "heightmaps",
-                ty: port_type::FRAMES,
-                doc: "BVH, grid, and per scale eps, frames and sources",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
+            outputs: vec![PortSpec::new(
+                "heightmaps",
+                port_type::FRAMES,
+                "BVH, grid, and per scale eps, frames and sources",
+            )],
             params: vec![
                 ParamSpec::float(
                     "radius",

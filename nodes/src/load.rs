@@ -32,11 +32,11 @@ impl NodeKind for Load {
             version: 1,
             doc: "Reads a mesh file: OBJ, PLY, glTF/GLB, OFF or STL (gzip read transparently).",
             inputs: vec![],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh, vertices as in the file",
-            }],
+            outputs: vec![PortSpec::new(
+                "mesh",
+                port_type::MESH,
+                "the mesh, vertices as in the file",
+            )],
             params: vec![ParamSpec::path("path", "the mesh file, relative to the graph file")],
         }
     }

@@ -18,16 +18,12 @@ impl NodeKind for Parameterize {
             id: "parameterize",
             version: 1,
             doc: "UVs on the exemplar patch by Floater's mean value coordinates (boundary on the unit circle).",
-            inputs: vec![PortSpec {
-                name: "exemplar",
-                ty: port_type::EXEMPLAR,
-                doc: "from `exemplar`",
-            }],
-            outputs: vec![PortSpec {
-                name: "uv",
-                ty: port_type::FIELD,
-                doc: "UVs in the unit disc per patch vertex",
-            }],
+            inputs: vec![PortSpec::new("exemplar", port_type::EXEMPLAR, "from `exemplar`")],
+            outputs: vec![PortSpec::new(
+                "uv",
+                port_type::FIELD,
+                "UVs in the unit disc per patch vertex",
+            )],
             params: vec![],
         }
     }

@@ -24,32 +24,20 @@ impl NodeKind for Propagate {
             version: 2,
             doc: "Carries an exemplar field (UVs, displacement, colours, scalars) onto every match.",
             inputs: vec![
-                PortSpec {
-                    name: "heightmaps",
-                    ty: port_type::FRAMES,
-                    doc: "the mesh with its frames",
-                },
-                PortSpec {
-                    name: "exemplar",
-                    ty: port_type::EXEMPLAR,
-                    doc: "from `exemplar`",
-                },
-                PortSpec {
-                    name: "field",
-                    ty: port_type::FIELD,
-                    doc: "from `parameterize`, `displace` or `edit_difference`",
-                },
-                PortSpec {
-                    name: "matches",
-                    ty: port_type::MATCHES,
-                    doc: "from `similar`",
-                },
+                PortSpec::new("heightmaps", port_type::FRAMES, "the mesh with its frames"),
+                PortSpec::new("exemplar", port_type::EXEMPLAR, "from `exemplar`"),
+                PortSpec::new(
+                    "field",
+                    port_type::FIELD,
+                    "from `parameterize`, `displace` or `edit_difference`",
+                ),
+                PortSpec::new("matches", port_type::MATCHES, "from `similar`"),
             ],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh with the field applied, and `region` and `fallback` fields",
-            }],
+            outputs: vec![PortSpec::new(
+                "mesh",
+                port_type::MESH,
+                "the mesh with the field applied, and `region` and `fallback` fields",
+            )],
             params: vec![ParamSpec::bool(
                 "exemplar_too",
                 true,

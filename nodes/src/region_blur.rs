@@ -19,22 +19,14 @@ impl NodeKind for RegionBlur {
             version: 3,
             doc: "Region descriptors at every scale: Gaussian average (sigma = eps/2) of the moments within eps.",
             inputs: vec![
-                PortSpec {
-                    name: "heightmaps",
-                    ty: port_type::FRAMES,
-                    doc: "for the positions and eps",
-                },
-                PortSpec {
-                    name: "moments",
-                    ty: port_type::MOMENTS,
-                    doc: "from `zernike`",
-                },
+                PortSpec::new("heightmaps", port_type::FRAMES, "for the positions and eps"),
+                PortSpec::new("moments", port_type::MOMENTS, "from `zernike`"),
             ],
-            outputs: vec![PortSpec {
-                name: "descriptors",
-                ty: port_type::MOMENTS,
-                doc: "the feature space, R^25 per vertex and scale",
-            }],
+            outputs: vec![PortSpec::new(
+                "descriptors",
+                port_type::MOMENTS,
+                "the feature space, R^25 per vertex and scale",
+            )],
             params: vec![ParamSpec::bool(
                 "standardize",
                 false,

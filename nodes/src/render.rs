@@ -194,11 +194,7 @@ impl NodeKind for Render {
             id: "render",
             version: 2,
             doc: "A PNG picture of a mesh, ray traced on the CPU: vertex colours or a texture, head light and ambient, a view named relative to the up axis, an optional colour legend.",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "what to show",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "what to show")],
             outputs: vec![written_port()],
             params: picture_params(),
         }
@@ -217,16 +213,12 @@ impl NodeKind for RenderMatches {
             version: 1,
             doc: "`render` with the query ringed in red and every match ringed with its rank (rings of radius eps; dashed where the surface hides the centre).",
             inputs: vec![
-                PortSpec {
-                    name: "mesh",
-                    ty: port_type::MESH,
-                    doc: "what to show (the distances, a propagated mesh)",
-                },
-                PortSpec {
-                    name: "matches",
-                    ty: port_type::MATCHES,
-                    doc: "from `similar`",
-                },
+                PortSpec::new(
+                    "mesh",
+                    port_type::MESH,
+                    "what to show (the distances, a propagated mesh)",
+                ),
+                PortSpec::new("matches", port_type::MATCHES, "from `similar`"),
             ],
             outputs: vec![written_port()],
             params: picture_params(),

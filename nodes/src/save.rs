@@ -19,11 +19,7 @@ impl NodeKind for Save {
             id: "save",
             version: 1,
             doc: "Writes a mesh: .ply (every field as a float property), .obj (with MTL and texture when UV-mapped), or .glb.",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "what to write",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "what to write")],
             outputs: vec![written_port()],
             params: vec![path_param(), texture_param()],
         }
@@ -58,11 +54,7 @@ impl NodeKind for SaveMatches {
             id: "save_matches",
             version: 3,
             doc: "Writes a query's matches as JSON: query (the vertex), query_position, query_point (the point it was picked at, or null), eps (the scale used, mesh units), tau, and per match vertex, distance, position, angle (radians) and angle_degrees, mirrored.",
-            inputs: vec![PortSpec {
-                name: "matches",
-                ty: port_type::MATCHES,
-                doc: "from `similar`",
-            }],
+            inputs: vec![PortSpec::new("matches", port_type::MATCHES, "from `similar`")],
             outputs: vec![written_port()],
             params: vec![path_param()],
         }

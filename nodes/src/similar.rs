@@ -35,28 +35,12 @@ impl NodeKind for Similar {
             version: 3,
             doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha; scale, separation and count chosen from the query unless set.",
             inputs: vec![
-                PortSpec {
-                    name: "heightmaps",
-                    ty: port_type::FRAMES,
-                    doc: "frames and BVH, for alpha",
-                },
-                PortSpec {
-                    name: "descriptors",
-                    ty: port_type::MOMENTS,
-                    doc: "from `region_blur`",
-                },
+                PortSpec::new("heightmaps", port_type::FRAMES, "frames and BVH, for alpha"),
+                PortSpec::new("descriptors", port_type::MOMENTS, "from `region_blur`"),
             ],
             outputs: vec![
-                PortSpec {
-                    name: "matches",
-                    ty: port_type::MATCHES,
-                    doc: "best first, with angle and mirrored",
-                },
-                PortSpec {
-                    name: "distances",
-                    ty: port_type::MESH,
-                    doc: "the mesh with a `distance` field",
-                },
+                PortSpec::new("matches", port_type::MATCHES, "best first, with angle and mirrored"),
+                PortSpec::new("distances", port_type::MESH, "the mesh with a `distance` field"),
             ],
             params: vec![
                 ParamSpec::vertex(

@@ -18,16 +18,12 @@ impl NodeKind for Subdivide {
             id: "subdivide",
             version: 1,
             doc: "Midpoint subdivision (each triangle into four), `levels` times; original vertices keep their indices.",
-            inputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the mesh",
-            }],
-            outputs: vec![PortSpec {
-                name: "mesh",
-                ty: port_type::MESH,
-                doc: "the subdivided mesh (normals and UVs dropped)",
-            }],
+            inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
+            outputs: vec![PortSpec::new(
+                "mesh",
+                port_type::MESH,
+                "the subdivided mesh (normals and UVs dropped)",
+            )],
             params: vec![ParamSpec::int(
                 "levels",
                 1,

@@ -17,16 +17,12 @@ impl NodeKind for Zernike {
             id: "zernike",
             version: 2,
             doc: "Heightmaps cast at every scale's sources, projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
-            inputs: vec![PortSpec {
-                name: "heightmaps",
-                ty: port_type::FRAMES,
-                doc: "from `heightmap`",
-            }],
-            outputs: vec![PortSpec {
-                name: "moments",
-                ty: port_type::MOMENTS,
-                doc: "25 values per source vertex, per scale",
-            }],
+            inputs: vec![PortSpec::new("heightmaps", port_type::FRAMES, "from `heightmap`")],
+            outputs: vec![PortSpec::new(
+                "moments",
+                port_type::MOMENTS,
+                "25 values per source vertex, per scale",
+            )],
             params: vec![ParamSpec::bool(
                 "signed_m0",
                 true,

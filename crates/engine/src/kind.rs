@@ -22,6 +22,13 @@ pub struct PortSpec {
     pub doc: &'static str,
 }
 
+impl PortSpec {
+    /// A port with a name, a type and a line of documentation.
+    pub const fn new(name: &'static str, ty: &'static str, doc: &'static str) -> Self {
+        Self { name, ty, doc }
+    }
+}
+
 /// The single rule for wires, used by validation and by the editor alike.
 pub fn can_connect(from: &PortSpec, to: &PortSpec) -> bool {
     from.ty == to.ty

@@ -48,15 +48,20 @@ fn settings(size: u32) -> Settings {
     }
 }
 
+/// A scene of the BVH's triangles in their vertex colours.
+fn untextured(bvh: &TriangleBvh) -> Scene<'_> {
+    Scene {
+        bvh,
+        texture: None,
+        textured: None,
+    }
+}
+
 #[test]
 fn a_square_seen_head_on_covers_its_projection_in_its_colour() {
     let mesh = square(true);
     let bvh = TriangleBvh::build(&mesh);
-    let scene = Scene {
-        bvh: &bvh,
-        texture: None,
-        textured: None,
-    };
+    let scene = untextured(&bvh);
     let s = settings(200);
     let img = render(&mesh, &scene, &s);
     // The square spans tan^-1(1/4) either side: a fraction (1/4)/tan(22.5 deg) of the half-width.
@@ -96,11 +101,7 @@ fn a_texture_comes_through_the_uvs_and_threads_do_not_change_the_picture() {
         .install(|| render(&mesh, &scene, &s));
     assert_eq!(one, img);
     // Without the texture or colours: grey.
-    let plain = Scene {
-        bvh: &bvh,
-        texture: None,
-        textured: None,
-    };
+    let plain = untextured(&bvh);
     let g = render(&mesh, &plain, &s).get_pixel(64, 64).0;
     assert_eq!(g[0], g[1]);
 }
@@ -162,15 +163,7 @@ fn marks_ring_the_query_in_red_and_are_dashed_where_hidden() {
     let mesh = square(false);
     let bvh = TriangleBvh::build(&mesh);
     let s = settings(200);
-    let mut image = render(
-        &mesh,
-        &Scene {
-            bvh: &bvh,
-            texture: None,
-            textured: None,
-        },
-        &s,
-    );
+    let mut image = render(&mesh, &untextured(&bvh), &s);
     let before = image.clone();
     // The query at the centre, on the surface; a match behind the square.
     let marks = [
@@ -218,11 +211,7 @@ fn marks_ring_the_query_in_red_and_are_dashed_where_hidden() {
 fn a_render_reports_its_rows_and_stops_when_asked() {
     let mesh = square(true);
     let bvh = TriangleBvh::build(&mesh);
-    let scene = Scene {
-        bvh: &bvh,
-        texture: None,
-        textured: None,
-    };
+    let scene = untextured(&bvh);
     let s = settings(200);
     let seen = std::sync::Mutex::new(Vec::new());
     let image = render_with_progress(&mesh, &scene, &s, &|f| {
