@@ -1,0 +1,245 @@
+//! Scheduling: a node starts when its own inputs have settled. The thread that finishes a
+//! computation takes the evaluation's lock, records the result, settles the node and starts
+//! what it released, so no thread waits for another's work.
+
+use std::collections::HashMap;
+use std::panic::AssertUnwindSafe;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use petgraph::stable_graph::NodeIndex;
+
+use super::stored::{input_values, persist};
+use super::{Book, Engine, Entry, Run, RunOptions, Slot, Status, Task};
+use crate::context::Context;
+use crate::error::NodeError;
+use crate::graph::Graph;
+use crate::value::Value;
+
+impl Engine {
+    /// Logs what a computation gave: a failure or a cancel; under verify, a match with the
+    /// cached result or the bug it reveals; otherwise a fresh result (or an early cutoff when it
+    /// equals the last one), kept in memory (the worker that computed it writes it to the store).
+    pub(super) fn record_result(
+        &mut self,
+        run: &mut Run<'_>,
+        t: Task,
+        r: Result<Entry, NodeError>,
+        secs: f64,
+        book: &mut Book,
+    ) {
+        let i = t.node;
+        *book.own.entry(i).or_default() += secs;
+        let id = &run.graph.node(i).id;
+        match (r, t.expected) {
+            (Err(e), _) => {
+                run.slots.remove(&i);
+                let status = if e == NodeError::Cancelled && run.opts.cancel.is_cancelled() {
+                    Status::Cancelled
+                } else {
+                    Status::Failed
+                };
+                book.log(run, i, status, (status == Status::Failed).then(|| e.to_string()));
+            }
+            (Ok(e), Some(expected)) => {
+                if e.fingerprints == expected {
+                    book.log(run, i, Status::Cached, None);
+                    let slot = run.slots.get_mut(&i).expect("a hit has a slot");
+                    slot.values.get_or_insert(e.outputs.clone());
+                    self.memory.entry(t.key).or_insert(e);
+                } else {
+                    run.slots.remove(&i);
+                    let msg = format!(
+                        "cache verification failed: `{id}` recomputed to a result other than its cached \
+                         one (its kind is not deterministic or changed without a version bump: a bug)"
+                    );
+                    book.log(run, i, Status::Failed, Some(msg));
+                }
+            }
+            (Ok(e), None) => {
+                let status = if self.previous.get(id) == Some(&e.fingerprints) {
+                    Status::Cutoff
+                } else {
+                    Status::Computed
+                };
+                book.log(run, i, status, None);
+                run.notes.extend(e.notes.iter().map(|n| (i, format!("`{id}`: {n}"))));
+                run.used.insert(t.key);
+                run.slots.insert(
+                    i,
+                    Slot {
+                        key: t.key,
+                        fingerprints: e.fingerprints.clone(),
+                        values: Some(e.outputs.clone()),
+                    },
+                );
+                self.memory.insert(t.key, e);
+            }
+        }
+    }
+}
+
+/// Which nodes may start: each node's count of inputs not yet settled, its dependants, and
+/// its rank in the graph's order (by level, a node's level being one more than its deepest
+/// input's; file order within a level), which the log is sorted by.
+pub(super) struct Plan {
+    pub(super) rank: HashMap<NodeIndex, usize>,
+    pub(super) waiting: HashMap<NodeIndex, usize>,
+    pub(super) dependants: HashMap<NodeIndex, Vec<NodeIndex>>,
+    pub(super) ready: Vec<NodeIndex>,
+}
+
+impl Plan {
+    pub(super) fn new(graph: &Graph) -> Self {
+        let mut level: HashMap<NodeIndex, usize> = HashMap::new();
+        let mut waiting = HashMap::new();
+        let mut dependants: HashMap<NodeIndex, Vec<NodeIndex>> = HashMap::new();
+        for &i in graph.order() {
+            let mut inputs: Vec<NodeIndex> = graph.node(i).inputs.iter().map(|&(from, _)| from).collect();
+            inputs.sort_unstable();
+            inputs.dedup();
+            level.insert(i, inputs.iter().map(|from| level[from] + 1).max().unwrap_or(0));
+            for &from in &inputs {
+                dependants.entry(from).or_default().push(i);
+            }
+            waiting.insert(i, inputs.len());
+        }
+        let mut order: Vec<NodeIndex> = graph.order().to_vec();
+        order.sort_unstable_by_key(|i| (level[i], *i));
+        let rank = order.iter().enumerate().map(|(r, &i)| (i, r)).collect();
+        let ready = order.into_iter().filter(|i| waiting[i] == 0).collect();
+        Self {
+            rank,
+            waiting,
+            dependants,
+            ready,
+        }
+    }
+
+    /// The nodes whose inputs have all settled and that have not been taken, in rank order.
+    pub(super) fn take_ready(&mut self) -> Vec<NodeIndex> {
+        let mut ready = std::mem::take(&mut self.ready);
+        ready.sort_unstable_by_key(|i| self.rank[i]);
+        ready
+    }
+
+    /// Marks a node settled: the dependants it was the last input of become ready.
+    pub(super) fn settled(&mut self, i: NodeIndex) {
+        for d in self.dependants.remove(&i).unwrap_or_default() {
+            let left = self.waiting.get_mut(&d).expect("every node has a count");
+            *left -= 1;
+            if *left == 0 {
+                self.ready.push(d);
+            }
+        }
+    }
+}
+
+/// A computation the pool has finished.
+pub(super) struct Done {
+    task: Task,
+    result: Result<Entry, NodeError>,
+    secs: f64,
+}
+
+/// Evaluates a node's kind on its input values. A kind that panics (a bug) fails its node
+/// with the panic's message instead of taking the run down.
+pub(super) fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) -> Result<Entry, NodeError> {
+    let node = graph.node(i);
+    if opts.cancel.is_cancelled() {
+        return Err(NodeError::Cancelled);
+    }
+    let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
+    let declared = node.kind.outputs().len();
+    // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
+    ctx.progress(0.0);
+    let outputs = std::panic::catch_unwind(AssertUnwindSafe(|| node.kind.eval(&inputs, &node.params, &ctx)));
+    ctx.progress(1.0);
+    let outputs = outputs.map_err(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".to_owned());
+        NodeError::Failed(format!("panicked ({why}): a bug in kind `{}`", node.kind.id()))
+    })??;
+    if outputs.len() != declared {
+        return Err(format!("returned {} outputs, declares {declared}", outputs.len()).into());
+    }
+    let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
+    Ok(Entry {
+        outputs,
+        fingerprints,
+        notes: ctx.take_notes(),
+    })
+}
+
+/// One evaluation behind its lock: the engine, which nodes may start, and what has settled.
+pub(super) struct Scheduler<'e, 'a> {
+    pub(super) engine: &'e mut Engine,
+    pub(super) plan: Plan,
+    pub(super) book: Book,
+    pub(super) run: Run<'a>,
+}
+
+/// Settles a finished computation (when given one), then starts every node that is ready:
+/// cache lookups and hits here, under the lock; computations on the pool, each of which calls
+/// this again when it is done and then writes its fresh result to the store.
+pub(super) fn advance<'s>(state: &'s Mutex<Scheduler<'_, '_>>, scope: &rayon::Scope<'s>, done: Option<Done>) {
+    let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+    let Scheduler {
+        engine,
+        plan,
+        book,
+        run,
+    } = &mut *guard;
+    let (graph, opts) = (run.graph, run.opts);
+    if let Some(Done { task, result, secs }) = done {
+        let i = task.node;
+        engine.record_result(run, task, result, secs, book);
+        if let Some(entry) = book.entries.remove(&i) {
+            run.settle(plan, i, entry);
+        }
+    }
+    loop {
+        let batch = plan.take_ready();
+        if batch.is_empty() {
+            return;
+        }
+        if opts.cancel.is_cancelled() {
+            for &i in &batch {
+                book.entries.insert(i, run.entry(i, 0.0, Status::Cancelled, None));
+            }
+        } else {
+            let (mut tasks, hits) = engine.look_up(run, &batch, book);
+            tasks.extend(engine.accept_hits(run, hits, book));
+            for task in engine.load_inputs(run, tasks, book) {
+                let inputs = input_values(graph, task.node, &run.slots);
+                let store = engine.store.clone();
+                scope.spawn(move |scope| {
+                    let start = Instant::now();
+                    let result = inputs.and_then(|inputs| evaluate(graph, task.node, inputs, opts));
+                    let secs = start.elapsed().as_secs_f64();
+                    // A fresh result goes to the store once its dependants have started.
+                    let fresh = match (&result, &task.expected, store) {
+                        (Ok(entry), None, Some(store)) => Some((entry.clone(), store)),
+                        _ => None,
+                    };
+                    let (node, key) = (task.node, task.key);
+                    advance(state, scope, Some(Done { task, result, secs }));
+                    if let Some((entry, store)) = fresh
+                        && let Some(why) = persist(&*store, graph, node, key, &entry)
+                    {
+                        let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+                        guard.run.notes.push((node, why));
+                    }
+                });
+            }
+        }
+        for i in batch {
+            if let Some(entry) = book.entries.remove(&i) {
+                run.settle(plan, i, entry);
+            }
+        }
+    }
+}
