@@ -17,7 +17,8 @@ impl NodeKind for Save {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "save",
-            version: 1,
+            // 2: the GLB's JSON is serialized by the gltf crate (other bytes, the same mesh).
+            version: 2,
             doc: "Writes a mesh: .ply (every field as a float property), .obj (with MTL and texture when UV-mapped), or .glb.",
             inputs: vec![PortSpec::new("mesh", port_type::MESH, "what to write")],
             outputs: vec![written_port()],
