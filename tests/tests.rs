@@ -2,6 +2,7 @@
 
 mod cache;
 mod code_map;
+mod fuzz_replay;
 mod info;
 mod malformed;
 mod messages;

@@ -198,6 +198,10 @@ fn in_words(code: &ron::error::Error) -> String {
         E::ExpectedStringEnd => "a string is not closed: expected a `\"`".into(),
         E::Eof => "the file ends too early: a bracket or a string is not closed".into(),
         E::TrailingCharacters => "unexpected text after the graph's closing `)`".into(),
+        E::ExceededRecursionLimit => {
+            "brackets nested too deeply (a graph file needs a few levels, not hundreds)".into()
+        }
+        E::ExpectedIdentifier => "expected a field name here, such as `format`, `nodes` or `kind`".into(),
         E::UnexpectedChar(c) => format!("unexpected character `{c}`"),
         E::NoSuchStructField { expected, found, outer } => {
             let suggestion = sample_engine::suggest(found, expected.iter().copied())

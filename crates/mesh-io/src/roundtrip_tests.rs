@@ -153,25 +153,22 @@ fn gzip_is_read_transparently() {
 #[test]
 fn fuzz_regressions_replay() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/regressions");
-    let mut replayed = 0;
-    for target in std::fs::read_dir(&root).into_iter().flatten().flatten() {
-        let ext = target
-            .file_name()
-            .to_string_lossy()
-            .trim_start_matches("load_")
-            .to_owned();
-        for input in std::fs::read_dir(target.path()).into_iter().flatten().flatten() {
+    for target in ["load_obj", "load_ply", "load_gltf", "load_off", "load_stl"] {
+        let ext = target.trim_start_matches("load_");
+        let dir = root.join(target);
+        let mut replayed = 0;
+        for input in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
             let bytes = std::fs::read(input.path()).unwrap();
             let name = std::path::PathBuf::from(format!("/nonexistent-fuzz-dir/input.{ext}"));
             let _ = crate::load_bytes(&name, &bytes);
             replayed += 1;
         }
+        println!("{target}: replayed {replayed} fuzz regressions");
+        // A folder moved or emptied would otherwise pass with nothing replayed.
+        assert!(
+            replayed >= 1,
+            "no fuzz regressions for {target} under {}",
+            dir.display()
+        );
     }
-    println!("replayed {replayed} fuzz regressions");
-    // The folder moved or emptied would otherwise pass with nothing replayed.
-    assert!(
-        replayed >= 5,
-        "only {replayed} fuzz regressions found under {}",
-        root.display()
-    );
 }

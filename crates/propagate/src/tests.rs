@@ -397,8 +397,32 @@ fn propagated_uvs_agree_with_the_exemplars_at_the_true_positions_on_each_copy() 
     assert_eq!(targets.len(), 7);
     let assigned = assign(mesh, &adj, &locator, &targets, radius);
     let f0 = pipe.fixture.features[0];
+    // The oracle: the exemplar's UV map is linear on each projected triangle, so it moves a
+    // point by at most L times the distance moved, L its steepest triangle's gain (computed
+    // from the exemplar alone). A propagated UV can then differ from the true one by at most
+    // L times the distance between where the match's pose carries the vertex on the exemplar
+    // and where the planted rotation says it belongs (plus, for a vertex carried outside the
+    // patch, the step to the nearest patch vertex whose UV it takes). Whatever exceeds that
+    // is an error of the transfer itself, not of the pose.
+    let plane: Vec<Vec2> = positions.iter().map(|&q| exemplar.to_local(q).truncate()).collect();
+    let mut gain = 0f32;
+    for t in &p.triangles {
+        let [a, b, c] = t.map(|i| i as usize);
+        let edges = glam::Mat2::from_cols(plane[b] - plane[a], plane[c] - plane[a]);
+        if edges.determinant().abs() < 1e-9 {
+            continue;
+        }
+        let j = glam::Mat2::from_cols(uv[b] - uv[a], uv[c] - uv[a]) * edges.inverse();
+        // The spectral norm: the square root of the larger eigenvalue of J^T J.
+        let m = j.transpose() * j;
+        let (tr, det) = (m.x_axis.x + m.y_axis.y, m.determinant());
+        gain = gain.max((0.5 * (tr + (tr * tr - 4.0 * det).max(0.0).sqrt())).sqrt());
+    }
     // Per target: (largest error, sum, count).
     let mut per = vec![(0f32, 0f32, 0usize); targets.len()];
+    let mut worst_excess = 0f32;
+    let mut worst_pose = 0f32;
+    let edge = mean_edge(mesh);
     for a in &assigned {
         let t = &targets[a.target as usize];
         let k = pipe.feature_of(t.centre);
@@ -415,6 +439,21 @@ fn propagated_uvs_agree_with_the_exemplars_at_the_true_positions_on_each_copy() 
         let got = Vec2::from_slice(&interpolate(&uv_flat, 2, &a.source));
         let want = Vec2::from_slice(&interpolate(&uv_flat, 2, &truth));
         let err = got.distance(want);
+        // Where the match's pose carried the vertex (as `assign` does).
+        let local = t.frame.to_local(mesh.positions()[a.vertex as usize]);
+        let carried = t.to_exemplar_plane(local.truncate());
+        let snap = match a.source {
+            Source::Nearest(v) => carried.distance(plane[v as usize]),
+            Source::Triangle(..) => 0.0,
+        };
+        let bound = gain * (carried.distance(Vec2::new(l.x, l.y)) + snap);
+        // The pose itself, against what the method can resolve: alpha within two heightmap
+        // cells at the rim (each of the two heightmaps is misregistered by up to one cell,
+        // 2 eps / 16 of the circumference's eps, so 2 / 16 rad), and each of the two centres
+        // within one mean edge of its planted centre.
+        let pose_bound = y.length() * 2.0 * (2.0 / 16.0) + 2.0 * edge;
+        worst_pose = worst_pose.max(carried.distance(Vec2::new(l.x, l.y)) / pose_bound);
+        worst_excess = worst_excess.max(err - bound);
         let e = &mut per[a.target as usize];
         e.0 = e.0.max(err);
         e.1 += err;
@@ -434,20 +473,34 @@ fn propagated_uvs_agree_with_the_exemplars_at_the_true_positions_on_each_copy() 
     let count: usize = per.iter().map(|e| e.2).sum();
     let worst = per.iter().map(|e| e.0).fold(0f32, f32::max);
     let mean = per.iter().map(|e| e.1).sum::<f32>() / count as f32;
-    let mut means: Vec<f32> = per.iter().map(|e| e.1 / e.2.max(1) as f32).collect();
-    means.sort_by(f32::total_cmp);
-    let median_mean = means[means.len() / 2];
     println!(
-        "UV error on the unit disc over {count} target vertices: max {worst:.4}, mean {mean:.4}, \
-         median of the per-match means {median_mean:.4}{report}"
+        "UV error on the unit disc over {count} target vertices: max {worst:.4}, mean {mean:.4}; \
+         the UV map's gain {gain:.3}; the largest excess over the pose's bound {worst_excess:.2e}; \
+         the pose's largest share of its resolution bound {worst_pose:.2}{report}"
     );
     assert!(count > 500);
-    // Floors from the measurement on this deterministic fixture (see the README and note).
     assert!(
-        median_mean < MEDIAN_MEAN_FLOOR,
-        "median of the per-match means {median_mean}"
+        worst_excess <= 1e-3,
+        "a propagated UV is {worst_excess} further from the truth than the match's pose explains"
     );
-    assert!(mean < MEAN_FLOOR && worst < MAX_FLOOR, "max {worst}, mean {mean}");
+    assert!(
+        worst_pose <= 1.0,
+        "a match's pose moves a vertex {worst_pose} times what the heightmap's resolution explains"
+    );
+}
+
+/// The mean length of the mesh's edges (each triangle's three, shared edges counted twice).
+fn mean_edge(mesh: &Mesh) -> f32 {
+    let p = mesh.positions();
+    let sum: f32 = mesh
+        .triangles()
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| p[i as usize]);
+            a.distance(b) + b.distance(c) + c.distance(a)
+        })
+        .sum();
+    sum / (3 * mesh.triangle_count()) as f32
 }
 
 #[test]
@@ -490,11 +543,6 @@ fn a_propagated_gaussian_bump_reproduces_the_bump_planted_by_hand_on_each_copy()
     assert!(sorted[sorted.len() / 2] < 0.3 * height, "{per:?}");
     assert!(sorted[sorted.len() - 1] < 0.5 * height, "{per:?}");
 }
-
-/// Measured UV error bounds (seed 13, 8 keys, 40k vertices), with about 20% headroom.
-const MEDIAN_MEAN_FLOOR: f32 = 0.075;
-const MEAN_FLOOR: f32 = 0.17;
-const MAX_FLOOR: f32 = 1.27;
 
 #[test]
 fn a_disc_patch_fills_islands_the_ball_left_out_and_shrinks_past_holes() {
