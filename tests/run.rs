@@ -199,7 +199,7 @@ fn a_broken_graph_is_refused_with_file_line_col_and_exit_2() {
                 "inputs: {\"heightmaps\": \"heightmap\"}),",
                 "inputs: {\"heightmaps\": \"heightmap\"},",
             ),
-            "Expected",
+            "or a `)` closing the group before it",
         ),
         (
             text.replace(

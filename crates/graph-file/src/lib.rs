@@ -201,7 +201,10 @@ fn in_words(code: &ron::error::Error) -> String {
         E::ExceededRecursionLimit => {
             "brackets nested too deeply (a graph file needs a few levels, not hundreds)".into()
         }
-        E::ExpectedIdentifier => "expected a field name here, such as `format`, `nodes` or `kind`".into(),
+        E::ExpectedIdentifier => {
+            "expected a field name here (such as `kind`, `params` or `inputs`), or a `)` closing the group before it"
+                .into()
+        }
         E::UnexpectedChar(c) => format!("unexpected character `{c}`"),
         E::NoSuchStructField { expected, found, outer } => {
             let suggestion = sample_engine::suggest(found, expected.iter().copied())
