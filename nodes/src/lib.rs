@@ -119,10 +119,10 @@ mod tests {
         assert_eq!(count, 19);
     }
 
-    /// Saving a large mesh moves its progress bar: fractions strictly between 0 and 1 reach
-    /// the run's progress sink while `save` writes (not only the engine's 0 and 1).
+    /// Saving a large mesh, and loading a large OBJ, move their progress bars: fractions
+    /// strictly between 0 and 1 reach the run's progress sink (not only the engine's 0 and 1).
     #[test]
-    fn save_reports_progress_while_it_writes() {
+    fn save_and_load_report_progress_while_they_work() {
         use sample_engine::{Engine, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, RunOptions};
         let mut r = Registry::new();
         register_all(&mut r).unwrap();
@@ -157,8 +157,35 @@ mod tests {
         };
         let e = Engine::new().run_with(&graph, &opts);
         assert!(e.ok(), "{:?}", e.log);
-        let seen = seen.lock().unwrap();
-        let between = seen.iter().filter(|&&f| f > 0.0 && f < 1.0).count();
-        assert!(between >= 2, "{seen:?}");
+        let saved = seen.lock().unwrap().clone();
+        let between = saved.iter().filter(|&&f| f > 0.0 && f < 1.0).count();
+        assert!(between >= 2, "{saved:?}");
+        // And `load` moves its bar while it parses the OBJ written by the same route.
+        let obj = dir.path().join("big.obj");
+        let mut spec = spec;
+        spec.nodes[1].params = [("path".to_owned(), ParamValue::Path(obj.display().to_string()))].into();
+        Engine::new().run(&Graph::build(&spec, &r).unwrap());
+        let spec = GraphSpec {
+            nodes: vec![NodeSpec {
+                id: "load".into(),
+                kind: "load".into(),
+                params: [("path".to_owned(), ParamValue::Path(obj.display().to_string()))].into(),
+                inputs: Default::default(),
+            }],
+        };
+        let loads = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = loads.clone();
+        let opts = RunOptions {
+            progress: Some(Arc::new(move |node: &str, f: f32| {
+                if node == "load" {
+                    sink.lock().unwrap().push(f);
+                }
+            })),
+            ..RunOptions::default()
+        };
+        let e = Engine::new().run_with(&Graph::build(&spec, &r).unwrap(), &opts);
+        assert!(e.ok(), "{:?}", e.log);
+        let loads = loads.lock().unwrap();
+        assert!(loads.iter().filter(|&&f| f > 0.0 && f < 1.0).count() >= 2, "{loads:?}");
     }
 }

@@ -52,15 +52,16 @@ impl NodeKind for Load {
         read.insert(p.to_owned(), bytes);
         Ok(Some(fp))
     }
-    fn eval(&self, _inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+    fn eval(&self, _inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let p = path(params)?;
         let held = self.read.lock().unwrap_or_else(|e| e.into_inner()).remove(p);
         let path = std::path::Path::new(p);
-        let loaded = match held {
-            Some(bytes) => sample_mesh_io::load_bytes(path, &bytes),
-            None => sample_mesh_io::load(path),
-        }
-        .map_err(|e| e.to_string())?;
+        let bytes = match held {
+            Some(bytes) => bytes,
+            None => sample_mesh_io::read_regular_file(path).map_err(|e| e.to_string())?,
+        };
+        let loaded =
+            sample_mesh_io::load_bytes_with_progress(path, &bytes, &|f| ctx.progress(f)).map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(MeshValue::new(loaded.mesh))])
     }
 }

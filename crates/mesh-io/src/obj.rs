@@ -36,8 +36,9 @@ fn resolve(token: &str, count: usize) -> Result<u32, String> {
     }
 }
 
-pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
+pub(crate) fn read(bytes: &[u8], model_dir: &Path, progress: &dyn Fn(f32)) -> Parse<RawMesh> {
     let text = crate::text::decode(bytes);
+    let (start, len) = (text.as_ptr() as usize, text.len().max(1));
     let mut raw = RawMesh::default();
     let mut colors: Vec<Vec3> = Vec::new();
     let mut colored_lines = 0usize;
@@ -55,6 +56,9 @@ pub(crate) fn read(bytes: &[u8], model_dir: &Path) -> Parse<RawMesh> {
 
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
+        if i % (1 << 16) == 0 {
+            progress(((line.as_ptr() as usize - start) as f64 / len as f64) as f32);
+        }
         let line = line.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
             continue;
@@ -306,11 +310,11 @@ mod tests {
     #[test]
     fn keeps_vertex_count_and_per_vertex_uvs() {
         let src = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nvt 0 0\nvt 1 0\nvt 0 1\ng a\nf 1/1 2/2 3/3\n";
-        let raw = read(src, Path::new(".")).unwrap();
+        let raw = read(src, Path::new("."), &|_| {}).unwrap();
         assert_eq!(raw.positions.len(), 4, "the unused vertex is kept");
         assert_eq!(raw.uvs.unwrap()[1], Vec2::new(1.0, 0.0));
         let seam = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\nf 1/2 3/3 2/2\n";
-        let raw = read(seam, Path::new(".")).unwrap();
+        let raw = read(seam, Path::new("."), &|_| {}).unwrap();
         assert!(raw.uvs.is_none());
         assert_eq!(raw.warnings.len(), 1);
     }
@@ -323,7 +327,7 @@ mod tests {
             (b"v 0 0 nan\n", "line 1, vertex 0"),
             (b"v 0 0 0\nv 1 1 1\nv 2 2 2\n", "faces"),
         ] {
-            let Err(crate::error::Problem::Malformed { place, .. }) = read(src, Path::new(".")) else {
+            let Err(crate::error::Problem::Malformed { place, .. }) = read(src, Path::new("."), &|_| {}) else {
                 panic!("accepted {:?}", std::str::from_utf8(src));
             };
             assert_eq!(place, want);

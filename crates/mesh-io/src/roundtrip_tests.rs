@@ -135,6 +135,24 @@ fn saving_a_large_mesh_reports_rising_progress() {
     }
 }
 
+/// Parsing a large OBJ reports rising fractions of its text as it goes.
+#[test]
+fn loading_a_large_obj_reports_rising_progress() {
+    let m = grid(400);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.obj");
+    save(&m, &path, &SaveOptions::default()).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let seen = std::cell::RefCell::new(Vec::new());
+    let loaded = crate::load_bytes_with_progress(&path, &bytes, &|f| seen.borrow_mut().push(f)).unwrap();
+    assert_eq!(loaded.mesh, m);
+    let seen = seen.into_inner();
+    assert!(seen.len() >= 5, "{seen:?}");
+    assert!(seen.windows(2).all(|w| w[0] < w[1]), "{seen:?}");
+    assert!(seen.iter().all(|&f| (0.0..1.0).contains(&f)), "{seen:?}");
+    assert!(*seen.last().unwrap() > 0.8, "{seen:?}");
+}
+
 #[test]
 fn gzip_is_read_transparently() {
     use std::io::Write;
