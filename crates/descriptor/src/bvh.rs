@@ -87,6 +87,34 @@ pub struct TriangleBvh {
     pub dropped: Dropped,
 }
 
+/// Why [`TriangleBvh::from_parts`] refuses its parts (a corrupt cache entry, say).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidBvh {
+    /// Deeper than any tree the builder makes.
+    #[error("a tree depth of {0}")]
+    TooDeep(usize),
+    /// Triangle corners and face indices of different lengths.
+    #[error("{triangles} triangles but {faces} face indices")]
+    Mismatch {
+        /// Triangles.
+        triangles: usize,
+        /// Face indices.
+        faces: usize,
+    },
+    /// Nodes without triangles, or triangles without nodes.
+    #[error("nodes and triangles disagree on emptiness")]
+    Emptiness,
+    /// A leaf whose triangle range runs past the triangles.
+    #[error("leaf {0} refers past the triangles")]
+    LeafPastTriangles(usize),
+    /// An inner node whose children are outside the tree (or the root).
+    #[error("node {0} refers outside the tree")]
+    ChildOutside(usize),
+    /// A node that is the child of two nodes.
+    #[error("node {0} has two parents")]
+    TwoParents(usize),
+}
+
 impl TriangleBvh {
     /// Builds the BVH over a mesh's triangles, dropping what cannot or need not be hit.
     pub fn build(mesh: &Mesh) -> Self {
@@ -183,7 +211,7 @@ impl TriangleBvh {
 
     /// Rebuilds the BVH from [`to_parts`](Self::to_parts)'s data, checking that every index
     /// is in range and every inner node's children come after it (so traversal ends).
-    pub fn from_parts(parts: BvhParts) -> Result<Self, String> {
+    pub fn from_parts(parts: BvhParts) -> Result<Self, InvalidBvh> {
         let BvhParts {
             nodes,
             corners,
@@ -192,13 +220,16 @@ impl TriangleBvh {
             max_depth,
         } = parts;
         if max_depth > 1 << 16 {
-            return Err(format!("a tree depth of {max_depth}"));
+            return Err(InvalidBvh::TooDeep(max_depth));
         }
         if corners.len() != face.len() {
-            return Err(format!("{} triangles but {} face indices", corners.len(), face.len()));
+            return Err(InvalidBvh::Mismatch {
+                triangles: corners.len(),
+                faces: face.len(),
+            });
         }
         if nodes.is_empty() != corners.is_empty() {
-            return Err("nodes and triangles disagree on emptiness".into());
+            return Err(InvalidBvh::Emptiness);
         }
         // A tree: leaves in range, the root nobody's child, no node anybody's child twice (so
         // traversal from the root visits each node once and ends), and its depth measured.
@@ -206,17 +237,17 @@ impl TriangleBvh {
         for (i, n) in nodes.iter().enumerate() {
             if n.prim_count > 0 {
                 if n.first_index as u64 + n.prim_count as u64 > corners.len() as u64 {
-                    return Err(format!("leaf {i} refers past the triangles"));
+                    return Err(InvalidBvh::LeafPastTriangles(i));
                 }
                 continue;
             }
             let first = n.first_index as usize;
             if first == 0 || first + 1 >= nodes.len() {
-                return Err(format!("node {i} refers outside the tree"));
+                return Err(InvalidBvh::ChildOutside(i));
             }
             for c in [first, first + 1] {
                 if std::mem::replace(&mut parent_seen[c], true) {
-                    return Err(format!("node {c} has two parents"));
+                    return Err(InvalidBvh::TwoParents(c));
                 }
             }
         }

@@ -68,10 +68,10 @@ pub struct Editor {
 
 impl Editor {
     /// Opens a graph file (or starts an empty one where none exists yet).
-    pub fn open(options: &Options, ctx: &egui::Context) -> Result<Self, String> {
+    pub fn open(options: &Options, ctx: &egui::Context) -> Result<Self, crate::EditorError> {
         let registry = sample_nodes::registry();
         let mut doc = if options.graph.exists() {
-            let file = sample_graph_file::read(&options.graph).map_err(|e| e.to_string())?;
+            let file = sample_graph_file::read(&options.graph)?;
             Document::from_file(file, registry.clone())
         } else {
             Document::new(&options.graph, registry.clone())
@@ -153,10 +153,14 @@ impl Editor {
     }
 
     /// Writes the document through a temporary file renamed into place.
-    pub fn save(&mut self) -> Result<(), String> {
+    pub fn save(&mut self) -> Result<(), crate::EditorError> {
         let text = self.doc.text();
-        sample_mesh_io::write_atomically(self.doc.path(), text.as_bytes())
-            .map_err(|e| format!("{}: cannot save: {e}", self.doc.path().display()))?;
+        sample_mesh_io::write_atomically(self.doc.path(), text.as_bytes()).map_err(|source| {
+            crate::EditorError::Save {
+                path: self.doc.path().to_owned(),
+                source,
+            }
+        })?;
         self.doc.mark_saved();
         self.message = Some(format!("saved {}", self.doc.path().display()));
         Ok(())
@@ -377,7 +381,7 @@ impl Editor {
             (copy, paste)
         });
         if save && let Err(e) = self.save() {
-            self.message = Some(e);
+            self.message = Some(e.to_string());
         }
         if typing {
             return;
@@ -404,7 +408,7 @@ impl Editor {
                 if ui.button("Save").on_hover_text("Ctrl+S").clicked()
                     && let Err(e) = self.save()
                 {
-                    self.message = Some(e);
+                    self.message = Some(e.to_string());
                 }
                 if ui.add_enabled(self.doc.can_undo(), egui::Button::new("Undo")).clicked() {
                     self.undo();

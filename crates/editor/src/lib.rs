@@ -183,8 +183,28 @@ impl Window {
     }
 }
 
+/// Why the editor could not open its graph, save it, or open its window.
+#[derive(Debug, thiserror::Error)]
+pub enum EditorError {
+    /// The graph file could not be read (its place and problem).
+    #[error(transparent)]
+    Graph(#[from] sample_graph_file::FileError),
+    /// The graph file could not be written.
+    #[error("{}: cannot save: {source}", path.display())]
+    Save {
+        /// The graph file.
+        path: std::path::PathBuf,
+        /// What the write said.
+        #[source]
+        source: sample_mesh_io::SaveError,
+    },
+    /// The window system refused (no display, say).
+    #[error("cannot open the editor's window: {0}")]
+    Window(String),
+}
+
 /// Opens the editor's window and runs until it closes.
-pub fn run(options: Options, run: Run) -> Result<(), String> {
+pub fn run(options: Options, run: Run) -> Result<(), EditorError> {
     let title = format!("sample edit — {}", options.graph.display());
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
@@ -209,7 +229,7 @@ pub fn run(options: Options, run: Run) -> Result<(), String> {
             }))
         }),
     )
-    .map_err(|e| format!("cannot open the editor's window: {e}"))
+    .map_err(|e| EditorError::Window(e.to_string()))
 }
 
 #[cfg(test)]

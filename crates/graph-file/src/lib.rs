@@ -440,21 +440,55 @@ pub fn write(spec: &GraphSpec, layout: &BTreeMap<String, (f32, f32)>) -> String 
     out
 }
 
+/// Why a `--set` argument is refused; each message starts with the argument.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum OverrideError {
+    /// Not of the form `NODE.PARAM=VALUE`.
+    #[error("{arg}: expected NODE.PARAM=VALUE")]
+    Shape {
+        /// The argument.
+        arg: String,
+    },
+    /// The value is not a RON literal.
+    #[error("{arg}: `{value}` is not a value: {why} (text is quoted: NODE.PARAM='\"text\"')")]
+    NotAValue {
+        /// The argument.
+        arg: String,
+        /// Its value part.
+        value: String,
+        /// What the parser expected, in words.
+        why: String,
+    },
+    /// A literal no parameter takes (a list that is not a point, say).
+    #[error("{arg}: parameter `{param}` of node `{node}`: {why}")]
+    BadValue {
+        /// The argument.
+        arg: String,
+        /// The node it names.
+        node: String,
+        /// The parameter it names.
+        param: String,
+        /// What is wrong with the value.
+        why: String,
+    },
+}
+
 /// Parses `NODE.PARAM=VALUE` (VALUE a RON literal: `0.2`, `true`, `"text"`).
-pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), String> {
-    let (target, value) = s
-        .split_once('=')
-        .ok_or_else(|| format!("{s}: expected NODE.PARAM=VALUE"))?;
-    let (node, param) = target
-        .split_once('.')
-        .ok_or_else(|| format!("{s}: expected NODE.PARAM=VALUE"))?;
-    let v: ron::Value = ron::from_str(value).map_err(|e| {
-        format!(
-            "{s}: `{value}` is not a value: {} (text is quoted: NODE.PARAM='\"text\"')",
-            in_words(&e.code)
-        )
+pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), OverrideError> {
+    let shape = || OverrideError::Shape { arg: s.to_owned() };
+    let (target, value) = s.split_once('=').ok_or_else(shape)?;
+    let (node, param) = target.split_once('.').ok_or_else(shape)?;
+    let v: ron::Value = ron::from_str(value).map_err(|e| OverrideError::NotAValue {
+        arg: s.to_owned(),
+        value: value.to_owned(),
+        why: in_words(&e.code),
     })?;
-    let value = param_value(&v).map_err(|e| format!("{s}: parameter `{param}` of node `{node}`: {e}"))?;
+    let value = param_value(&v).map_err(|why| OverrideError::BadValue {
+        arg: s.to_owned(),
+        node: node.to_owned(),
+        param: param.to_owned(),
+        why,
+    })?;
     Ok((node.to_owned(), param.to_owned(), value))
 }
 

@@ -109,13 +109,21 @@ fn overrides_are_ron_literals() {
         ParamValue::Point([0.5, 1.0, -2.0])
     );
     for not_a_point in ["s.query=[1, 2]", "s.query=[1, 2, \"x\"]", "s.query=[1, 2, 3, 4]"] {
-        let e = parse_override(not_a_point).unwrap_err();
+        let e = parse_override(not_a_point).unwrap_err().to_string();
         assert!(e.contains("three finite numbers [x, y, z]"), "{not_a_point}: {e}");
     }
-    assert!(parse_override("s.path=a.obj").unwrap_err().contains("text is quoted"));
-    assert!(parse_override("nodot=1").is_err());
+    assert!(
+        parse_override("s.path=a.obj")
+            .unwrap_err()
+            .to_string()
+            .contains("text is quoted")
+    );
+    assert_eq!(
+        parse_override("nodot=1"),
+        Err(crate::OverrideError::Shape { arg: "nodot=1".into() })
+    );
     // A value out of range names the parameter it was meant for.
-    let e = parse_override("hm.radius=1e999").unwrap_err();
+    let e = parse_override("hm.radius=1e999").unwrap_err().to_string();
     assert!(
         e.contains("parameter `radius` of node `hm`") && e.contains("not a finite number"),
         "{e}"

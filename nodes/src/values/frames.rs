@@ -176,7 +176,7 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
         },
         max_depth: counts[3],
     })
-    .map_err(CodecError::Invalid)
+    .map_err(|e| CodecError::Invalid(e.to_string()))
 }
 
 impl PortValue for FramesValue {
