@@ -924,3 +924,54 @@ fn an_input_of_another_type_or_missing_is_a_typed_error_naming_the_port() {
         "input `y` has the wrong type"
     );
 }
+
+/// Passes a number on after some parallel work of its own (nested rayon inside a node).
+struct Busy;
+
+impl NodeKind for Busy {
+    fn spec(&self) -> KindSpec {
+        pass_through("busy", "passes a number on after a parallel sum")
+    }
+    fn eval(&self, inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+        use rayon::prelude::*;
+        let s: u64 = (0..20_000u64).into_par_iter().map(|i| i % 7).sum();
+        Ok(vec![Arc::new(Num(num(&inputs[0]) + (s % 2) as f64))])
+    }
+}
+
+/// Many nodes finishing while others are being started, each with nested parallel work, on
+/// four threads, many times: the evaluation always ends (a thread that waits inside a parallel
+/// step may run another node's job, whose completion must not wait for the thread itself)
+/// and always gives the same values.
+#[test]
+fn completions_during_parallel_lookups_never_deadlock() {
+    let mut reg = registry();
+    reg.register(Arc::new(Busy)).unwrap();
+    let mut nodes = vec![node("root", "number", &[("value", ParamValue::Float(1.0))], &[])];
+    for k in 0..60 {
+        nodes.push(node(&format!("b{k}"), "busy", &[], &[("x", "root")]));
+        nodes.push(node(&format!("c{k}"), "busy", &[], &[("x", &format!("b{k}"))]));
+        nodes.push(node(&format!("d{k}"), "clamp", &[], &[("x", &format!("c{k}"))]));
+        // Two dependants released together: their lookups run in parallel.
+        nodes.push(node(&format!("e{k}"), "busy", &[], &[("x", &format!("b{k}"))]));
+        nodes.push(node(&format!("f{k}"), "busy", &[], &[("x", &format!("b{k}"))]));
+    }
+    let spec = GraphSpec { nodes };
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(4).build().unwrap();
+        let g = Graph::build(&spec, &reg).unwrap();
+        let mut values = Vec::new();
+        for _ in 0..40 {
+            let e = pool.install(|| Engine::new().run(&g));
+            assert!(e.ok(), "{:?}", e.log);
+            values.push(value_of(&g, &e, "d59"));
+        }
+        let _ = tx.send(values);
+    });
+    // A deadlock never ends: the watchdog turns it into a failure.
+    let values = rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("the evaluations did not finish: a deadlock");
+    assert!(values.iter().all(|&v| v == values[0]), "{values:?}");
+}

@@ -23,7 +23,7 @@ mod stored;
 use std::collections::{HashMap, HashSet};
 use std::hash::Hash;
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 
 use petgraph::stable_graph::NodeIndex;
@@ -34,7 +34,7 @@ use crate::kind::ParamValue;
 use crate::store::Store;
 use crate::value::{Fingerprint, FingerprintHasher, Value};
 
-use schedule::{Plan, Scheduler, advance};
+use schedule::{Plan, Scheduler, Shared, advance};
 
 /// What happened to a node in one evaluation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -228,13 +228,14 @@ impl Engine {
     ///
     /// A node starts as soon as its own inputs have settled, not when a whole level has: each
     /// computation runs on the pool with its input values, and when it finishes, the thread
-    /// that ran it takes the evaluation's lock, settles the node and starts the dependants it
-    /// released. No thread waits for another's work, so this holds with any number of threads
-    /// (one included), and a slow branch does not hold up an independent one.
+    /// that ran it settles the node and starts the dependants it released, or, when another
+    /// thread is already doing that, leaves the result to it. No thread waits for another's
+    /// work, so this holds with any number of threads (one included), and a slow branch does
+    /// not hold up an independent one.
     pub fn run_with(&mut self, graph: &Graph, opts: &RunOptions) -> Evaluation {
         self.decode_secs = 0.0;
         self.recomputed.clear();
-        let state = Mutex::new(Scheduler {
+        let shared = Shared::new(Scheduler {
             engine: &mut *self,
             plan: Plan::new(graph),
             book: Book::default(),
@@ -248,8 +249,9 @@ impl Engine {
                 used: HashSet::new(),
             },
         });
-        rayon::in_place_scope(|scope| advance(&state, scope, None));
-        let Scheduler { run, plan, .. } = state.into_inner().unwrap_or_else(|e| e.into_inner());
+        rayon::in_place_scope(|scope| advance(&shared, scope, None));
+        let (Scheduler { mut run, plan, .. }, failed_writes) = shared.into_inner();
+        run.notes.extend(failed_writes);
         self.finish(run, &plan)
     }
 

@@ -1,10 +1,12 @@
 //! Scheduling: a node starts when its own inputs have settled. The thread that finishes a
-//! computation takes the evaluation's lock, records the result, settles the node and starts
-//! what it released, so no thread waits for another's work.
+//! computation records the result, settles the node and starts what it released, unless
+//! another thread is doing that already, which then takes the result too; so no thread waits
+//! for another's work, and none waits for a lock it holds.
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use petgraph::stable_graph::NodeIndex;
@@ -174,7 +176,8 @@ pub(super) fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &R
     })
 }
 
-/// One evaluation behind its lock: the engine, which nodes may start, and what has settled.
+/// One evaluation's state, driven by one thread at a time ([`Shared`]): the engine, which
+/// nodes may start, and what has settled.
 pub(super) struct Scheduler<'e, 'a> {
     pub(super) engine: &'e mut Engine,
     pub(super) plan: Plan,
@@ -182,11 +185,68 @@ pub(super) struct Scheduler<'e, 'a> {
     pub(super) run: Run<'a>,
 }
 
-/// Settles a finished computation (when given one), then starts every node that is ready:
-/// cache lookups and hits here, under the lock; computations on the pool, each of which calls
-/// this again when it is done and then writes its fresh result to the store.
-pub(super) fn advance<'s>(state: &'s Mutex<Scheduler<'_, '_>>, scope: &rayon::Scope<'s>, done: Option<Done>) {
-    let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
+/// An evaluation shared by the threads that run its nodes. Only one thread at a time drives
+/// it (records what finished, settles, looks up and starts what is ready); a thread that
+/// finishes a computation while another drives leaves its result in `finished` and goes on.
+/// No thread ever waits for the state's lock while holding it: a driver that waits inside a
+/// parallel step (a lookup's `par_iter`) may run another node's job on its own thread, and
+/// that job's completion only queues (a lock it would take again would never be released).
+pub(super) struct Shared<'e, 'a> {
+    state: Mutex<Scheduler<'e, 'a>>,
+    finished: Mutex<Vec<Done>>,
+    driving: AtomicBool,
+    /// Failed cache writes, by node (written after a node's dependants have started).
+    written: Mutex<Vec<(NodeIndex, String)>>,
+}
+
+impl<'e, 'a> Shared<'e, 'a> {
+    pub(super) fn new(state: Scheduler<'e, 'a>) -> Self {
+        Self {
+            state: Mutex::new(state),
+            finished: Mutex::new(Vec::new()),
+            driving: AtomicBool::new(false),
+            written: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The state once every node has settled, and the failed cache writes.
+    pub(super) fn into_inner(self) -> (Scheduler<'e, 'a>, Vec<(NodeIndex, String)>) {
+        (
+            self.state.into_inner().unwrap_or_else(|e| e.into_inner()),
+            self.written.into_inner().unwrap_or_else(|e| e.into_inner()),
+        )
+    }
+}
+
+/// Hands in a finished computation (when given one); then, unless another thread is driving,
+/// drives: records every finished computation, settles it, and starts every node that is
+/// ready (cache lookups and hits here; computations on the pool, each of which calls this
+/// again when it is done and then writes its fresh result to the store).
+pub(super) fn advance<'s>(shared: &'s Shared<'_, '_>, scope: &rayon::Scope<'s>, done: Option<Done>) {
+    if let Some(done) = done {
+        shared.finished.lock().unwrap_or_else(|e| e.into_inner()).push(done);
+    }
+    loop {
+        if shared
+            .driving
+            .compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst)
+            .is_err()
+        {
+            return; // the driver will take what was queued
+        }
+        drive(shared, scope);
+        shared.driving.store(false, Ordering::SeqCst);
+        // Something queued after the driver's last look, while it was letting go, is taken
+        // here (its thread found the driver still busy).
+        if shared.finished.lock().unwrap_or_else(|e| e.into_inner()).is_empty() {
+            return;
+        }
+    }
+}
+
+/// One drive: until nothing has finished and nothing is ready.
+fn drive<'s>(shared: &'s Shared<'_, '_>, scope: &rayon::Scope<'s>) {
+    let mut guard = shared.state.lock().unwrap_or_else(|e| e.into_inner());
     let Scheduler {
         engine,
         plan,
@@ -194,17 +254,21 @@ pub(super) fn advance<'s>(state: &'s Mutex<Scheduler<'_, '_>>, scope: &rayon::Sc
         run,
     } = &mut *guard;
     let (graph, opts) = (run.graph, run.opts);
-    if let Some(Done { task, result, secs }) = done {
-        let i = task.node;
-        engine.record_result(run, task, result, secs, book);
-        if let Some(entry) = book.entries.remove(&i) {
-            run.settle(plan, i, entry);
-        }
-    }
     loop {
+        let finished = std::mem::take(&mut *shared.finished.lock().unwrap_or_else(|e| e.into_inner()));
+        for Done { task, result, secs } in finished {
+            let i = task.node;
+            engine.record_result(run, task, result, secs, book);
+            if let Some(entry) = book.entries.remove(&i) {
+                run.settle(plan, i, entry);
+            }
+        }
         let batch = plan.take_ready();
         if batch.is_empty() {
-            return;
+            if shared.finished.lock().unwrap_or_else(|e| e.into_inner()).is_empty() {
+                return;
+            }
+            continue;
         }
         if opts.cancel.is_cancelled() {
             for &i in &batch {
@@ -226,12 +290,15 @@ pub(super) fn advance<'s>(state: &'s Mutex<Scheduler<'_, '_>>, scope: &rayon::Sc
                         _ => None,
                     };
                     let (node, key) = (task.node, task.key);
-                    advance(state, scope, Some(Done { task, result, secs }));
+                    advance(shared, scope, Some(Done { task, result, secs }));
                     if let Some((entry, store)) = fresh
                         && let Some(why) = persist(&*store, graph, node, key, &entry)
                     {
-                        let mut guard = state.lock().unwrap_or_else(|e| e.into_inner());
-                        guard.run.notes.push((node, why));
+                        shared
+                            .written
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .push((node, why));
                     }
                 });
             }
