@@ -119,16 +119,39 @@ mod tests {
         assert_eq!(count, 19);
     }
 
-    /// Saving a large mesh, and loading a large OBJ, move their progress bars: fractions
-    /// strictly between 0 and 1 reach the run's progress sink (not only the engine's 0 and 1).
+    /// Runs a graph and returns the fractions strictly between 0 and 1 that `node` reported
+    /// (the engine itself reports only 0 and 1).
+    fn reported_between(spec: &sample_engine::GraphSpec, registry: &Registry, node: &'static str) -> Vec<f32> {
+        use sample_engine::{Engine, Graph, RunOptions};
+        let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = seen.clone();
+        let opts = RunOptions {
+            progress: Some(Arc::new(move |n: &str, f: f32| {
+                if n == node && f > 0.0 && f < 1.0 {
+                    sink.lock().unwrap().push(f);
+                }
+            })),
+            ..RunOptions::default()
+        };
+        let e = Engine::new().run_with(&Graph::build(spec, registry).unwrap(), &opts);
+        assert!(e.ok(), "{:?}", e.log);
+        seen.lock().unwrap().clone()
+    }
+
+    /// Saving a large mesh, and loading a large OBJ, move their progress bars.
     #[test]
     fn save_and_load_report_progress_while_they_work() {
-        use sample_engine::{Engine, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, RunOptions};
+        use sample_engine::{GraphSpec, NodeSpec, ParamValue, PortRef};
         let mut r = Registry::new();
         register_all(&mut r).unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("big.ply");
-        let spec = GraphSpec {
+        let path = |name: &str| {
+            [(
+                "path".to_owned(),
+                ParamValue::Path(dir.path().join(name).display().to_string()),
+            )]
+        };
+        let save = |name: &str| GraphSpec {
             nodes: vec![
                 NodeSpec {
                     id: "mesh".into(),
@@ -139,53 +162,24 @@ mod tests {
                 NodeSpec {
                     id: "save".into(),
                     kind: "save".into(),
-                    params: [("path".to_owned(), ParamValue::Path(out.display().to_string()))].into(),
+                    params: path(name).into(),
                     inputs: [("mesh".to_owned(), PortRef::parse("mesh"))].into(),
                 },
             ],
         };
-        let graph = Graph::build(&spec, &r).unwrap();
-        let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
-        let sink = seen.clone();
-        let opts = RunOptions {
-            progress: Some(Arc::new(move |node: &str, f: f32| {
-                if node == "save" {
-                    sink.lock().unwrap().push(f);
-                }
-            })),
-            ..RunOptions::default()
-        };
-        let e = Engine::new().run_with(&graph, &opts);
-        assert!(e.ok(), "{:?}", e.log);
-        let saved = seen.lock().unwrap().clone();
-        let between = saved.iter().filter(|&&f| f > 0.0 && f < 1.0).count();
-        assert!(between >= 2, "{saved:?}");
-        // And `load` moves its bar while it parses the OBJ written by the same route.
-        let obj = dir.path().join("big.obj");
-        let mut spec = spec;
-        spec.nodes[1].params = [("path".to_owned(), ParamValue::Path(obj.display().to_string()))].into();
-        Engine::new().run(&Graph::build(&spec, &r).unwrap());
-        let spec = GraphSpec {
+        let saved = reported_between(&save("big.ply"), &r, "save");
+        assert!(saved.len() >= 2, "{saved:?}");
+        // And `load` moves its bar while it parses an OBJ written by the same route.
+        reported_between(&save("big.obj"), &r, "save");
+        let load = GraphSpec {
             nodes: vec![NodeSpec {
                 id: "load".into(),
                 kind: "load".into(),
-                params: [("path".to_owned(), ParamValue::Path(obj.display().to_string()))].into(),
+                params: path("big.obj").into(),
                 inputs: Default::default(),
             }],
         };
-        let loads = Arc::new(std::sync::Mutex::new(Vec::new()));
-        let sink = loads.clone();
-        let opts = RunOptions {
-            progress: Some(Arc::new(move |node: &str, f: f32| {
-                if node == "load" {
-                    sink.lock().unwrap().push(f);
-                }
-            })),
-            ..RunOptions::default()
-        };
-        let e = Engine::new().run_with(&Graph::build(&spec, &r).unwrap(), &opts);
-        assert!(e.ok(), "{:?}", e.log);
-        let loads = loads.lock().unwrap();
-        assert!(loads.iter().filter(|&&f| f > 0.0 && f < 1.0).count() >= 2, "{loads:?}");
+        let loaded = reported_between(&load, &r, "load");
+        assert!(loaded.len() >= 2, "{loaded:?}");
     }
 }
