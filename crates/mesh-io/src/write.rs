@@ -1,7 +1,7 @@
 //! Writers: PLY binary little-endian (everything, fields as float properties), OBJ (+ MTL
 //! when a texture is given) and GLB (POSITION, NORMAL, COLOR_0, TEXCOORD_0, and each field as
-//! an application-specific `_NAME` attribute; its JSON and container by the `gltf` crate). Each writes a temporary file beside the
-//! target, syncs it and renames it into place.
+//! an application-specific `_NAME` attribute; its JSON and container by the `gltf` crate).
+//! Each writes a temporary file beside the target, syncs it and renames it into place.
 
 use std::fmt::Write as _;
 use std::io::{self, BufWriter, Write};

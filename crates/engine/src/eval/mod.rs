@@ -13,9 +13,10 @@
 //!
 //! The rooms: [`lookup`] turns a node into its key and finds it in memory or the store;
 //! [`stored`] brings cached values back (decoding, or recomputing an unusable entry) and writes
-//! fresh ones; [`schedule`] starts each node when its inputs have settled and records what it
-//! gave. This file holds the types and the evaluation's beginning and end.
+//! fresh ones; [`compute`] runs a kind on its input values; [`schedule`] starts each node when
+//! its inputs have settled and records what it gave. This file holds the types and the evaluation's beginning and end.
 
+mod compute;
 mod lookup;
 mod schedule;
 mod stored;

@@ -4,19 +4,17 @@
 //! for another's work, and none waits for a lock it holds.
 
 use std::collections::HashMap;
-use std::panic::AssertUnwindSafe;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use petgraph::stable_graph::NodeIndex;
 
-use super::stored::{input_values, persist};
-use super::{Book, Engine, Entry, Run, RunOptions, Slot, Status, Task};
-use crate::context::Context;
+use super::compute::{evaluate, input_values};
+use super::stored::persist;
+use super::{Book, Engine, Entry, Run, Slot, Status, Task};
 use crate::error::NodeError;
 use crate::graph::Graph;
-use crate::value::Value;
 
 impl Engine {
     /// Logs what a computation gave: a failure or a cancel; under verify, a match with the
@@ -142,38 +140,6 @@ pub(super) struct Done {
     task: Task,
     result: Result<Entry, NodeError>,
     secs: f64,
-}
-
-/// Evaluates a node's kind on its input values. A kind that panics (a bug) fails its node
-/// with the panic's message instead of taking the run down.
-pub(super) fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &RunOptions) -> Result<Entry, NodeError> {
-    let node = graph.node(i);
-    if opts.cancel.is_cancelled() {
-        return Err(NodeError::Cancelled);
-    }
-    let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
-    let declared = node.kind.outputs().len();
-    // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
-    ctx.progress(0.0);
-    let outputs = std::panic::catch_unwind(AssertUnwindSafe(|| node.kind.eval(&inputs, &node.params, &ctx)));
-    ctx.progress(1.0);
-    let outputs = outputs.map_err(|panic| {
-        let why = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "no message".to_owned());
-        NodeError::Failed(format!("panicked ({why}): a bug in kind `{}`", node.kind.id()))
-    })??;
-    if outputs.len() != declared {
-        return Err(format!("returned {} outputs, declares {declared}", outputs.len()).into());
-    }
-    let fingerprints = outputs.iter().map(|v| v.fingerprint()).collect();
-    Ok(Entry {
-        outputs,
-        fingerprints,
-        notes: ctx.take_notes(),
-    })
 }
 
 /// One evaluation's state, driven by one thread at a time ([`Shared`]): the engine, which

@@ -8,12 +8,12 @@ use std::time::Instant;
 use petgraph::stable_graph::NodeIndex;
 use rayon::prelude::*;
 
-use super::schedule::evaluate;
+use super::compute::{evaluate, input_values};
 use super::{Book, Engine, Entry, Run, RunOptions, Slot, Status, Task};
 use crate::error::NodeError;
 use crate::graph::Graph;
 use crate::store::{Store, StoredOutput};
-use crate::value::{Fingerprint, Value};
+use crate::value::Fingerprint;
 
 impl Engine {
     /// Evaluates a node's kind on its (loaded) inputs, here and now.
@@ -171,26 +171,6 @@ impl Engine {
         }
         ready
     }
-}
-
-/// The values a node reads, from its inputs' slots (loaded before it is handed to the pool).
-pub(super) fn input_values(
-    graph: &Graph,
-    i: NodeIndex,
-    slots: &HashMap<NodeIndex, Slot>,
-) -> Result<Vec<Value>, NodeError> {
-    graph
-        .node(i)
-        .inputs
-        .iter()
-        .map(|&(from, out)| {
-            slots
-                .get(&from)
-                .and_then(|s| s.values.as_ref())
-                .map(|values| values[out].clone())
-                .ok_or_else(|| format!("input `{}` was not loaded", graph.node(from).id).into())
-        })
-        .collect()
 }
 
 /// Writes a fresh entry to the store when every output can be encoded; the problem, if the
