@@ -64,7 +64,7 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, LoadError> {
 }
 
 /// [`load_bytes`], reporting the fraction of the text parsed to `progress` as it goes (OBJ,
-/// the slowest to parse: about 1.4 s for a million vertices; the binary formats read in a
+/// the slowest to parse: 0.7-0.8 s for a million vertices on one thread here; the binary formats in a
 /// fraction of that and report only their end).
 pub fn load_bytes_with_progress(path: &Path, bytes: &[u8], progress: &dyn Fn(f32)) -> Result<Loaded, LoadError> {
     let (bytes, gz) = text::maybe_gunzip(path, bytes)?;
