@@ -319,6 +319,7 @@ fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
         per_row: 20,
         pitch: 1.0,
         centre: glam::Vec2::new(3.0, -9.5),
+        mirrored: true,
     };
     let query = sample_mesh_io::load(&graphs.join("meshes/dip40.obj"))
         .unwrap()

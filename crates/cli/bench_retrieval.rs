@@ -27,11 +27,13 @@ fn parts() -> Vec<(&'static str, glam::Vec3, Truth)> {
         per_row: 20,
         pitch: 1.0,
         centre: glam::Vec2::new(3.0, -9.5),
+        mirrored: true,
     };
     let header = PinRows {
         per_row: 20,
         pitch: 1.0,
         centre: glam::Vec2::new(0.5, -9.5),
+        mirrored: true,
     };
     vec![
         (
@@ -89,6 +91,7 @@ pub(crate) fn run(
         "{:<16} {:>7} {:>8} {:>6} {:>6} {:>8} {:>10} {:>9} {:>7}",
         "case", "verts", "fieldRP", "P", "R", "matches", "eps/feat", "eps/diag", "secs"
     ));
+    let rungs = std::env::var_os("SAMPLE_BENCH_RUNGS").is_some();
     let mut sums = (0.0, 0.0, 0.0, 0usize);
     for case in family(per_feature) {
         let t = Instant::now();
@@ -117,6 +120,21 @@ pub(crate) fn run(
             r.eps_over_diagonal,
             t.elapsed().as_secs_f64()
         ));
+        if rungs {
+            for l in &r.levels {
+                let cut = l.cut.map_or("no jump".to_owned(), |c| {
+                    format!("jump {:.3} after {}", c.score, c.count)
+                });
+                say(format!(
+                    "    eps/feat {:>5.2}: {cut:<20} fieldRP {:.3} P {:.3} R {:.3}{}",
+                    l.eps_over_feature,
+                    l.scores.field_r_precision,
+                    l.scores.precision,
+                    l.scores.recall,
+                    if l.chosen { "  (chosen)" } else { "" }
+                ));
+            }
+        }
     }
     let n = sums.3.max(1) as f32;
     say(format!(
@@ -148,12 +166,34 @@ pub(crate) fn run(
         let query = nearest_vertex(&mesh, pick).context("an empty mesh")?;
         let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
         let result = space.query(&mesh, query)?;
-        if std::env::var_os("SAMPLE_BENCH_RUNGS").is_some() {
+        if rungs {
             let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(&mesh), query);
             for (k, l) in levels.iter().enumerate() {
                 let cut = l
                     .cut
                     .map_or("none".to_owned(), |c| format!("score {:.3} count {}", c.score, c.count));
+                if k + 1 < levels.len() {
+                    let pts = |l: &sample_descriptor::scales::LevelChoice| -> Vec<glam::Vec3> {
+                        let n = l.cut.map_or(0, |c| c.count);
+                        let mut p: Vec<glam::Vec3> = l.ranked[..n]
+                            .iter()
+                            .map(|&(v, _)| mesh.positions()[v as usize])
+                            .collect();
+                        p.push(mesh.positions()[query]);
+                        p
+                    };
+                    let (a, b) = (pts(l), pts(&levels[k + 1]));
+                    let cover = |from: &[glam::Vec3], by: &[glam::Vec3]| {
+                        from.iter()
+                            .map(|p| by.iter().map(|q| p.distance(*q)).fold(f32::MAX, f32::min))
+                            .fold(0.0f32, f32::max)
+                    };
+                    say(format!(
+                        "      fine->coarse {:.4} coarse->fine {:.4}",
+                        cover(&a, &b),
+                        cover(&b, &a)
+                    ));
+                }
                 say(format!(
                     "    rung eps {:.4}: {cut}{}",
                     l.eps,

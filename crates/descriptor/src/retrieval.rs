@@ -242,6 +242,21 @@ pub struct CaseResult {
     pub eps_over_feature: f32,
     /// eps chosen, as a fraction of the diagonal.
     pub eps_over_diagonal: f32,
+    /// Every level the query looked at, finest first: what it would score if chosen.
+    pub levels: Vec<LevelScores>,
+}
+
+/// What one level of the ladder would give a query if it were the one chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelScores {
+    /// Its eps as a multiple of the feature's radius.
+    pub eps_over_feature: f32,
+    /// Its jump, if it has one.
+    pub cut: Option<crate::query::Cut>,
+    /// The scores of the matches before its jump.
+    pub scores: Scores,
+    /// Whether the query chose it.
+    pub chosen: bool,
 }
 
 /// Builds one case, its feature space and its query, and scores it.
@@ -252,7 +267,27 @@ pub fn run_case(case: &Case, config: &Config) -> Result<CaseResult, DescriptorEr
     let query = query_feature(&fixture).ok_or(DescriptorError::NoDescriptor(0))?;
     let result = space.query(mesh, fixture.centres[query])?;
     let positions: Vec<Vec3> = result.result.matches.iter().map(|m| m.position).collect();
+    let centre = fixture.centres[query];
+    let (choices, chosen) = crate::scales::choose(mesh.positions(), &space.views(mesh), centre);
+    let levels = choices
+        .iter()
+        .enumerate()
+        .map(|(k, l)| {
+            let count = l.cut.map_or(0, |c| c.count);
+            let at: Vec<Vec3> = l.ranked[..count]
+                .iter()
+                .map(|&(v, _)| mesh.positions()[v as usize])
+                .collect();
+            LevelScores {
+                eps_over_feature: l.eps / FEATURE_RADIUS,
+                cut: l.cut,
+                scores: score_planted(&fixture, query, &l.distances, &at),
+                chosen: Some(k) == chosen,
+            }
+        })
+        .collect();
     Ok(CaseResult {
+        levels,
         case: *case,
         vertices: mesh.vertex_count(),
         scores: score_planted(&fixture, query, &result.result.distances, &positions),
@@ -429,7 +464,8 @@ impl PartTruth {
 /// The ground truth of a two-row pin package (a DIP, a pin header): pins every `pitch` along
 /// -y from y = 0, `per_row` in a row, the second row the first turned half a turn about the
 /// vertical axis through `centre`. The query's spot on every other pin is the query moved by
-/// the pitch, or turned with its row.
+/// the pitch, or turned with its row; with `mirrored`, also that spot mirrored across the
+/// pin's centre line (along y).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PinRows {
     /// Pins per row.
@@ -438,6 +474,10 @@ pub struct PinRows {
     pub pitch: f32,
     /// The point (x, y) the second row is turned about.
     pub centre: glam::Vec2,
+    /// The package is also its own mirror image across the rows' middle (y = `centre.y`), as
+    /// KiCad's generated packages are: the pins of a row's far half are mirrored copies of
+    /// the near half's, so the query's spot on a pin may be its mirror image on that pin.
+    pub mirrored: bool,
 }
 
 impl PinRows {
@@ -458,7 +498,8 @@ impl PinRows {
         out
     }
 
-    /// Scores matches by position: at a spot within a fifth of the pitch; on a pin when within
+    /// Scores matches by position: at a spot (or, `mirrored`, at its mirror image on the same
+    /// pin) within a fifth of the pitch; on a pin when within
     /// half a pitch of a spot across the rows and on the same pin along them (its other side
     /// or end, say; the query's own pin counts as a pin, not as a copy). A pin is found when a
     /// match lies on it.
@@ -468,8 +509,13 @@ impl PinRows {
         let (mut at, mut on) = (0, 0);
         let pin = |p: Vec3| (-p.y / self.pitch).round() as i64;
         let mut found_at = vec![false; spots.len()];
+        // A spot mirrored across its pin's centre line (pin k is centred at y = -k pitch).
+        let mirror = |s: Vec3| Vec3::new(s.x, -2.0 * pin(s) as f32 * self.pitch - s.y, s.z);
+        let at_spot = |s: Vec3, m: Vec3| {
+            s.distance(m) <= 0.2 * self.pitch || (self.mirrored && mirror(s).distance(m) <= 0.2 * self.pitch)
+        };
         for m in matches {
-            if let Some(k) = (0..spots.len()).find(|&k| spots[k].distance(*m) <= 0.2 * self.pitch) {
+            if let Some(k) = (0..spots.len()).find(|&k| at_spot(spots[k], *m)) {
                 at += 1;
                 found_at[k] = true;
             }

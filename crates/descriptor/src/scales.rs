@@ -30,10 +30,13 @@ use crate::sampling::PointGrid;
 use crate::zernike::{Basis, Moments};
 use crate::{DescriptorError, chunk_vertices};
 
-/// The automatic ladder: eps as fractions of the bounding-box diagonal, from 0.3 to about 2
-/// times the paper's 2.5% in steps of 1.6 (a feature is never more than 1.26 times off the
-/// nearest rung).
-pub const LADDER: [f32; 5] = [0.0075, 0.012, 0.0192, 0.030_72, 0.049_152];
+/// The automatic ladder: eps as fractions of the bounding-box diagonal, 0.47% to 3.1% (0.19
+/// to 1.23 times the paper's 2.5%) in steps of 1.6. On the retrieval benchmark a feature is
+/// found best at an eps of 0.3 to 1 times its radius, so features of radius 0.75% to 5% of
+/// the diagonal (0.3 to 2 times the paper's eps) each have two rungs in that range. A first
+/// ladder of 0.75% to 4.9% left the smallest features one rung, 1 radius, where their jump
+/// was weak (docs/retrieval.md).
+pub const LADDER: [f32; 5] = [0.004_687_5, 0.0075, 0.012, 0.0192, 0.030_72];
 
 /// Spacing of a thinned level's sources, in eps: about 80 sources in a disc of radius eps.
 pub const SOURCE_SPACING: f32 = 0.2;
@@ -299,8 +302,15 @@ fn same_places(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coar
         p
     };
     let (a, b) = (at(&fine.ranked, f.count), at(&coarse.ranked, c.count));
-    let r2 = 0.25 * coarse.eps * coarse.eps;
-    let covered =
-        |from: &[glam::Vec3], by: &[glam::Vec3]| from.iter().all(|p| by.iter().any(|q| p.distance_squared(*q) <= r2));
-    covered(&a, &b) && covered(&b, &a)
+    let q = positions[vertex];
+    let (near, region) = (0.5 * coarse.eps, 2.0 * coarse.eps);
+    let close = |p: glam::Vec3, by: &[glam::Vec3], r: f32| by.iter().any(|x| p.distance_squared(*x) <= r * r);
+    // A twin: a finer match within the coarser region of the query that the coarser level
+    // does not find, so the query's own feature holds two alike parts.
+    let twin = a[..f.count]
+        .iter()
+        .any(|&p| p.distance(q) <= region && !close(p, &b[..c.count], near));
+    let merge = if twin { region } else { near };
+    let covered = |from: &[glam::Vec3], by: &[glam::Vec3], r: f32| from.iter().all(|&p| close(p, by, r));
+    covered(&a, &b, merge) && covered(&b, &a, merge)
 }
