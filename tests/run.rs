@@ -329,7 +329,8 @@ fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
     assert_eq!(s.copies, 39);
     assert_eq!(s.on_copy, s.matches, "every match on a pin: {s:?}");
     assert_eq!(s.copies_found, 39, "every other pin: {s:?}");
-    assert!(s.copies_at_spot >= 37, "at the query's spot: {s:?}");
+    assert_eq!(s.copies_at_spot, 39, "at the query's spot: {s:?}");
+    assert_eq!(s.matches, 39, "one match per pin: {s:?}");
 }
 
 /// `--threads` beyond the documented bound is refused at once (it used to spend 48 s starting

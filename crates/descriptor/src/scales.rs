@@ -314,3 +314,50 @@ fn same_places(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coar
     let covered = |from: &[glam::Vec3], by: &[glam::Vec3], r: f32| from.iter().all(|&p| close(p, by, r));
     covered(&a, &b, merge) && covered(&b, &a, merge)
 }
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+
+    use super::{LevelChoice, same_places};
+    use crate::query::Cut;
+
+    /// A level whose jump keeps the vertices `kept` (indices into the positions).
+    fn level(eps: f32, kept: &[u32]) -> LevelChoice {
+        LevelChoice {
+            level: 0,
+            eps,
+            distances: Vec::new(),
+            ranked: kept.iter().map(|&v| (v, 0.0)).collect(),
+            cut: Some(Cut {
+                count: kept.len(),
+                tau: 0.5,
+                score: 1.0,
+            }),
+        }
+    }
+
+    #[test]
+    fn a_coarser_level_merges_the_twins_of_the_querys_own_feature() {
+        // Features every 10 units along x, each with a part at x and an alike part 1 unit
+        // further (the two sides of a pin): vertex 2k is feature k's part, 2k + 1 its twin.
+        let p: Vec<Vec3> = (0..4)
+            .flat_map(|k| [Vec3::new(10.0 * k as f32, 0.0, 0.0), Vec3::new(10.0 * k as f32 + 1.0, 0.0, 0.0)])
+            .collect();
+        // Fine: both parts of every feature (the query is vertex 0, its twin vertex 1);
+        // coarse (eps 0.8: its region of 2 eps holds the twin): one part per feature.
+        let fine = level(0.4, &[1, 2, 3, 4, 5, 6, 7]);
+        let coarse = level(0.8, &[2, 4, 6]);
+        assert!(same_places(&p, 0, &fine, &coarse));
+    }
+
+    #[test]
+    fn without_a_twin_copies_the_coarser_level_lost_are_not_merged() {
+        // Features 1.5 units apart, one part each: the coarser level lost feature 2, which
+        // lies within its region of another match but is no twin of the query's.
+        let p: Vec<Vec3> = (0..4).map(|k| Vec3::new(1.5 * k as f32, 0.0, 0.0)).collect();
+        let fine = level(0.4, &[1, 2, 3]);
+        let coarse = level(0.8, &[1, 3]);
+        assert!(!same_places(&p, 0, &fine, &coarse));
+    }
+}
