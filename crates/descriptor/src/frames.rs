@@ -147,17 +147,19 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
             return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
         }
         let p = positions[v];
-        let near: Vec<(u32, f32)> = candidates
+        // Each source within the radius with its Gaussian weight, computed once for both passes.
+        let near: Vec<(u32, f64)> = candidates
             .iter()
             .map(|&j| (j, points[j as usize].distance_squared(p)))
             .filter(|&(_, d2)| d2 <= r2)
+            .map(|(j, d2)| (j, f64::from((-d2 * inv_two_sigma2).exp())))
             .collect();
         // Pass 1: the sources in the vertex's own hemisphere.
         let mut sum = glam::DVec3::ZERO;
-        for &(j, d2) in &near {
+        for &(j, w) in &near {
             let n = normals[j as usize];
             if n.dot(own) > 0.0 {
-                sum += n.as_dvec3() * f64::from((-d2 * inv_two_sigma2).exp());
+                sum += n.as_dvec3() * w;
             }
         }
         let first = match sum.normalize_or_zero().as_vec3() {
@@ -167,10 +169,9 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
         // Pass 2: those within 60 degrees of the first average, with the second moments of
         // their normals (world axes) for the tangent.
         let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
-        for &(j, d2) in &near {
+        for &(j, w) in &near {
             let m = normals[j as usize];
             if m.dot(first) > SAME_SIDE_COS {
-                let w = f64::from((-d2 * inv_two_sigma2).exp());
                 let m = m.as_dvec3();
                 sum += m * w;
                 for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
