@@ -1,7 +1,7 @@
 //! `sample info` over `../shared/data` (skipped with a notice where that folder is absent):
 //! every valid mesh loads with the file's vertex count, every bad one is refused with a
 //! message, nothing panics or hangs, and glTF files the Khronos validator calls invalid never
-//! load silently.
+//! load silently; and the retrieval benchmark's real parts are retrieved without tuning.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -166,4 +166,37 @@ fn gltf_files_the_validator_rejects_never_load_silently() {
         }
     }
     assert!(silent.is_empty(), "loaded without a word:\n{}", silent.join("\n"));
+}
+
+/// The retrieval benchmark's real parts (`sample bench --retrieval`) with the default
+/// pipeline, nothing tuned: every other pin or ball found and no match off them; the pin rows
+/// at the query's spot (or the mirror image the packages' symmetry makes the same), with one
+/// match per DIP pin. The pin header's other end matches too (the issue allows it), so there
+/// the count is 79 for 39 pins.
+#[test]
+fn the_real_parts_are_retrieved_without_tuning() {
+    use sample_descriptor::retrieval::{Config, FeatureSpace, Truth, nearest_vertex, real_parts};
+    let Some(data) = shared_data("the_real_parts_are_retrieved_without_tuning") else {
+        return;
+    };
+    for part in real_parts() {
+        let path = match part.file.strip_prefix("graphs/") {
+            Some(_) => crate::support::root().join(part.file),
+            None => data.join(part.file),
+        };
+        let mesh = sample_mesh_io::load(&path).unwrap().mesh;
+        let query = nearest_vertex(&mesh, part.pick).unwrap();
+        let space = FeatureSpace::build(&mesh, &Config::default()).unwrap();
+        let result = space.query(&mesh, query).unwrap();
+        let s = part.truth.score(&mesh, query, &result.result.matches);
+        let name = part.file;
+        assert_eq!(s.copies_found, s.copies, "{name}: every copy found: {s:?}");
+        assert_eq!(s.on_copy, s.matches, "{name}: no match off the copies: {s:?}");
+        if let Truth::Rows(_) = part.truth {
+            assert_eq!(s.copies_at_spot, s.copies, "{name}: at the query's spot: {s:?}");
+        }
+        if name.contains("DIP-40") || name.contains("dip40") {
+            assert_eq!(s.matches, s.copies, "{name}: one match per pin: {s:?}");
+        }
+    }
 }

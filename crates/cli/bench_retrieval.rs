@@ -8,56 +8,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use sample_descriptor::retrieval::{Config, FeatureSpace, PartTruth, PinRows, family, run_case};
+use sample_descriptor::retrieval::{Config, FeatureSpace, family, nearest_vertex, real_parts, run_case};
 use sample_descriptor::scales::Sampling;
-use sample_mesh::Mesh;
-
-/// Where a real part's copies are.
-enum Truth {
-    /// Two rows of pins (DIP, header).
-    Rows(PinRows),
-    /// Separate congruent patches (the BGA's balls).
-    Patches,
-}
-
-/// The real parts: file (under the data folder, or the repository for `graphs/`), a point the
-/// query is picked nearest to (mesh units), and where the copies are.
-fn parts() -> Vec<(&'static str, glam::Vec3, Truth)> {
-    let dip = PinRows {
-        per_row: 20,
-        pitch: 1.0,
-        centre: glam::Vec2::new(3.0, -9.5),
-        mirrored: true,
-    };
-    let header = PinRows {
-        per_row: 20,
-        pitch: 1.0,
-        centre: glam::Vec2::new(0.5, -9.5),
-        mirrored: true,
-    };
-    vec![
-        (
-            "graphs/meshes/dip40.obj",
-            glam::Vec3::new(-0.05, -2.3, 0.0),
-            Truth::Rows(dip),
-        ),
-        (
-            "repeated/kicad_DIP-40_W15.24mm.obj",
-            glam::Vec3::new(0.0, -5.0, -1.3),
-            Truth::Rows(dip),
-        ),
-        (
-            "repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj",
-            glam::Vec3::new(0.0, -3.0, 3.4),
-            Truth::Rows(header),
-        ),
-        (
-            "repeated/kicad_BGA-256_17.0x17.0mm_Layout16x16_P1.0mm_Ball0.5mm_Pad0.4mm_NSMD.obj",
-            glam::Vec3::new(-3.0, -3.0, 0.0),
-            Truth::Patches,
-        ),
-    ]
-}
 
 /// Runs the benchmark: `per_feature` vertices per feature disc for the generated family,
 /// `data` the shared data folder (skipped with a notice when absent), `exact` the paper's
@@ -145,12 +97,14 @@ pub(crate) fn run(
         sums.1 / n,
         sums.2 / n
     ));
+    bundled_keys(&config, say)?;
     say(String::new());
     say(format!(
         "{:<58} {:>6} {:>7} {:>7} {:>7} {:>6} {:>7} {:>9}",
         "part (query)", "copies", "matches", "on copy", "at spot", "found", "at spot", "eps/diag"
     ));
-    for (file, pick, truth) in parts() {
+    for part in real_parts() {
+        let file = part.file;
         let path = if file.starts_with("graphs/") {
             Path::new(file).to_path_buf()
         } else {
@@ -163,7 +117,7 @@ pub(crate) fn run(
         let mesh = sample_mesh_io::load(&path)
             .with_context(|| path.display().to_string())?
             .mesh;
-        let query = nearest_vertex(&mesh, pick).context("an empty mesh")?;
+        let query = nearest_vertex(&mesh, part.pick).context("an empty mesh")?;
         let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
         let result = space.query(&mesh, query)?;
         if rungs {
@@ -172,43 +126,15 @@ pub(crate) fn run(
                 let cut = l
                     .cut
                     .map_or("none".to_owned(), |c| format!("score {:.3} count {}", c.score, c.count));
-                if k + 1 < levels.len() {
-                    let pts = |l: &sample_descriptor::scales::LevelChoice| -> Vec<glam::Vec3> {
-                        let n = l.cut.map_or(0, |c| c.count);
-                        let mut p: Vec<glam::Vec3> = l.ranked[..n]
-                            .iter()
-                            .map(|&(v, _)| mesh.positions()[v as usize])
-                            .collect();
-                        p.push(mesh.positions()[query]);
-                        p
-                    };
-                    let (a, b) = (pts(l), pts(&levels[k + 1]));
-                    let cover = |from: &[glam::Vec3], by: &[glam::Vec3]| {
-                        from.iter()
-                            .map(|p| by.iter().map(|q| p.distance(*q)).fold(f32::MAX, f32::min))
-                            .fold(0.0f32, f32::max)
-                    };
-                    say(format!(
-                        "      fine->coarse {:.4} coarse->fine {:.4}",
-                        cover(&a, &b),
-                        cover(&b, &a)
-                    ));
-                }
                 say(format!(
-                    "    rung eps {:.4}: {cut}{}",
+                    "    rung eps {:.4}: {cut}{}{}",
                     l.eps,
+                    if l.featureless { " (featureless)" } else { "" },
                     if Some(k) == best { " (chosen)" } else { "" }
                 ));
             }
         }
-        let found: Vec<(u32, glam::Vec3)> = result.result.matches.iter().map(|m| (m.vertex, m.position)).collect();
-        let s = match truth {
-            Truth::Rows(rows) => {
-                let positions: Vec<glam::Vec3> = found.iter().map(|&(_, p)| p).collect();
-                rows.score(mesh.positions()[query], &positions)
-            }
-            Truth::Patches => PartTruth::new(&mesh, query).score(&found),
-        };
+        let s = part.truth.score(&mesh, query, &result.result.matches);
         let name = Path::new(file).file_name().map_or(file.into(), |n| n.to_string_lossy());
         say(format!(
             "{:<58} {:>6} {:>7} {:>7} {:>7} {:>6} {:>7} {:>9.4}",
@@ -225,12 +151,49 @@ pub(crate) fn run(
     Ok(())
 }
 
-/// The vertex nearest a point (ties: the lower index).
-fn nearest_vertex(mesh: &Mesh, p: glam::Vec3) -> Option<usize> {
-    (0..mesh.vertex_count()).min_by(|&a, &b| {
-        let (pa, pb) = (mesh.positions()[a], mesh.positions()[b]);
-        pa.distance_squared(p)
-            .total_cmp(&pb.distance_squared(p))
-            .then(a.cmp(&b))
-    })
+/// The bundled planted mesh (`graphs/meshes/keys.ply`: the fixture of seed 7, 8 keys and 8
+/// distractors, 25,000 vertices requested), scored as the generated cases are; skipped with
+/// a notice when the file is absent or no longer the fixture it was saved from.
+fn bundled_keys(config: &dyn Fn(f32) -> Config, say: &dyn Fn(String)) -> Result<()> {
+    let path = Path::new("graphs/meshes/keys.ply");
+    if !path.exists() {
+        say(format!("notice: {} is absent: skipped", path.display()));
+        return Ok(());
+    }
+    let t = Instant::now();
+    let mesh = sample_mesh_io::load(path)
+        .with_context(|| path.display().to_string())?
+        .mesh;
+    let fixture = sample_descriptor::fixture::Fixture::generate(7, 8, 8, 25_000);
+    let same = fixture.mesh.vertex_count() == mesh.vertex_count()
+        && fixture
+            .mesh
+            .positions()
+            .iter()
+            .zip(mesh.positions())
+            .all(|(a, b)| a.distance(*b) <= 1e-5 * mesh.diagonal());
+    if !same {
+        say(format!("notice: {} is not the seed-7 fixture: skipped", path.display()));
+        return Ok(());
+    }
+    let query = sample_descriptor::retrieval::query_feature(&fixture).context("no key")?;
+    let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
+    let result = space.query(&mesh, fixture.centres[query])?;
+    let positions: Vec<glam::Vec3> = result.result.matches.iter().map(|m| m.position).collect();
+    let s = sample_descriptor::retrieval::score_planted(&fixture, query, &result.result.distances, &positions);
+    let radius = sample_descriptor::fixture::FEATURE_RADIUS;
+    say(format!(
+        "{:<16} {:>7} {:>8.3} {:>6.3} {:>6.3} {:>4}/{:<3} {:>10.2} {:>9.4} {:>7.1}",
+        "keys.ply",
+        mesh.vertex_count(),
+        s.field_r_precision,
+        s.precision,
+        s.recall,
+        s.matches,
+        s.copies,
+        result.eps / radius,
+        result.eps / mesh.diagonal(),
+        t.elapsed().as_secs_f64()
+    ));
+    Ok(())
 }

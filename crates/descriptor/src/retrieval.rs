@@ -537,3 +537,85 @@ impl PinRows {
         }
     }
 }
+
+/// Where a real part's copies are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Truth {
+    /// Two rows of pins (a DIP, a pin header).
+    Rows(PinRows),
+    /// Separate congruent patches (the BGA's balls, instanced pins).
+    Patches,
+}
+
+impl Truth {
+    /// Scores the matches of a query at vertex `query` of `mesh`.
+    pub fn score(&self, mesh: &Mesh, query: usize, matches: &[crate::Match]) -> PartScores {
+        match self {
+            Truth::Rows(rows) => {
+                let positions: Vec<Vec3> = matches.iter().map(|m| m.position).collect();
+                rows.score(mesh.positions()[query], &positions)
+            }
+            Truth::Patches => {
+                let found: Vec<(u32, Vec3)> = matches.iter().map(|m| (m.vertex, m.position)).collect();
+                PartTruth::new(mesh, query).score(&found)
+            }
+        }
+    }
+}
+
+/// A real part of the benchmark: its file (under the shared data folder, or the repository's
+/// for `graphs/`), the point the query is picked nearest to (mesh units, so nothing is chosen
+/// by looking at a result), and where its copies are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RealPart {
+    /// The file.
+    pub file: &'static str,
+    /// The query's point.
+    pub pick: Vec3,
+    /// Its copies.
+    pub truth: Truth,
+}
+
+/// The real parts with exact counts: the bundled DIP-40 (on a pin's side), KiCad's DIP-40 (a
+/// pin's lower end), the 2 x 20 pin header (a pin's top), the BGA (a ball's pole) and
+/// trimesh's six instanced pins (a pin's lower end).
+pub fn real_parts() -> Vec<RealPart> {
+    let rows = |x: f32| {
+        Truth::Rows(PinRows {
+            per_row: 20,
+            pitch: 1.0,
+            centre: glam::Vec2::new(x, -9.5),
+            mirrored: true,
+        })
+    };
+    let part = |file, pick: [f32; 3], truth| RealPart {
+        file,
+        pick: Vec3::from(pick),
+        truth,
+    };
+    vec![
+        part("graphs/meshes/dip40.obj", [-0.05, -2.3, 0.0], rows(3.0)),
+        part("repeated/kicad_DIP-40_W15.24mm.obj", [0.0, -5.0, -1.3], rows(3.0)),
+        part(
+            "repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj",
+            [0.0, -3.0, 3.4],
+            rows(0.5),
+        ),
+        part(
+            "repeated/kicad_BGA-256_17.0x17.0mm_Layout16x16_P1.0mm_Ball0.5mm_Pad0.4mm_NSMD.obj",
+            [-3.0, -3.0, 0.0],
+            Truth::Patches,
+        ),
+        part("repeated/trimesh_pins.glb", [118.75, 103.94, 190.17], Truth::Patches),
+    ]
+}
+
+/// The vertex nearest a point (ties: the lower index).
+pub fn nearest_vertex(mesh: &Mesh, p: Vec3) -> Option<usize> {
+    (0..mesh.vertex_count()).min_by(|&a, &b| {
+        let (pa, pb) = (mesh.positions()[a], mesh.positions()[b]);
+        pa.distance_squared(p)
+            .total_cmp(&pb.distance_squared(p))
+            .then(a.cmp(&b))
+    })
+}

@@ -217,6 +217,33 @@ pub struct LevelChoice {
     pub ranked: Vec<(u32, f32)>,
     /// Where their distances jump, if there are two or more.
     pub cut: Option<Cut>,
+    /// Whether the query's region is featureless at this level ([`featureless`]).
+    pub featureless: bool,
+}
+
+/// A query's region descriptor shorter than this share of the level's median is taken as
+/// featureless: at that scale the query sees a plane (the middle of a flat pin end, a flat
+/// face), which every flat place on the mesh matches.
+pub const FEATURELESS_SHARE: f32 = 0.05;
+
+/// Whether vertex `q`'s region descriptor is featureless among `descriptors`: its length is
+/// below [`FEATURELESS_SHARE`] of the median length (over about 4096 vertices spread through
+/// the list, those with a descriptor).
+pub fn featureless(descriptors: &[Moments], q: usize) -> bool {
+    let length = |z: &Moments| z.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let step = (descriptors.len() / 4096).max(1);
+    let mut lengths: Vec<f32> = descriptors
+        .iter()
+        .step_by(step)
+        .map(length)
+        .filter(|l| l.is_finite())
+        .collect();
+    if lengths.is_empty() {
+        return false;
+    }
+    let mid = lengths.len() / 2;
+    let (_, median, _) = lengths.select_nth_unstable_by(mid, f32::total_cmp);
+    length(&descriptors[q]) < FEATURELESS_SHARE * *median
 }
 
 /// A jump of at least this score (the first region past it 1.5 times as far as the last one
@@ -252,14 +279,21 @@ pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (V
                 distances,
                 ranked,
                 cut,
+                featureless: featureless(view.descriptors, vertex),
             }
         })
         .collect();
-    let clear = levels.iter().position(|l| l.cut.is_some_and(|c| c.score >= CLEAR_JUMP));
+    // Levels where the query sees a plane are passed over while another level sees more.
+    let all_flat = levels.iter().all(|l| l.featureless);
+    let eligible = |l: &LevelChoice| all_flat || !l.featureless;
+    let clear = levels
+        .iter()
+        .position(|l| eligible(l) && l.cut.is_some_and(|c| c.score >= CLEAR_JUMP));
     let best = clear.or_else(|| {
         levels
             .iter()
             .enumerate()
+            .filter(|(_, l)| eligible(l))
             .filter_map(|(k, l)| l.cut.map(|c| (k, c.score)))
             .fold(None, |best: Option<(usize, f32)>, (k, s)| match best {
                 Some((_, b)) if b >= s => best,
@@ -269,18 +303,50 @@ pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (V
     });
     let best = best.map(|start| {
         // Walk up while each next level finds the same places (see `same_places`), and keep
-        // the last level that merged some: with no merge there is no reason to see more.
+        // the last level that merged some: with no merge there is no reason to see more. A
+        // next level that finds the same places and more, with a clearer jump ([`extends`]),
+        // is kept too: it found copies the finer one missed.
         let (mut k, mut kept) = (start, start);
-        while k + 1 < levels.len() && same_places(positions, vertex, &levels[k], &levels[k + 1]) {
-            k += 1;
-            let count = |l: &LevelChoice| l.cut.map_or(0, |c| c.count);
-            if count(&levels[k]) < count(&levels[kept]) {
+        let count = |l: &LevelChoice| l.cut.map_or(0, |c| c.count);
+        while k + 1 < levels.len() && eligible(&levels[k + 1]) {
+            let (fine, coarse) = (&levels[k], &levels[k + 1]);
+            if same_places(positions, vertex, fine, coarse) {
+                k += 1;
+                if count(&levels[k]) < count(&levels[kept]) {
+                    kept = k;
+                }
+            } else if extends(positions, vertex, fine, coarse) {
+                k += 1;
                 kept = k;
+            } else {
+                break;
             }
         }
         kept
     });
     (levels, best)
+}
+
+/// Whether a coarser level's jump keeps every place a finer one's does (each within the
+/// coarser disc, the separation, of one of its matches or of the query) and more, and stands
+/// out more clearly:
+/// the finer level's jump came early, before copies that it sees less alike.
+fn extends(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coarse: &LevelChoice) -> bool {
+    let (Some(f), Some(c)) = (fine.cut, coarse.cut) else {
+        return false;
+    };
+    if c.score < CLEAR_JUMP || c.count <= f.count || c.score <= f.score {
+        return false;
+    }
+    let r2 = coarse.eps * coarse.eps;
+    let mut by: Vec<glam::Vec3> = coarse.ranked[..c.count]
+        .iter()
+        .map(|&(v, _)| positions[v as usize])
+        .collect();
+    by.push(positions[vertex]);
+    fine.ranked[..f.count]
+        .iter()
+        .all(|&(v, _)| by.iter().any(|q| positions[v as usize].distance_squared(*q) <= r2))
 }
 
 /// Whether a coarser level's clear jump picks out the same places as a finer one's: every
@@ -319,11 +385,17 @@ fn same_places(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coar
 mod tests {
     use glam::Vec3;
 
-    use super::{LevelChoice, same_places};
+    use super::{LevelChoice, extends, featureless, same_places};
     use crate::query::Cut;
+    use crate::zernike::MOMENTS;
 
     /// A level whose jump keeps the vertices `kept` (indices into the positions).
     fn level(eps: f32, kept: &[u32]) -> LevelChoice {
+        scored(eps, kept, 1.0)
+    }
+
+    /// [`level`] with the jump's score.
+    fn scored(eps: f32, kept: &[u32], score: f32) -> LevelChoice {
         LevelChoice {
             level: 0,
             eps,
@@ -332,9 +404,44 @@ mod tests {
             cut: Some(Cut {
                 count: kept.len(),
                 tau: 0.5,
-                score: 1.0,
+                score,
             }),
+            featureless: false,
         }
+    }
+
+    #[test]
+    fn a_query_that_sees_a_plane_is_featureless() {
+        // Descriptors of length 1 to 2 all over the mesh; the query's own set below.
+        let unit = 1.0 / (MOMENTS as f32).sqrt();
+        let mut d: Vec<[f32; MOMENTS]> = (0..10_000)
+            .map(|i| [unit * (1.0 + (i % 7) as f32 / 7.0); MOMENTS])
+            .collect();
+        d[17] = [0.0; MOMENTS];
+        assert!(featureless(&d, 17), "a plane: all zero");
+        d[17] = [0.01 * unit; MOMENTS];
+        assert!(featureless(&d, 17), "1% of the shortest");
+        d[17] = [0.2 * unit; MOMENTS];
+        assert!(!featureless(&d, 17), "a fifth of the shortest is a feature");
+    }
+
+    #[test]
+    fn a_coarser_level_that_finds_more_copies_more_clearly_extends_a_finer_one() {
+        // Five copies every 10 units; the query is copy 0. The finer level found two of the
+        // others, 0.6 off their copy's centre; the coarser (eps 1) all four at the centres.
+        let mut p: Vec<Vec3> = (0..5).map(|k| Vec3::new(10.0 * k as f32, 0.0, 0.0)).collect();
+        p.extend([Vec3::new(10.6, 0.0, 0.0), Vec3::new(20.0, 0.6, 0.0)]);
+        let fine = scored(0.6, &[5, 6], 0.45);
+        assert!(extends(&p, 0, &fine, &scored(1.0, &[1, 2, 3, 4], 1.5)));
+        assert!(
+            !extends(&p, 0, &fine, &scored(1.0, &[1, 2, 3, 4], 0.4)),
+            "a less clear jump"
+        );
+        assert!(!extends(&p, 0, &fine, &scored(1.0, &[1, 3, 4], 1.5)), "copy 2 not kept");
+        assert!(
+            !extends(&p, 0, &fine, &scored(0.5, &[1, 2, 3, 4], 1.5)),
+            "0.6 is outside the disc"
+        );
     }
 
     #[test]
@@ -342,7 +449,12 @@ mod tests {
         // Features every 10 units along x, each with a part at x and an alike part 1 unit
         // further (the two sides of a pin): vertex 2k is feature k's part, 2k + 1 its twin.
         let p: Vec<Vec3> = (0..4)
-            .flat_map(|k| [Vec3::new(10.0 * k as f32, 0.0, 0.0), Vec3::new(10.0 * k as f32 + 1.0, 0.0, 0.0)])
+            .flat_map(|k| {
+                [
+                    Vec3::new(10.0 * k as f32, 0.0, 0.0),
+                    Vec3::new(10.0 * k as f32 + 1.0, 0.0, 0.0),
+                ]
+            })
             .collect();
         // Fine: both parts of every feature (the query is vertex 0, its twin vertex 1);
         // coarse (eps 0.8: its region of 2 eps holds the twin): one part per feature.
