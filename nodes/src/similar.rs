@@ -32,7 +32,7 @@ impl NodeKind for Similar {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: names::KIND,
-            version: 3,
+            version: 4,
             doc: "Regions similar to a query vertex's: a per-vertex distance field and the matches with alpha; scale, separation and count chosen from the query unless set.",
             inputs: vec![
                 PortSpec::new("heightmaps", port_type::FRAMES, "frames and BVH, for alpha"),
