@@ -279,10 +279,9 @@ fn nodes_lists_every_kind_with_ports_and_params() {
     assert!(params.contains(&"threshold") && params.contains(&"k") && params.contains(&"query"));
 }
 
-/// The README's main job with nothing tuned: every match lies on one of the DIP-40's other 39
-/// pins, every pin is found, and at the query's spot on all but the two end pins (whose spot
-/// faces the package's end; they are matched on their other side), which is measured, not
-/// assumed: see docs/retrieval.md.
+/// The README's main job with nothing tuned: one match on each of the DIP-40's other 39
+/// pins, at the query's spot (or its mirror image, which the package's symmetry makes the
+/// same: see docs/retrieval.md), and none elsewhere.
 #[test]
 fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
     let (_dir, graphs) = graphs_copy();
@@ -460,4 +459,66 @@ fn progress_lines_when_stderr_is_not_a_terminal() {
         percents.windows(2).all(|w| w[0] <= w[1]) && percents[0] < *percents.last().unwrap(),
         "{percents:?}"
     );
+}
+
+/// `graphs/repeats.ron` (nothing picked, nothing tuned) on the bundled DIP-40: the groups are
+/// written largest first, with the fields the issue names; the largest holds a member on
+/// every one of the 40 pins and none off them (a pin's alike corners make it 4 members a pin:
+/// docs/repeats.md); and the saved mesh's `group` field marks the first group's members.
+#[test]
+fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
+    let (_dir, graphs) = graphs_copy();
+    let out = run_sample(
+        &["run".as_ref(), graphs.join("repeats.ron").as_os_str()],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/repeats.json")).unwrap()).unwrap();
+    assert!(doc["eps"].as_f64().is_some_and(|e| e > 0.0), "the scale is reported");
+    let groups = doc["groups"].as_array().unwrap();
+    assert!(!groups.is_empty());
+    let sizes: Vec<usize> = groups.iter().map(|g| g["members"].as_array().unwrap().len()).collect();
+    assert!(sizes.windows(2).all(|w| w[0] >= w[1]), "largest first: {sizes:?}");
+    let rows = sample_descriptor::retrieval::PinRows {
+        per_row: 20,
+        pitch: 1.0,
+        centre: glam::Vec2::new(3.0, -9.5),
+        mirrored: true,
+    };
+    let members = groups[0]["members"].as_array().unwrap();
+    for key in ["vertex", "position", "angle", "mirrored", "distance"] {
+        assert!(members.iter().all(|m| !m[key].is_null()), "every member has `{key}`");
+    }
+    let at = |m: &serde_json::Value| {
+        let p: Vec<f32> = m["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        glam::Vec3::new(p[0], p[1], p[2])
+    };
+    let first = at(&members[0]);
+    let s = rows.score(first, &members[1..].iter().map(at).collect::<Vec<_>>());
+    assert_eq!(s.on_copy, s.matches, "every member on a pin: {s:?}");
+    assert_eq!(s.copies_found, 39, "every other pin: {s:?}");
+    let mesh = sample_mesh_io::load(&graphs.join("out/repeats_groups.ply"))
+        .unwrap()
+        .mesh;
+    let field = mesh.field("group").expect("a `group` field");
+    let v = members[0]["vertex"].as_u64().unwrap() as usize;
+    assert_eq!(field[v], 1.0, "the first group's first member is marked 1");
+    assert!(field.contains(&0.0), "vertices outside every group are 0");
+    // Recomputed to verify the cache, the groups are the same as the ones stored (the
+    // result is deterministic).
+    let again = run_sample(
+        &[
+            "run".as_ref(),
+            graphs.join("repeats.ron").as_os_str(),
+            "--verify-cache".as_ref(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
 }

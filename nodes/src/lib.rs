@@ -21,6 +21,7 @@ mod propagate;
 mod propagation_values;
 mod region_blur;
 mod render;
+mod repeats;
 mod save;
 mod similar;
 mod subdivide;
@@ -34,7 +35,7 @@ use sample_engine::{Registry, RegistryError};
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
 pub use similar::names as similar_names;
-pub use values::{FramesValue, LevelMoments, Matches, MeshValue, MomentsValue, Written};
+pub use values::{FramesValue, Groups, LevelMoments, Matches, MeshValue, MomentsValue, Written};
 
 /// The catalogue's port types: a wire joins an output and an input of one type, and a cached
 /// value is decoded by its type.
@@ -49,6 +50,8 @@ pub mod port_type {
     pub const MOMENTS: &str = "Moments";
     /// A query's result ([`crate::Matches`]).
     pub const MATCHES: &str = "Matches";
+    /// Groups of repeated regions ([`crate::Groups`]).
+    pub const GROUPS: &str = "Groups";
     /// A disc patch with its frame ([`crate::ExemplarValue`]).
     pub const EXEMPLAR: &str = "Exemplar";
     /// Values on an exemplar's patch ([`crate::FieldValue`]).
@@ -75,6 +78,8 @@ pub fn register_all(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register(Arc::new(colorize::Colorize))?;
     registry.register(Arc::new(save::Save))?;
     registry.register(Arc::new(save::SaveMatches))?;
+    registry.register(Arc::new(repeats::Repeats))?;
+    registry.register(Arc::new(save::SaveGroups))?;
     registry.register(Arc::new(exemplar::Exemplar))?;
     registry.register(Arc::new(parameterize::Parameterize))?;
     registry.register(Arc::new(displace::Displace))?;
@@ -116,7 +121,7 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 19);
+        assert_eq!(count, 21);
     }
 
     /// Runs a graph and returns the fractions strictly between 0 and 1 that `node` reported

@@ -1,5 +1,6 @@
-//! `save` and `save_matches`: write a mesh (PLY, OBJ, GLB, with its fields where the format
-//! holds them) or a query's matches (JSON), each through a temporary file renamed into place.
+//! `save`, `save_matches` and `save_groups`: write a mesh (PLY, OBJ, GLB, with its fields
+//! where the format holds them), a query's matches or the groups of repeats (JSON), each
+//! through a temporary file renamed into place.
 
 use std::sync::Arc;
 
@@ -8,10 +9,11 @@ use serde_json::json;
 
 use crate::files::{path_param, png, target, target_path, texture, texture_param, written_port};
 use crate::port_type;
-use crate::{Matches, MeshValue, Written};
+use crate::{Groups, Matches, MeshValue, Written};
 
 pub(crate) struct Save;
 pub(crate) struct SaveMatches;
+pub(crate) struct SaveGroups;
 
 impl NodeKind for Save {
     fn spec(&self) -> KindSpec {
@@ -75,20 +77,62 @@ impl NodeKind for SaveMatches {
             "query_point": m.query_point.map(|p| p.to_array()),
             "eps": m.eps,
             "tau": m.tau.is_finite().then_some(m.tau),
-            "matches": m.matches.iter().map(|x| json!({
-                "vertex": x.vertex,
-                "distance": x.distance,
-                "position": x.position.to_array(),
-                "angle": x.angle,
-                "angle_degrees": x.angle.to_degrees(),
-                "mirrored": x.mirrored,
-            })).collect::<Vec<_>>(),
+            "matches": m.matches.iter().map(match_json).collect::<Vec<_>>(),
         });
         let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
         sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
         Ok(vec![Arc::new(Written::of_bytes(
             path,
             m.fingerprint(),
+            text.as_bytes(),
+        ))])
+    }
+}
+
+/// A match or a group's member as JSON.
+fn match_json(x: &sample_descriptor::Match) -> serde_json::Value {
+    json!({
+        "vertex": x.vertex,
+        "distance": x.distance,
+        "position": x.position.to_array(),
+        "angle": x.angle,
+        "angle_degrees": x.angle.to_degrees(),
+        "mirrored": x.mirrored,
+    })
+}
+
+impl NodeKind for SaveGroups {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "save_groups",
+            version: 1,
+            doc: "Writes the groups of `repeats` as JSON: eps (the largest group's scale, mesh units, null without groups) and groups, largest first, each with its eps and members (vertex, position, angle in radians and angle_degrees relative to the first member, mirrored, distance).",
+            inputs: vec![PortSpec::new("groups", port_type::GROUPS, "from `repeats`")],
+            outputs: vec![written_port()],
+            params: vec![path_param()],
+        }
+    }
+    fn has_effects(&self) -> bool {
+        true
+    }
+    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        target_path(params)
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+        let g = input::<Groups>(inputs, 0, "groups")?;
+        let path = target(params)?;
+        let doc = json!({
+            "eps": g.groups.first().map(|x| x.eps),
+            "groups": g.groups.iter().map(|x| json!({
+                "eps": x.eps,
+                "members": x.members.iter().map(match_json).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+        });
+        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+        sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
+        Ok(vec![Arc::new(Written::of_bytes(
+            path,
+            g.fingerprint(),
             text.as_bytes(),
         ))])
     }

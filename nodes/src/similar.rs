@@ -28,6 +28,24 @@ pub mod names {
 
 pub(crate) struct Similar;
 
+/// The levels of a feature space as a query sees them: the frames of a `heightmap` node with
+/// the region descriptors computed from them (the kinds that query take both).
+pub(crate) fn views<'a>(h: &'a FramesValue, d: &'a MomentsValue) -> Result<Vec<View<'a>>, NodeError> {
+    if d.levels.len() != h.levels.len() {
+        return Err(format!(
+            "descriptors at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",
+            d.levels.len(),
+            h.levels.len()
+        )
+        .into());
+    }
+    Ok(h.levels
+        .iter()
+        .zip(&d.levels)
+        .map(|(l, m)| l.view(h.mesh.positions(), &m.values))
+        .collect())
+}
+
 impl NodeKind for Similar {
     fn spec(&self) -> KindSpec {
         KindSpec {
@@ -77,20 +95,7 @@ impl NodeKind for Similar {
     fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
         let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
-        if d.levels.len() != h.levels.len() {
-            return Err(format!(
-                "descriptors at {} scales for a heightmap field of {} (are both from the same `heightmap` node?)",
-                d.levels.len(),
-                h.levels.len()
-            )
-            .into());
-        }
-        let views: Vec<View<'_>> = h
-            .levels
-            .iter()
-            .zip(&d.levels)
-            .map(|(l, m)| l.view(h.mesh.positions(), &m.values))
-            .collect();
+        let views = views(h, d)?;
         let positive = |x: f64| (x > 0.0).then_some(x);
         let overrides = Overrides {
             threshold: positive(params.float(names::THRESHOLD)?).map(|t| t as f32),

@@ -21,6 +21,7 @@ pub mod fixture;
 pub mod frames;
 pub mod heightmap;
 pub mod query;
+pub mod repeats;
 pub mod retrieval;
 pub mod sampling;
 pub mod scales;

@@ -224,6 +224,71 @@ pub fn score_planted(fixture: &Fixture, query: usize, distances: &[f32], matches
     }
 }
 
+/// How the groups of `repeats` found a planted fixture's keys.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroupScores {
+    /// Groups found.
+    pub groups: usize,
+    /// Members of the group holding the most keys.
+    pub members: usize,
+    /// The share of that group's members on a key (within its radius of the key's centre: a
+    /// group's members lie at the spot of its seed, anywhere on the feature).
+    pub precision: f32,
+    /// The share of the keys with a member of that group on them.
+    pub recall: f32,
+    /// Whether some group has members on both keys and dents (the keys' negatives).
+    pub mixed: bool,
+}
+
+/// Scores the groups found on a planted fixture (see [`GroupScores`]).
+pub fn score_groups(fixture: &Fixture, groups: &[crate::repeats::Group]) -> GroupScores {
+    let positions = fixture.mesh.positions();
+    let on = |p: Vec3| {
+        (0..fixture.features.len())
+            .find(|&f| positions[fixture.centres[f]].distance(p) <= FEATURE_RADIUS)
+            .map(|f| (f, fixture.features[f].shape))
+    };
+    let keys = fixture.features.iter().filter(|f| f.shape == Shape::Key).count();
+    let mut best: Option<(usize, usize)> = None; // (keys found, group)
+    let mut mixed = false;
+    for (g, group) in groups.iter().enumerate() {
+        let labels: Vec<Option<(usize, Shape)>> = group.members.iter().map(|m| on(m.position)).collect();
+        let mut found: Vec<usize> = labels
+            .iter()
+            .flatten()
+            .filter(|l| l.1 == Shape::Key)
+            .map(|l| l.0)
+            .collect();
+        found.sort_unstable();
+        found.dedup();
+        mixed |= !found.is_empty() && labels.iter().flatten().any(|l| l.1 == Shape::Dent);
+        if best.is_none_or(|(n, _)| found.len() > n) {
+            best = Some((found.len(), g));
+        }
+    }
+    let Some((found, g)) = best else {
+        return GroupScores {
+            groups: 0,
+            members: 0,
+            precision: 0.0,
+            recall: 0.0,
+            mixed,
+        };
+    };
+    let members = &groups[g].members;
+    let on_key = members
+        .iter()
+        .filter(|m| on(m.position).is_some_and(|l| l.1 == Shape::Key))
+        .count();
+    GroupScores {
+        groups: groups.len(),
+        members: members.len(),
+        precision: ratio(on_key, members.len()),
+        recall: ratio(found, keys),
+        mixed,
+    }
+}
+
 /// `a / b`, and 1 for 0 / 0 (nothing to find and nothing found is perfect).
 fn ratio(a: usize, b: usize) -> f32 {
     if b == 0 { 1.0 } else { a as f32 / b as f32 }

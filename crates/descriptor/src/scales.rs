@@ -230,7 +230,17 @@ pub const FEATURELESS_SHARE: f32 = 0.05;
 /// below [`FEATURELESS_SHARE`] of the median length (over about 4096 vertices spread through
 /// the list, those with a descriptor).
 pub fn featureless(descriptors: &[Moments], q: usize) -> bool {
-    let length = |z: &Moments| z.iter().map(|x| x * x).sum::<f32>().sqrt();
+    length_percentile(descriptors, 0.5).is_some_and(|median| length(&descriptors[q]) < FEATURELESS_SHARE * median)
+}
+
+/// A region descriptor's length.
+pub fn length(z: &Moments) -> f32 {
+    z.iter().map(|x| x * x).sum::<f32>().sqrt()
+}
+
+/// The `share` percentile (0 to 1) of the descriptors' lengths, over about 4096 of them spread
+/// through the list (those with a descriptor); `None` when none has one.
+pub fn length_percentile(descriptors: &[Moments], share: f32) -> Option<f32> {
     let step = (descriptors.len() / 4096).max(1);
     let mut lengths: Vec<f32> = descriptors
         .iter()
@@ -239,11 +249,11 @@ pub fn featureless(descriptors: &[Moments], q: usize) -> bool {
         .filter(|l| l.is_finite())
         .collect();
     if lengths.is_empty() {
-        return false;
+        return None;
     }
-    let mid = lengths.len() / 2;
-    let (_, median, _) = lengths.select_nth_unstable_by(mid, f32::total_cmp);
-    length(&descriptors[q]) < FEATURELESS_SHARE * *median
+    let at = ((share * lengths.len() as f32) as usize).min(lengths.len() - 1);
+    let (_, value, _) = lengths.select_nth_unstable_by(at, f32::total_cmp);
+    Some(*value)
 }
 
 /// A jump of at least this score (the first region past it 1.5 times as far as the last one

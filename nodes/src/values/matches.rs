@@ -37,13 +37,7 @@ impl Matches {
         let n = r.u64()?;
         let mut matches = Vec::new();
         for _ in 0..n {
-            matches.push(Match {
-                vertex: r.u32()?,
-                distance: r.f32()?,
-                position: Vec3::new(r.f32()?, r.f32()?, r.f32()?),
-                angle: r.f32()?,
-                mirrored: r.u8()? != 0,
-            });
+            matches.push(decode_match(&mut r)?);
         }
         r.finish()?;
         Ok(Arc::new(Self {
@@ -74,9 +68,7 @@ impl PortValue for Matches {
         self.level.hash(&mut h);
         self.tau.to_bits().hash(&mut h);
         for m in &self.matches {
-            m.vertex.hash(&mut h);
-            floats(&mut h, [m.distance, m.angle].into_iter().chain(m.position.to_array()));
-            m.mirrored.hash(&mut h);
+            hash_match(&mut h, m);
         }
         h.finish128()
     }
@@ -103,11 +95,7 @@ impl PortValue for Matches {
         w.f32(self.eps).u32(self.level).f32(self.tau);
         w.u64(self.matches.len() as u64);
         for m in &self.matches {
-            w.u32(m.vertex).f32(m.distance);
-            for c in m.position.to_array() {
-                w.f32(c);
-            }
-            w.f32(m.angle).u8(u8::from(m.mirrored));
+            encode_match(&mut w, m);
         }
         Some(w.finish())
     }

@@ -2,12 +2,14 @@
 //! codec for the persistent cache: one file per value type, the shared codec helpers here.
 
 mod frames;
+mod groups;
 mod matches;
 mod mesh;
 mod moments;
 mod written;
 
 pub use frames::FramesValue;
+pub use groups::Groups;
 pub use matches::Matches;
 pub use mesh::MeshValue;
 pub use moments::{LevelMoments, MomentsValue};
@@ -48,6 +50,32 @@ pub(crate) fn words(h: &mut FingerprintHasher, values: impl Iterator<Item = u32>
         }
     }
     h.write(&block);
+}
+
+/// A match (or a group's member) in the cache's encoding.
+fn encode_match(w: &mut ByteWriter, m: &Match) {
+    w.u32(m.vertex).f32(m.distance);
+    for c in m.position.to_array() {
+        w.f32(c);
+    }
+    w.f32(m.angle).u8(u8::from(m.mirrored));
+}
+
+fn decode_match(r: &mut ByteReader<'_>) -> Result<Match, CodecError> {
+    Ok(Match {
+        vertex: r.u32()?,
+        distance: r.f32()?,
+        position: Vec3::new(r.f32()?, r.f32()?, r.f32()?),
+        angle: r.f32()?,
+        mirrored: r.u8()? != 0,
+    })
+}
+
+/// A match's part of a fingerprint.
+fn hash_match(h: &mut FingerprintHasher, m: &Match) {
+    m.vertex.hash(h);
+    floats(h, [m.distance, m.angle].into_iter().chain(m.position.to_array()));
+    m.mirrored.hash(h);
 }
 
 fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
@@ -129,6 +157,7 @@ pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), RegistryE
     registry.register_decoder(port_type::FRAMES, FramesValue::decode)?;
     registry.register_decoder(port_type::MOMENTS, MomentsValue::decode)?;
     registry.register_decoder(port_type::MATCHES, Matches::decode)?;
+    registry.register_decoder(port_type::GROUPS, Groups::decode)?;
     registry.register_decoder(port_type::WRITTEN, Written::decode)?;
     Ok(())
 }

@@ -1,0 +1,334 @@
+//! Repeats: every group of mutually similar regions on a mesh, found without a pick.
+//!
+//! Seeds are spread over the mesh (one valid vertex per voxel of [`SEED_SPACING`] times the
+//! ladder's coarsest eps). Each seed is queried as a user's pick would be
+//! ([`crate::scales::choose`]: its own scale, separation and count), so a group's scale is
+//! chosen as in the zero-parameter retrieval; the groups kept are then re-centred and aligned
+//! as a query's matches are. A seed becomes a group
+//! when its chosen level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one
+//! match before it and the seed is not featureless there ([`crate::scales::featureless`]):
+//! a seed on a flat face sees a plane at every scale, and planes are not features, so flat
+//! and featureless areas never form a group. Candidate groups are then taken largest first
+//! (ties: the tighter, then the lower seed); one that shares more than half of its members
+//! with groups already taken is the same group seen from another seed and is dropped, and
+//! members already in a taken group are removed from the others.
+
+use glam::Vec3;
+use rayon::prelude::*;
+use sample_mesh::Mesh;
+
+use crate::bvh::TriangleBvh;
+use crate::scales::{CLEAR_JUMP, View, choose, featureless, length, length_percentile};
+use crate::{DescriptorError, Match};
+
+/// Seed spacing, in the coarsest level's eps.
+pub const SEED_SPACING: f32 = 2.0;
+
+/// One group of repeated regions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Group {
+    /// The scale the group was found at (mesh units).
+    pub eps: f32,
+    /// Which level of the feature space that is.
+    pub level: u32,
+    /// The members, the seed first (angle 0, distance 0), the others best first with their
+    /// rotation and mirror flag relative to the seed.
+    pub members: Vec<Match>,
+}
+
+impl Group {
+    /// Mean feature-space distance of the members other than the first.
+    pub fn spread(&self) -> f32 {
+        let others = &self.members[1..];
+        others.iter().map(|m| m.distance).sum::<f32>() / others.len().max(1) as f32
+    }
+}
+
+/// The seeds: one valid vertex (with a descriptor at every level) per voxel of
+/// [`SEED_SPACING`] times the coarsest eps, ascending.
+pub fn seeds(positions: &[Vec3], views: &[View<'_>]) -> Vec<u32> {
+    let Some(coarsest) = views.iter().map(|v| v.eps).reduce(f32::max) else {
+        return Vec::new();
+    };
+    let valid: Vec<bool> = (0..positions.len())
+        .map(|v| {
+            views
+                .iter()
+                .all(|l| l.frames.is_valid(v) && l.descriptors[v][0].is_finite())
+        })
+        .collect();
+    crate::sampling::thin(positions, &valid, SEED_SPACING * coarsest)
+}
+
+/// Every group of repeated regions, largest first; `progress` gets the fraction of seeds
+/// queried and stops the work when it returns false.
+pub fn find(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[View<'_>],
+    resolution: usize,
+    angle_step: f32,
+    progress: &(dyn Fn(f32) -> bool + Sync),
+) -> Result<Vec<Group>, DescriptorError> {
+    let positions = mesh.positions();
+    let seeds = seeds(positions, views);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let cancelled = std::sync::atomic::AtomicBool::new(false);
+    let candidates: Vec<Option<Group>> = seeds
+        .par_iter()
+        .map(|&seed| {
+            if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
+                return None;
+            }
+            let group = seed_group(positions, views, seed as usize);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if !progress(n as f32 / seeds.len().max(1) as f32) {
+                cancelled.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            group
+        })
+        .collect();
+    if cancelled.into_inner() {
+        return Err(DescriptorError::Cancelled);
+    }
+    select(positions, candidates.into_iter().flatten().collect())
+        .into_iter()
+        .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
+        .collect()
+}
+
+/// The group a seed's automatic choice makes ([`crate::scales::choose`]: its scale and the
+/// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
+/// the members are not yet re-centred or aligned (see [`align`]).
+fn seed_group(positions: &[Vec3], views: &[View<'_>], seed: usize) -> Option<Group> {
+    let (levels, best) = choose(positions, views, seed);
+    let chosen = &levels[best?];
+    let cut = chosen.cut?;
+    if cut.score < CLEAR_JUMP || cut.count == 0 || plain(views[chosen.level].descriptors, seed) {
+        return None;
+    }
+    let member = |v: u32, distance: f32| Match {
+        vertex: v,
+        distance,
+        position: positions[v as usize],
+        angle: 0.0,
+        mirrored: false,
+    };
+    let mut members = vec![member(seed as u32, 0.0)];
+    members.extend(chosen.ranked[..cut.count].iter().map(|&(v, d)| member(v, d)));
+    Some(Group {
+        eps: chosen.eps,
+        level: chosen.level as u32,
+        members,
+    })
+}
+
+/// Re-centres the members other than the first and aligns them with it, as a query's
+/// matches are ([`crate::refine_matches`]).
+fn align(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[View<'_>],
+    resolution: usize,
+    angle_step: f32,
+    group: Group,
+) -> Result<Group, DescriptorError> {
+    let view = views[group.level as usize];
+    let seed = group.members[0].vertex as usize;
+    let distances = crate::query::distances(view.descriptors, seed);
+    let selected: Vec<(u32, f32)> = group.members[1..].iter().map(|m| (m.vertex, m.distance)).collect();
+    let aligned = crate::refine_matches(
+        mesh,
+        view.frames,
+        bvh,
+        &distances,
+        view.eps,
+        resolution,
+        seed,
+        &selected,
+        angle_step,
+    )?;
+    let mut members = vec![group.members[0]];
+    members.extend(aligned);
+    Ok(Group { members, ..group })
+}
+
+/// A seed whose region descriptor is no longer than [`PLAIN_FACTOR`] times the 20th
+/// percentile of the level's lengths (over about 4096 vertices spread through the list) sees
+/// what most of the mesh looks like: a flat face, or a flat face's noise. Those regions are
+/// alike, and grouping them would make one giant group of background; with the percentile at
+/// zero (an exact CAD face) the featureless rule of the query decides
+/// ([`crate::scales::featureless`]).
+pub fn plain(descriptors: &[crate::zernike::Moments], seed: usize) -> bool {
+    featureless(descriptors, seed)
+        || length_percentile(descriptors, 0.2).is_some_and(|low| length(&descriptors[seed]) <= PLAIN_FACTOR * low)
+}
+
+/// See [`plain`].
+pub const PLAIN_FACTOR: f32 = 2.0;
+
+/// Takes candidate groups largest first (ties: tighter, then the lower seed), dropping one
+/// whose members are mostly within its eps of members already taken, and removing from the
+/// others their members already taken.
+pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
+    let mut candidates: Vec<Group> = candidates.into_iter().filter_map(discrete).collect();
+    candidates.sort_by(|a, b| {
+        a.spread()
+            .total_cmp(&b.spread())
+            .then(b.members.len().cmp(&a.members.len()))
+            .then(a.members[0].vertex.cmp(&b.members[0].vertex))
+    });
+    let mut taken: Vec<Group> = Vec::new();
+    let mut claimed: Vec<(Vec3, f32)> = Vec::new();
+    for mut g in candidates {
+        let is_claimed = |m: &Match| {
+            let p = positions[m.vertex as usize];
+            claimed.iter().any(|&(q, r)| p.distance_squared(q) < r * r)
+        };
+        let overlap = g.members.iter().filter(|m| is_claimed(m)).count();
+        if 2 * overlap > g.members.len() {
+            continue;
+        }
+        if overlap > 0 {
+            if is_claimed(&g.members[0]) {
+                continue; // its seed belongs to another group: the alignment would be to it
+            }
+            g.members.retain(|m| !is_claimed(m));
+        }
+        if g.members.len() < 2 {
+            continue;
+        }
+        claimed.extend(g.members.iter().map(|m| (positions[m.vertex as usize], g.eps)));
+        taken.push(g);
+    }
+    taken.sort_by(|a, b| {
+        b.members
+            .len()
+            .cmp(&a.members.len())
+            .then(a.spread().total_cmp(&b.spread()))
+    });
+    taken
+}
+
+/// Members within this many eps of another member lie on one extended feature (an edge, a
+/// ridge, a cylinder), which matches itself all along its length one disc apart.
+pub const CHAIN: f32 = 1.5;
+
+/// The group without its members on an extended feature (within [`CHAIN`] eps of another
+/// member); none when its seed is on one, or fewer than two members are left. Repeated
+/// features are discrete copies; a long edge would otherwise be the largest group of a CAD
+/// part, and the background of a noisy scan with it.
+fn discrete(mut g: Group) -> Option<Group> {
+    let r2 = (CHAIN * g.eps) * (CHAIN * g.eps);
+    let chained: Vec<bool> = g
+        .members
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            g.members
+                .iter()
+                .enumerate()
+                .any(|(j, o)| j != i && m.position.distance_squared(o.position) < r2)
+        })
+        .collect();
+    if chained[0] {
+        return None;
+    }
+    let mut keep = chained.iter().map(|&c| !c);
+    g.members.retain(|_| keep.next().expect("a flag per member"));
+    (g.members.len() >= 2).then_some(g)
+}
+
+/// A per-vertex field: 1 + the group's index for vertices within its eps of a member's
+/// centre (the first group that claims a vertex keeps it), 0 outside every group.
+pub fn group_field(positions: &[Vec3], groups: &[Group]) -> Vec<f32> {
+    let mut field = vec![0f32; positions.len()];
+    for (g, group) in groups.iter().enumerate() {
+        let grid = crate::sampling::PointGrid::new(positions, group.eps);
+        for m in &group.members {
+            grid.for_each_within(positions, m.position, group.eps, |v, _| {
+                if field[v as usize] == 0.0 {
+                    field[v as usize] = (g + 1) as f32;
+                }
+            });
+        }
+    }
+    field
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+
+    use super::{Group, select};
+    use crate::Match;
+
+    fn group(eps: f32, vertices: &[u32], spread: f32) -> Group {
+        Group {
+            eps,
+            level: 0,
+            members: vertices
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| Match {
+                    vertex: v,
+                    distance: if i == 0 { 0.0 } else { spread },
+                    position: Vec3::new(v as f32 * 10.0, 0.0, 0.0),
+                    angle: 0.0,
+                    mirrored: false,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_same_group_seen_from_two_seeds_is_taken_once_and_groups_are_listed_largest_first() {
+        let positions: Vec<Vec3> = (0..20).map(|i| Vec3::new(i as f32 * 10.0, 0.0, 0.0)).collect();
+        let groups = select(
+            &positions,
+            vec![
+                group(1.0, &[3, 0, 6, 9], 0.1), // the pins seen from pin 3
+                group(1.0, &[0, 3, 6, 9], 0.1), // the same pins from pin 0
+                group(1.0, &[12, 15, 18], 0.2), // another kind
+                group(1.0, &[1, 2], 0.05),      // a pair
+                group(1.0, &[2, 12], 0.3),      // one member taken: the rest is too few
+            ],
+        );
+        let seeds: Vec<u32> = groups.iter().map(|g| g.members[0].vertex).collect();
+        assert_eq!(seeds, vec![0, 12, 1], "{groups:?}");
+        assert_eq!(groups[0].members.len(), 4);
+    }
+
+    #[test]
+    fn members_along_an_extended_feature_are_not_repeats() {
+        // Members 1.2 eps apart along a line (an edge matching itself), and two copies far
+        // away: the chained members go, the copies stay; a seed on the line makes no group.
+        let mut positions: Vec<Vec3> = (0..10).map(|i| Vec3::new(i as f32 * 1.2, 0.0, 0.0)).collect();
+        positions.extend([
+            Vec3::new(50.0, 0.0, 0.0),
+            Vec3::new(90.0, 0.0, 0.0),
+            Vec3::new(130.0, 0.0, 0.0),
+        ]);
+        let at = |vertices: &[u32]| Group {
+            eps: 1.0,
+            level: 0,
+            members: vertices
+                .iter()
+                .map(|&v| Match {
+                    vertex: v,
+                    distance: 0.1,
+                    position: positions[v as usize],
+                    angle: 0.0,
+                    mirrored: false,
+                })
+                .collect(),
+        };
+        let groups = select(&positions, vec![at(&[10, 1, 2, 3, 4, 11, 12])]);
+        let kept: Vec<u32> = groups[0].members.iter().map(|m| m.vertex).collect();
+        assert_eq!(kept, vec![10, 11, 12]);
+        assert!(
+            select(&positions, vec![at(&[5, 6, 7, 11, 12])]).is_empty(),
+            "a seed on the line"
+        );
+    }
+}

@@ -1,0 +1,58 @@
+//! `repeats`: every group of mutually similar regions on the mesh, found without a pick
+//! (`sample_descriptor::repeats`), and the mesh with a `group` field for colouring.
+
+use std::sync::Arc;
+
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
+
+use crate::port_type;
+use crate::{FramesValue, Groups, MeshValue, MomentsValue};
+
+pub(crate) struct Repeats;
+
+impl NodeKind for Repeats {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "repeats",
+            version: 1,
+            doc: "Every group of repeated regions, found without a pick: seeds spread over the mesh, each queried as `similar` would be (its own scale, separation and count); groups with a clear jump, largest first. The mesh gets a `group` field (1 + the group's index near its members, 0 elsewhere).",
+            inputs: vec![
+                PortSpec::new("heightmaps", port_type::FRAMES, "frames and BVH, for alpha"),
+                PortSpec::new("descriptors", port_type::MOMENTS, "from `region_blur`"),
+            ],
+            outputs: vec![
+                PortSpec::new(
+                    "groups",
+                    port_type::GROUPS,
+                    "largest first; members with angle and mirrored relative to the first",
+                ),
+                PortSpec::new("mesh", port_type::MESH, "the mesh with a `group` field"),
+            ],
+            params: vec![ParamSpec::float(
+                "angle_step",
+                1.0,
+                0.01..=90.0,
+                "rotation step of the alpha search, degrees",
+            )],
+        }
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
+        let views = crate::similar::views(h, d)?;
+        let angle_step = (params.float("angle_step")? as f32).to_radians();
+        let progress = |f: f32| {
+            ctx.progress(f);
+            !ctx.is_cancelled()
+        };
+        let groups = sample_descriptor::repeats::find(&h.mesh, &h.bvh, &views, h.resolution, angle_step, &progress)
+            .map_err(|e| match e {
+                sample_descriptor::DescriptorError::Cancelled => NodeError::Cancelled,
+                e => e.to_string().into(),
+            })?;
+        let mut mesh = (*h.mesh).clone();
+        let field = sample_descriptor::repeats::group_field(mesh.positions(), &groups);
+        mesh.set_field("group", field).map_err(|e| e.to_string())?;
+        Ok(vec![Arc::new(Groups { groups }), Arc::new(MeshValue::new(mesh))])
+    }
+}
