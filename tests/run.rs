@@ -462,9 +462,9 @@ fn progress_lines_when_stderr_is_not_a_terminal() {
 }
 
 /// `graphs/repeats.ron` (nothing picked, nothing tuned) on the bundled DIP-40: the groups are
-/// written largest first, with the fields the issue names; the largest holds a member on
-/// every one of the 40 pins and none off them (a pin's alike corners make it 4 members a pin:
-/// docs/repeats.md); and the saved mesh's `group` field marks the first group's members.
+/// written largest first, with the fields the issue names; the largest holds one member on
+/// each of the 40 pins and none off them; and the saved mesh's `group` field marks the first
+/// group's members.
 #[test]
 fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     let (_dir, graphs) = graphs_copy();
@@ -503,6 +503,7 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     let s = rows.score(first, &members[1..].iter().map(at).collect::<Vec<_>>());
     assert_eq!(s.on_copy, s.matches, "every member on a pin: {s:?}");
     assert_eq!(s.copies_found, 39, "every other pin: {s:?}");
+    assert_eq!(members.len(), 40, "one member a pin: {s:?}");
     let mesh = sample_mesh_io::load(&graphs.join("out/repeats_groups.ply"))
         .unwrap()
         .mesh;

@@ -20,8 +20,8 @@ impl NodeKind for Heightmap {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "heightmap",
-            version: 3,
-            doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 5 scales, or one given `radius`.",
+            version: 4,
+            doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 6 scales, or one given `radius`.",
             inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
             outputs: vec![PortSpec::new(
                 "heightmaps",
@@ -33,7 +33,7 @@ impl NodeKind for Heightmap {
                     "radius",
                     0.0,
                     0.0..=1e9,
-                    "eps: 0 chooses it per query from a ladder of scales (0.47% to 3.1% of the diagonal); otherwise a fraction of the bounding-box diagonal (the paper: 0.025), or a length with `absolute`, cast at every vertex",
+                    "eps: 0 chooses it per query from a ladder of scales (0.47% to 4.9% of the diagonal); otherwise a fraction of the bounding-box diagonal (the paper: 0.025), or a length with `absolute`, cast at every vertex",
                 ),
                 ParamSpec::bool("absolute", false, "read `radius` as a length in mesh units"),
                 ParamSpec::int("resolution", 16, 4..=128, "heightmap cells per side"),

@@ -1,7 +1,7 @@
 //! Repeats: every group of mutually similar regions on a mesh, found without a pick.
 //!
 //! Seeds are spread over the mesh (one valid vertex per voxel of [`SEED_SPACING`] times the
-//! ladder's coarsest eps). Each seed is queried as a user's pick would be
+//! bounding-box diagonal). Each seed is queried as a user's pick would be
 //! ([`crate::scales::choose`]: its own scale, separation and count), so a group's scale is
 //! chosen as in the zero-parameter retrieval; the groups kept are then re-centred and aligned
 //! as a query's matches are. A seed becomes a group
@@ -21,8 +21,10 @@ use crate::bvh::TriangleBvh;
 use crate::scales::{CLEAR_JUMP, View, choose, featureless, length, length_percentile};
 use crate::{DescriptorError, Match};
 
-/// Seed spacing, in the coarsest level's eps.
-pub const SEED_SPACING: f32 = 2.0;
+/// Seed spacing, as a fraction of the bounding-box diagonal (twice the eps of the ladder's
+/// 3.07% rung): about 16 seeds along the diagonal. One seed on any copy of a feature is enough
+/// to find the others.
+pub const SEED_SPACING: f32 = 0.0614;
 
 /// One group of repeated regions.
 #[derive(Clone, Debug, PartialEq)]
@@ -45,11 +47,15 @@ impl Group {
 }
 
 /// The seeds: one valid vertex (with a descriptor at every level) per voxel of
-/// [`SEED_SPACING`] times the coarsest eps, ascending.
+/// [`SEED_SPACING`] times the diagonal of the points' bounding box, ascending.
 pub fn seeds(positions: &[Vec3], views: &[View<'_>]) -> Vec<u32> {
-    let Some(coarsest) = views.iter().map(|v| v.eps).reduce(f32::max) else {
+    let (lo, hi) = positions.iter().fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(lo, hi), &p| (lo.min(p), hi.max(p)),
+    );
+    if views.is_empty() || positions.is_empty() {
         return Vec::new();
-    };
+    }
     let valid: Vec<bool> = (0..positions.len())
         .map(|v| {
             views
@@ -57,7 +63,7 @@ pub fn seeds(positions: &[Vec3], views: &[View<'_>]) -> Vec<u32> {
                 .all(|l| l.frames.is_valid(v) && l.descriptors[v][0].is_finite())
         })
         .collect();
-    crate::sampling::thin(positions, &valid, SEED_SPACING * coarsest)
+    crate::sampling::thin(positions, &valid, SEED_SPACING * lo.distance(hi))
 }
 
 /// Every group of repeated regions, largest first; `progress` gets the fraction of seeds
@@ -239,14 +245,16 @@ fn discrete(mut g: Group) -> Option<Group> {
     (g.members.len() >= 2).then_some(g)
 }
 
-/// A per-vertex field: 1 + the group's index for vertices within its eps of a member's
-/// centre (the first group that claims a vertex keeps it), 0 outside every group.
+/// A per-vertex field: 1 + the group's index for vertices within 2 of its eps of a member's
+/// centre (the region a region descriptor sums up; the first group that claims a vertex keeps
+/// it), 0 outside every group.
 pub fn group_field(positions: &[Vec3], groups: &[Group]) -> Vec<f32> {
     let mut field = vec![0f32; positions.len()];
     for (g, group) in groups.iter().enumerate() {
-        let grid = crate::sampling::PointGrid::new(positions, group.eps);
+        let radius = 2.0 * group.eps;
+        let grid = crate::sampling::PointGrid::new(positions, radius);
         for m in &group.members {
-            grid.for_each_within(positions, m.position, group.eps, |v, _| {
+            grid.for_each_within(positions, m.position, radius, |v, _| {
                 if field[v as usize] == 0.0 {
                     field[v as usize] = (g + 1) as f32;
                 }

@@ -30,13 +30,13 @@ use crate::sampling::PointGrid;
 use crate::zernike::{Basis, Moments};
 use crate::{DescriptorError, chunk_vertices};
 
-/// The automatic ladder: eps as fractions of the bounding-box diagonal, 0.47% to 3.1% (0.19
-/// to 1.23 times the paper's 2.5%) in steps of 1.6. On the retrieval benchmark a feature is
-/// found best at an eps of 0.3 to 1 times its radius, so features of radius 0.75% to 5% of
-/// the diagonal (0.3 to 2 times the paper's eps) each have two rungs in that range. A first
-/// ladder of 0.75% to 4.9% left the smallest features one rung, 1 radius, where their jump
-/// was weak (docs/retrieval.md).
-pub const LADDER: [f32; 5] = [0.004_687_5, 0.0075, 0.012, 0.0192, 0.030_72];
+/// The automatic ladder: eps as fractions of the bounding-box diagonal, 0.47% to 4.9% (0.19
+/// to 2 times the paper's 2.5%) in steps of 1.6. On the retrieval benchmark a feature is found
+/// best at an eps of 0.3 to 1 times its radius, so features of radius 0.75% to 5% of the
+/// diagonal (0.3 to 2 times the paper's eps) each have two rungs in that range, and larger
+/// ones (a scan's legs) the coarsest. A first ladder of 0.75% to 4.9% left the smallest
+/// features one rung, 1 radius, where their jump was weak (docs/retrieval.md).
+pub const LADDER: [f32; 6] = [0.004_687_5, 0.0075, 0.012, 0.0192, 0.030_72, 0.049_152];
 
 /// Spacing of a thinned level's sources, in eps: about 80 sources in a disc of radius eps.
 pub const SOURCE_SPACING: f32 = 0.2;
