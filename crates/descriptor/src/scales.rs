@@ -339,8 +339,7 @@ pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (V
 
 /// Whether a coarser level's jump keeps every place a finer one's does (each within the
 /// coarser disc, the separation, of one of its matches or of the query) and more, and stands
-/// out more clearly:
-/// the finer level's jump came early, before copies that it sees less alike.
+/// out more clearly: the finer level's jump came early, before copies it sees less alike.
 fn extends(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coarse: &LevelChoice) -> bool {
     let (Some(f), Some(c)) = (fine.cut, coarse.cut) else {
         return false;
@@ -361,7 +360,9 @@ fn extends(positions: &[glam::Vec3], vertex: usize, fine: &LevelChoice, coarse: 
 
 /// Whether a coarser level's clear jump picks out the same places as a finer one's: every
 /// match of either lies within half the coarser eps of a match of the other (or of the
-/// query), and the coarser has no more matches. Then the feature is at least that large, and
+/// query), or within the coarser region (2 eps) when the query has a twin (a finer match
+/// within that region of the query which the coarser level does not find), and the coarser
+/// has no more matches. Then the feature is at least that large, and
 /// several matches of the finer level on one feature (the four corners of a square pin, the
 /// two sides of a flat one) become one: the feature's extent, not the finest scale that
 /// finds it, sets the separation.
