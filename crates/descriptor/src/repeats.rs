@@ -3,15 +3,16 @@
 //! Seeds are spread over the mesh (one valid vertex per voxel of [`SEED_SPACING`] times the
 //! bounding-box diagonal). Each seed is queried as a user's pick would be
 //! ([`crate::scales::choose`]: its own scale, separation and count), so a group's scale is
-//! chosen as in the zero-parameter retrieval; the groups kept are then re-centred and aligned
-//! as a query's matches are. A seed becomes a group
-//! when its chosen level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one
-//! match before it and the seed is not featureless there ([`crate::scales::featureless`]):
-//! a seed on a flat face sees a plane at every scale, and planes are not features, so flat
-//! and featureless areas never form a group. Candidate groups are then taken largest first
-//! (ties: the tighter, then the lower seed); one that shares more than half of its members
-//! with groups already taken is the same group seen from another seed and is dropped, and
-//! members already in a taken group are removed from the others.
+//! chosen as in the zero-parameter retrieval. A seed makes a candidate group when its chosen
+//! level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one match before it
+//! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
+//! its noise). Members on one extended feature (within [`CHAIN`] eps of another member: an
+//! edge matching itself along its length) are removed, and a seed on one makes no group; so
+//! flat areas and long edges never form a giant group. Candidate groups are then taken
+//! tightest first (see [`select`]): one that shares more than half of its members with groups
+//! already taken is the same group seen from another seed and is dropped, and members already
+//! in a taken group are removed from the others. The groups kept are re-centred and aligned
+//! as a query's matches are, and listed largest first.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -173,9 +174,12 @@ pub fn plain(descriptors: &[crate::zernike::Moments], seed: usize) -> bool {
 /// See [`plain`].
 pub const PLAIN_FACTOR: f32 = 2.0;
 
-/// Takes candidate groups largest first (ties: tighter, then the lower seed), dropping one
-/// whose members are mostly within its eps of members already taken, and removing from the
-/// others their members already taken.
+/// Keeps the [`discrete`] part of every candidate group, then takes them tightest first
+/// (smallest [`Group::spread`]; ties: the larger, then the lower seed), dropping one whose
+/// members are mostly within its eps of members already taken and removing from the others
+/// their members already taken; the groups taken are listed largest first (ties: tighter).
+/// Tightest first, because a loose group that reached a few copies past its own kind would
+/// otherwise claim them before the copies' own tight group.
 pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
     let mut candidates: Vec<Group> = candidates.into_iter().filter_map(discrete).collect();
     candidates.sort_by(|a, b| {
