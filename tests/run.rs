@@ -314,12 +314,7 @@ fn the_dip40_example_finds_the_other_pins_with_nothing_tuned() {
         .iter()
         .map(|m| at(&m["position"]))
         .collect();
-    let rows = sample_descriptor::retrieval::PinRows {
-        per_row: 20,
-        pitch: 1.0,
-        centre: glam::Vec2::new(3.0, -9.5),
-        mirrored: true,
-    };
+    let rows = sample_descriptor::retrieval::DIP40_ROWS;
     let query = sample_mesh_io::load(&graphs.join("meshes/dip40.obj"))
         .unwrap()
         .mesh
@@ -480,12 +475,7 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     assert!(!groups.is_empty());
     let sizes: Vec<usize> = groups.iter().map(|g| g["members"].as_array().unwrap().len()).collect();
     assert!(sizes.windows(2).all(|w| w[0] >= w[1]), "largest first: {sizes:?}");
-    let rows = sample_descriptor::retrieval::PinRows {
-        per_row: 20,
-        pitch: 1.0,
-        centre: glam::Vec2::new(3.0, -9.5),
-        mirrored: true,
-    };
+    let rows = sample_descriptor::retrieval::DIP40_ROWS;
     let members = groups[0]["members"].as_array().unwrap();
     for key in ["vertex", "position", "angle", "mirrored", "distance"] {
         assert!(members.iter().all(|m| !m[key].is_null()), "every member has `{key}`");

@@ -180,10 +180,7 @@ fn the_real_parts_are_retrieved_without_tuning() {
         return;
     };
     for part in real_parts() {
-        let path = match part.file.strip_prefix("graphs/") {
-            Some(_) => crate::support::root().join(part.file),
-            None => data.join(part.file),
-        };
+        let path = part.path(&crate::support::root(), &data);
         let mesh = sample_mesh_io::load(&path).unwrap().mesh;
         let query = nearest_vertex(&mesh, part.pick).unwrap();
         let space = FeatureSpace::build(&mesh, &Config::default()).unwrap();

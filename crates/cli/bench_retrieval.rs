@@ -105,11 +105,7 @@ pub(crate) fn run(
     ));
     for part in real_parts() {
         let file = part.file;
-        let path = if file.starts_with("graphs/") {
-            Path::new(file).to_path_buf()
-        } else {
-            data.join(file)
-        };
+        let path = part.path(Path::new(""), data);
         if !path.exists() {
             say(format!("notice: {} is absent: skipped", path.display()));
             continue;

@@ -641,16 +641,35 @@ pub struct RealPart {
     pub truth: Truth,
 }
 
+impl RealPart {
+    /// Where its file is: under `repo` (the repository's root) for `graphs/`, else under
+    /// `data` (the shared data folder).
+    pub fn path(&self, repo: &std::path::Path, data: &std::path::Path) -> std::path::PathBuf {
+        if self.file.starts_with("graphs/") {
+            repo.join(self.file)
+        } else {
+            data.join(self.file)
+        }
+    }
+}
+
+/// The DIP-40's pin rows (the bundled `graphs/meshes/dip40.obj` and KiCad's): 20 pins a row
+/// at pitch 1 along -y, the second row turned about (3, -9.5), mirror-symmetric.
+pub const DIP40_ROWS: PinRows = PinRows {
+    per_row: 20,
+    pitch: 1.0,
+    centre: glam::Vec2::new(3.0, -9.5),
+    mirrored: true,
+};
+
 /// The real parts with exact counts: the bundled DIP-40 (on a pin's side), KiCad's DIP-40 (a
 /// pin's lower end), the 2 x 20 pin header (a pin's top), the BGA (a ball's pole) and
 /// trimesh's six instanced pins (a pin's lower end).
 pub fn real_parts() -> Vec<RealPart> {
     let rows = |x: f32| {
         Truth::Rows(PinRows {
-            per_row: 20,
-            pitch: 1.0,
             centre: glam::Vec2::new(x, -9.5),
-            mirrored: true,
+            ..DIP40_ROWS
         })
     };
     let part = |file, pick: [f32; 3], truth| RealPart {
