@@ -195,9 +195,11 @@ const RECEIVER_CHUNK: usize = 4096;
 /// `moments[i]` the moments of `sources[i]`) and evaluated at every vertex: each vertex's
 /// descriptor is the Gaussian-weighted average (sigma = eps / 2, cut off at eps) of the
 /// sources' moments around it, NaN where no source lies within eps. With every valid vertex a
-/// source this is [`region_blur`]'s average (summed in another order). Sums are f64 and each
-/// receiver visits its sources in the fixed order of [`crate::sampling::PointGrid`], so the
-/// result does not depend on the thread count.
+/// source this is [`region_blur`]'s average (summed in another order). The weights come from
+/// the four-lane exp of [`region_blur`], the sums are f32 (about 80 sources each at the
+/// default spacing: rounding stays near 1e-6 relative), and each receiver visits its sources
+/// in the fixed order of [`crate::sampling::PointGrid`], so the result does not depend on
+/// the thread count.
 pub fn blur_from_sources(
     positions: &[Vec3],
     sources: &[u32],
@@ -212,24 +214,25 @@ pub fn blur_from_sources(
     let r2 = eps * eps;
     let mut out = Vec::with_capacity(positions.len());
     for (c, chunk) in positions.chunks(RECEIVER_CHUNK * 8).enumerate() {
-        let part = grid.map_receivers(chunk, |i, candidates| {
+        let part = grid.map_receivers(chunk, |near: &mut SourceScratch, i, candidates| {
             let p = chunk[i];
-            let mut sum = [0f64; MOMENTS];
-            let mut total = 0f64;
-            for &j in candidates {
-                let d2 = points[j as usize].distance_squared(p);
-                if d2 > r2 {
-                    continue;
-                }
-                let w = f64::from((d2 * minus_inv_two_sigma2).exp());
+            near.weigh(
+                candidates,
+                |j| points[j as usize].distance_squared(p),
+                r2,
+                minus_inv_two_sigma2,
+            );
+            let mut sum = [0f32; MOMENTS];
+            let mut total = 0f32;
+            for (&j, &w) in near.sources.iter().zip(&near.weights) {
                 let z = &moments[j as usize];
                 for q in 0..MOMENTS {
-                    sum[q] += w * f64::from(z[q]);
+                    sum[q] += w * z[q];
                 }
                 total += w;
             }
             if total > 0.0 {
-                std::array::from_fn(|q| (sum[q] / total) as f32)
+                std::array::from_fn(|q| sum[q] / total)
             } else {
                 [f32::NAN; MOMENTS]
             }
@@ -374,11 +377,51 @@ struct Scratch {
     weights: Vec<f32>,
 }
 
+/// The candidates within a radius of one receiver and their Gaussian weights, reused from
+/// receiver to receiver of a cell.
+#[derive(Default)]
+pub(crate) struct SourceScratch {
+    /// The candidates within the radius, in the candidates' order.
+    pub sources: Vec<u32>,
+    /// Their squared distances, then (after [`SourceScratch::weigh`]) their weights.
+    pub weights: Vec<f32>,
+}
+
+impl SourceScratch {
+    /// Keeps the candidates whose squared distance (`d2`) is at most `r2`, each with the weight
+    /// `exp(d2 * minus_inv_two_sigma2)`, four at a time ([`exp_0_to_minus_2`]: the exponent
+    /// lies in [-2, 0] when `r2 * minus_inv_two_sigma2 = -2`).
+    pub fn weigh(&mut self, candidates: &[u32], d2: impl Fn(u32) -> f32, r2: f32, minus_inv_two_sigma2: f32) {
+        self.sources.clear();
+        self.weights.clear();
+        for &j in candidates {
+            let d = d2(j);
+            if d <= r2 {
+                self.sources.push(j);
+                self.weights.push(d);
+            }
+        }
+        let scale = Vec4::splat(minus_inv_two_sigma2);
+        let mut quads = self.weights.chunks_exact_mut(4);
+        for q in &mut quads {
+            let w = exp_0_to_minus_2(Vec4::from_slice(q) * scale);
+            w.write_to_slice(q);
+        }
+        let rest = quads.into_remainder();
+        if !rest.is_empty() {
+            let mut lanes = [0f32; 4];
+            lanes[..rest.len()].copy_from_slice(rest);
+            let w = exp_0_to_minus_2(Vec4::from_array(lanes) * scale).to_array();
+            rest.copy_from_slice(&w[..rest.len()]);
+        }
+    }
+}
+
 /// exp(x) on four lanes for x in [-2, 0] (a weight's exponent; lanes outside are clamped into
 /// it): e^-1 times the degree-10 Taylor polynomial of e^t about 0 at t = x + 1 in [-1, 1],
 /// whose truncation error is below 1/11! (2.5e-8). Within 1e-6 of `f64::exp` relatively
 /// (tested), deterministic, and four times cheaper than four calls of `f32::exp`.
-fn exp_0_to_minus_2(x: Vec4) -> Vec4 {
+pub(crate) fn exp_0_to_minus_2(x: Vec4) -> Vec4 {
     let t = x.clamp(Vec4::splat(-2.0), Vec4::ZERO) + Vec4::ONE;
     // 1/k! for k = 10 down to 0.
     const INV_FACTORIALS: [f32; 11] = [

@@ -13,6 +13,8 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 use sample_mesh::{Mesh, VertexFaces};
 
+use crate::blur::SourceScratch;
+
 /// How a vertex's tangent axes were chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FrameKind {
@@ -139,80 +141,82 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
     let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
     let normals: Vec<Vec3> = sources.iter().map(|&i| ring_normals[i as usize]).collect();
     let grid = crate::sampling::PointGrid::new(&points, radius.max(f32::MIN_POSITIVE));
-    let inv_two_sigma2 = 2.0 / (radius * radius);
+    let minus_inv_two_sigma2 = -2.0 / (radius * radius);
     let r2 = radius * radius;
-    let per_vertex: Vec<(Vec3, Vec3, Vec3, FrameKind)> = grid.map_receivers(positions, |v, candidates| {
-        let own = ring_normals[v];
-        if own == Vec3::ZERO {
-            return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
-        }
-        let p = positions[v];
-        // Each source within the radius with its Gaussian weight, computed once for both passes.
-        let near: Vec<(u32, f64)> = candidates
-            .iter()
-            .map(|&j| (j, points[j as usize].distance_squared(p)))
-            .filter(|&(_, d2)| d2 <= r2)
-            .map(|(j, d2)| (j, f64::from((-d2 * inv_two_sigma2).exp())))
-            .collect();
-        // Pass 1: the sources in the vertex's own hemisphere.
-        let mut sum = glam::DVec3::ZERO;
-        for &(j, w) in &near {
-            let n = normals[j as usize];
-            if n.dot(own) > 0.0 {
-                sum += n.as_dvec3() * w;
+    let per_vertex: Vec<(Vec3, Vec3, Vec3, FrameKind)> =
+        grid.map_receivers(positions, |near: &mut SourceScratch, v, candidates| {
+            let own = ring_normals[v];
+            if own == Vec3::ZERO {
+                return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
             }
-        }
-        let first = match sum.normalize_or_zero().as_vec3() {
-            Vec3::ZERO => own,
-            n => n,
-        };
-        // Pass 2: those within 60 degrees of the first average, with the second moments of
-        // their normals (world axes) for the tangent.
-        let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
-        for &(j, w) in &near {
-            let m = normals[j as usize];
-            if m.dot(first) > SAME_SIDE_COS {
-                let m = m.as_dvec3();
-                sum += m * w;
-                for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
-                    .into_iter()
-                    .enumerate()
-                {
-                    moments[k] += w * v;
+            let p = positions[v];
+            // Each source within the radius with its Gaussian weight, computed once for both passes.
+            near.weigh(
+                candidates,
+                |j| points[j as usize].distance_squared(p),
+                r2,
+                minus_inv_two_sigma2,
+            );
+            let near = near.sources.iter().zip(&near.weights).map(|(&j, &w)| (j, f64::from(w)));
+            // Pass 1: the sources in the vertex's own hemisphere.
+            let mut sum = glam::DVec3::ZERO;
+            for (j, w) in near.clone() {
+                let n = normals[j as usize];
+                if n.dot(own) > 0.0 {
+                    sum += n.as_dvec3() * w;
                 }
-                total += w;
             }
-        }
-        let n = match sum.normalize_or_zero().as_vec3() {
-            Vec3::ZERO => first,
-            n => n,
-        };
-        let (e1, e2) = fallback_basis(n);
-        // The normals' spread on the tangent plane, in the (e1, e2) basis: u^T M v.
-        let [xx, xy, xz, yy, yz, zz] = moments;
-        let form = |u: glam::DVec3, v: glam::DVec3| {
-            u.x * (xx * v.x + xy * v.y + xz * v.z)
-                + u.y * (xy * v.x + yy * v.y + yz * v.z)
-                + u.z * (xz * v.x + yz * v.y + zz * v.z)
-        };
-        let (d1, d2) = (e1.as_dvec3(), e2.as_dvec3());
-        let (a, b, c) = (form(d1, d1), form(d1, d2), form(d2, d2));
-        let half_diff = 0.5 * (a - c);
-        let root = (half_diff * half_diff + b * b).sqrt();
-        if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
-            return (n, e1, e2, FrameKind::Fallback);
-        }
-        let theta = 0.5 * (2.0 * b).atan2(a - c);
-        let (e1d, e2d) = (e1.as_dvec3(), e2.as_dvec3());
-        let mut t1 = e1d * theta.cos() + e2d * theta.sin();
-        if t1.dot(e1d) < 0.0 || (t1.dot(e1d) == 0.0 && t1.dot(e2d) < 0.0) {
-            t1 = -t1;
-        }
-        let t1 = t1.normalize().as_vec3();
-        // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
-        let t1 = (t1 - n * n.dot(t1)).normalize();
-        (n, t1, n.cross(t1), FrameKind::Principal)
-    });
+            let first = match sum.normalize_or_zero().as_vec3() {
+                Vec3::ZERO => own,
+                n => n,
+            };
+            // Pass 2: those within 60 degrees of the first average, with the second moments of
+            // their normals (world axes) for the tangent.
+            let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
+            for (j, w) in near {
+                let m = normals[j as usize];
+                if m.dot(first) > SAME_SIDE_COS {
+                    let m = m.as_dvec3();
+                    sum += m * w;
+                    for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        moments[k] += w * v;
+                    }
+                    total += w;
+                }
+            }
+            let n = match sum.normalize_or_zero().as_vec3() {
+                Vec3::ZERO => first,
+                n => n,
+            };
+            let (e1, e2) = fallback_basis(n);
+            // The normals' spread on the tangent plane, in the (e1, e2) basis: u^T M v.
+            let [xx, xy, xz, yy, yz, zz] = moments;
+            let form = |u: glam::DVec3, v: glam::DVec3| {
+                u.x * (xx * v.x + xy * v.y + xz * v.z)
+                    + u.y * (xy * v.x + yy * v.y + yz * v.z)
+                    + u.z * (xz * v.x + yz * v.y + zz * v.z)
+            };
+            let (d1, d2) = (e1.as_dvec3(), e2.as_dvec3());
+            let (a, b, c) = (form(d1, d1), form(d1, d2), form(d2, d2));
+            let half_diff = 0.5 * (a - c);
+            let root = (half_diff * half_diff + b * b).sqrt();
+            if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
+                return (n, e1, e2, FrameKind::Fallback);
+            }
+            let theta = 0.5 * (2.0 * b).atan2(a - c);
+            let (e1d, e2d) = (e1.as_dvec3(), e2.as_dvec3());
+            let mut t1 = e1d * theta.cos() + e2d * theta.sin();
+            if t1.dot(e1d) < 0.0 || (t1.dot(e1d) == 0.0 && t1.dot(e2d) < 0.0) {
+                t1 = -t1;
+            }
+            let t1 = t1.normalize().as_vec3();
+            // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
+            let t1 = (t1 - n * n.dot(t1)).normalize();
+            (n, t1, n.cross(t1), FrameKind::Principal)
+        });
     Frames::from_rows(per_vertex)
 }
 

@@ -67,14 +67,19 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
     kept
 }
 
-/// Points bucketed into cubic cells, for radius queries.
+/// Points bucketed into cubic cells, for radius queries. Cells are kept in rows along x: a
+/// query looks up each (y, z) row it crosses once and walks the row's cells in x order, so a
+/// radius of one cell costs 9 lookups, not 27.
 #[derive(Debug)]
 pub struct PointGrid {
     cell: f32,
-    /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell, then index.
+    /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell (z, then y,
+    /// then x), then index.
     order: Vec<u32>,
-    /// For each occupied cell, its range in `order`.
-    ranges: CellMap<(u32, u32)>,
+    /// The occupied cells in the same order: x, and the cell's range in `order`.
+    cells: Vec<(i32, u32, u32)>,
+    /// For each occupied (y, z) row, its range in `cells`.
+    rows: CellMap<(u32, u32)>,
 }
 
 impl PointGrid {
@@ -86,23 +91,49 @@ impl PointGrid {
             .enumerate()
             .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
             .collect();
-        keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
-        let mut ranges = CellMap::with_capacity_and_hasher(keyed.len() / 4 + 1, Default::default());
+        keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
+        let mut cells = Vec::new();
         let mut start = 0;
         for run in keyed.chunk_by(|a, b| a.0 == b.0) {
-            ranges.insert(run[0].0, (start as u32, (start + run.len()) as u32));
+            cells.push((run[0].0, start as u32, (start + run.len()) as u32));
             start += run.len();
+        }
+        let mut rows = CellMap::with_capacity_and_hasher(cells.len() / 8 + 1, Default::default());
+        let mut first = 0;
+        for row in cells.chunk_by(|a, b| (a.0.y, a.0.z) == (b.0.y, b.0.z)) {
+            let k = row[0].0;
+            rows.insert(IVec3::new(0, k.y, k.z), (first as u32, (first + row.len()) as u32));
+            first += row.len();
         }
         Self {
             cell,
             order: keyed.into_iter().map(|(_, i)| i).collect(),
-            ranges,
+            cells: cells.into_iter().map(|(k, a, b)| (k.x, a, b)).collect(),
+            rows,
         }
     }
 
     /// The side of the cells.
     pub fn cell(&self) -> f32 {
         self.cell
+    }
+
+    /// The point ranges (in `order`) of the occupied cells of row (y, z) with x in `x0..=x1`,
+    /// in x order.
+    fn row(&self, y: i32, z: i32, x0: i32, x1: i32) -> impl Iterator<Item = (u32, u32)> + '_ {
+        let cells = match self.rows.get(&IVec3::new(0, y, z)) {
+            Some(&(a, b)) => &self.cells[a as usize..b as usize],
+            None => &[][..],
+        };
+        let from = if cells.len() > 8 {
+            cells.partition_point(|c| c.0 < x0)
+        } else {
+            cells.iter().take_while(|c| c.0 < x0).count()
+        };
+        cells[from..]
+            .iter()
+            .take_while(move |c| c.0 <= x1)
+            .map(|&(_, a, b)| (a, b))
     }
 
     /// Calls `visit(index, squared distance)` for every point within `radius` of `p`, cells in
@@ -113,10 +144,7 @@ impl PointGrid {
         let hi = ((p + radius) / self.cell).floor().as_ivec3();
         for z in lo.z..=hi.z {
             for y in lo.y..=hi.y {
-                for x in lo.x..=hi.x {
-                    let Some(&(a, b)) = self.ranges.get(&IVec3::new(x, y, z)) else {
-                        continue;
-                    };
+                for (a, b) in self.row(y, z, lo.x, hi.x) {
                     for &i in &self.order[a as usize..b as usize] {
                         let d2 = points[i as usize].distance_squared(p);
                         if d2 <= r2 {
@@ -130,13 +158,19 @@ impl PointGrid {
 }
 
 impl PointGrid {
-    /// `f(i, candidates)` for every receiver `i`, in parallel, in receiver order: the
+    /// `f(scratch, i, candidates)` for every receiver `i`, in parallel, in receiver order: the
     /// candidates are the points of the 27 cells around the receiver's cell, in the order of
     /// [`PointGrid::for_each_within`] (cells in (z, y, x) order, then by index). With a radius
     /// of at most the cell side, the candidates within it are exactly those
     /// [`PointGrid::for_each_within`] visits, in the same order. Receivers are grouped by cell,
-    /// so the cell lookups are made once per occupied cell, not once per receiver.
-    pub fn map_receivers<T: Send>(&self, receivers: &[Vec3], f: impl Fn(usize, &[u32]) -> T + Sync) -> Vec<T> {
+    /// so the cell lookups are made once per occupied cell, not once per receiver; `scratch`
+    /// is one `S::default()` per cell, for `f`'s buffers (its contents carry nothing that
+    /// `f` may rely on).
+    pub fn map_receivers<S: Default, T: Send>(
+        &self,
+        receivers: &[Vec3],
+        f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
+    ) -> Vec<T> {
         let mut keyed: Vec<(IVec3, u32)> = receivers
             .par_iter()
             .enumerate()
@@ -151,15 +185,14 @@ impl PointGrid {
                 let mut candidates = Vec::new();
                 for z in -1..=1 {
                     for y in -1..=1 {
-                        for x in -1..=1 {
-                            if let Some(&(a, b)) = self.ranges.get(&(c + IVec3::new(x, y, z))) {
-                                candidates.extend_from_slice(&self.order[a as usize..b as usize]);
-                            }
+                        for (a, b) in self.row(c.y + y, c.z + z, c.x - 1, c.x + 1) {
+                            candidates.extend_from_slice(&self.order[a as usize..b as usize]);
                         }
                     }
                 }
+                let mut scratch = S::default();
                 run.iter()
-                    .map(|&(_, i)| (i, f(i as usize, &candidates)))
+                    .map(|&(_, i)| (i, f(&mut scratch, i as usize, &candidates)))
                     .collect::<Vec<_>>()
             })
             .collect();
@@ -279,7 +312,7 @@ mod tests {
         let receivers: Vec<Vec3> = (0..400)
             .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
             .collect();
-        let grouped = grid.map_receivers(&receivers, |i, candidates| {
+        let grouped = grid.map_receivers(&receivers, |_: &mut (), i, candidates| {
             candidates
                 .iter()
                 .copied()
