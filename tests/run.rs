@@ -501,6 +501,34 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     let v = members[0]["vertex"].as_u64().unwrap() as usize;
     assert_eq!(field[v], 1.0, "the first group's first member is marked 1");
     assert!(field.contains(&0.0), "vertices outside every group are 0");
+    // The UV map made on the member at `pick.at` is carried onto every other member: one
+    // region per member, each on its own pin.
+    let uv = sample_mesh_io::load(&graphs.join("out/repeats_uv.ply")).unwrap().mesh;
+    let region = uv.field("region").expect("a `region` field");
+    let uvs = uv.uvs().expect("UVs");
+    let mut regions = vec![(glam::Vec3::ZERO, 0usize); members.len() + 1];
+    for (v, &r) in region.iter().enumerate() {
+        assert!(r >= 0.0 && (r as usize) <= members.len(), "region {r} at vertex {v}");
+        if r > 0.0 {
+            let c = &mut regions[r as usize];
+            c.0 += uv.positions()[v];
+            c.1 += 1;
+            assert_ne!(uvs[v], glam::Vec2::ZERO, "vertex {v} of region {r} has a UV");
+        }
+    }
+    assert!(
+        regions[1..].iter().all(|c| c.1 > 0),
+        "the exemplar and every other member get the map: {:?}",
+        regions.iter().map(|c| c.1).collect::<Vec<_>>()
+    );
+    let centre = |c: &(glam::Vec3, usize)| c.0 / c.1 as f32;
+    let others: Vec<glam::Vec3> = regions[2..].iter().map(centre).collect();
+    let s = rows.score(centre(&regions[1]), &others);
+    assert_eq!(
+        (s.on_copy, s.copies_found),
+        (39, 39),
+        "one region on each other pin: {s:?}"
+    );
     // Recomputed to verify the cache, the groups are the same as the ones stored (the
     // result is deterministic).
     let again = run_sample(

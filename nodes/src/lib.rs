@@ -14,6 +14,7 @@ mod exemplar;
 mod exemplar_field;
 mod files;
 mod fixture;
+mod group_matches;
 mod heightmap;
 mod load;
 mod parameterize;
@@ -80,6 +81,7 @@ pub fn register_all(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register(Arc::new(save::SaveMatches))?;
     registry.register(Arc::new(repeats::Repeats))?;
     registry.register(Arc::new(save::SaveGroups))?;
+    registry.register(Arc::new(group_matches::GroupMatches))?;
     registry.register(Arc::new(exemplar::Exemplar))?;
     registry.register(Arc::new(parameterize::Parameterize))?;
     registry.register(Arc::new(displace::Displace))?;
@@ -121,7 +123,7 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 21);
+        assert_eq!(count, 22);
     }
 
     /// Runs a graph and returns the fractions strictly between 0 and 1 that `node` reported
