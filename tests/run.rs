@@ -501,6 +501,10 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     let v = members[0]["vertex"].as_u64().unwrap() as usize;
     assert_eq!(field[v], 1.0, "the first group's first member is marked 1");
     assert!(field.contains(&0.0), "vertices outside every group are 0");
+    // The picture rings the members (in the marks' dark grey).
+    let picture = image::open(graphs.join("out/repeats.png")).unwrap().to_rgb8();
+    let rings = picture.pixels().filter(|p| p.0 == [20, 20, 20]).count();
+    assert!(rings > 40 * 20, "{rings} pixels of the members' rings");
     // The UV map made on the member at `pick.at` is carried onto every other member: one
     // region per member, each on its own pin.
     let uv = sample_mesh_io::load(&graphs.join("out/repeats_uv.ply")).unwrap().mesh;

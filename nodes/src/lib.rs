@@ -89,6 +89,7 @@ pub fn register_all(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register(Arc::new(propagate::Propagate))?;
     registry.register(Arc::new(render::Render))?;
     registry.register(Arc::new(render::RenderMatches))?;
+    registry.register(Arc::new(render::RenderGroups))?;
     registry.register(Arc::new(subdivide::Subdivide))?;
     registry.register(Arc::new(fixture::Fixture))?;
     registry.register(Arc::new(exemplar_field::ExemplarField))?;
@@ -123,7 +124,7 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 22);
+        assert_eq!(count, 23);
     }
 
     /// Runs a graph and returns the fractions strictly between 0 and 1 that `node` reported

@@ -1,13 +1,15 @@
-//! `render` and `render_matches`: a PNG of a mesh by the CPU ray tracer (`sample-render`):
+//! `render`, `render_matches` and `render_groups`: a PNG of a mesh by the CPU ray tracer (`sample-render`):
 //! vertex colours, or a texture through UVs on the propagated regions, head light plus
 //! ambient; the camera fitted to the mesh from a view named relative to its up axis
 //! (detected, or set), or given by eye and target; optionally a colour legend for a field.
-//! `render_matches` also rings the query (red, doubled) and every match (with its rank).
+//! `render_matches` also rings the query (red, doubled) and every match (with its rank);
+//! `render_groups` rings every member of every group of `repeats` (with its group's number).
 
 use std::sync::Arc;
 
 use glam::Vec3;
 use sample_descriptor::bvh::TriangleBvh;
+use sample_engine::value::Fingerprint;
 use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, input};
 use sample_render::{
     Camera, Legend, Mark, Preset, Scene, Settings, draw_legend, draw_marks, parse_up, ramp, render_with_progress,
@@ -15,11 +17,13 @@ use sample_render::{
 
 use crate::files::{png, target, texture, texture_param, written_port};
 use crate::port_type;
-use crate::{Matches, MeshValue, Written};
+use crate::{Groups, Matches, MeshValue, Written};
 
 pub(crate) struct Render;
 
 pub(crate) struct RenderMatches;
+
+pub(crate) struct RenderGroups;
 
 fn vec3(params: &Params, name: &str) -> Result<Option<Vec3>, NodeError> {
     let s = params.text(name)?.trim();
@@ -107,7 +111,7 @@ fn legend(mesh: &sample_mesh::Mesh, name: &str, by_rank: bool) -> Result<Legend,
 /// Renders the picture, draws the marks and the legend, writes the PNG.
 fn picture(
     m: &MeshValue,
-    marks: Option<&Matches>,
+    marks: Option<(Vec<Mark>, Fingerprint)>,
     params: &Params,
     ctx: &Context<'_>,
 ) -> Result<Vec<Value>, NodeError> {
@@ -158,20 +162,8 @@ fn picture(
         !ctx.is_cancelled()
     })
     .ok_or(NodeError::Cancelled)?;
-    if let Some(matches) = marks {
-        let ring = |centre: Vec3, rank| Mark {
-            centre,
-            radius: matches.eps,
-            rank,
-        };
-        let mut all: Vec<Mark> = matches
-            .matches
-            .iter()
-            .enumerate()
-            .map(|(r, x)| ring(x.position, Some(r as u32 + 1)))
-            .collect();
-        all.push(ring(matches.query_position, None));
-        draw_marks(&mut image, &all, &camera, &bvh);
+    if let Some((all, _)) = &marks {
+        draw_marks(&mut image, all, &camera, &bvh);
     }
     if let Some(legend) = &legend {
         draw_legend(&mut image, legend, ramp);
@@ -181,8 +173,8 @@ fn picture(
     sample_mesh_io::write_atomically(&path, &png).map_err(|e| e.to_string())?;
     let mut content = sample_engine::value::FingerprintHasher::default();
     std::hash::Hash::hash(&m.fingerprint(), &mut content);
-    if let Some(matches) = marks {
-        std::hash::Hash::hash(&matches.fingerprint(), &mut content);
+    if let Some((_, marked)) = marks {
+        std::hash::Hash::hash(&marked, &mut content);
     }
     std::hash::Hash::hash(&png, &mut content);
     Ok(vec![Arc::new(Written::of_bytes(path, content.finish128(), &png))])
@@ -228,6 +220,56 @@ impl NodeKind for RenderMatches {
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let matches = input::<Matches>(inputs, 1, "matches")?;
-        picture(m, Some(matches), params, ctx)
+        let ring = |centre: Vec3, rank| Mark {
+            centre,
+            radius: matches.eps,
+            rank,
+        };
+        let mut all: Vec<Mark> = matches
+            .matches
+            .iter()
+            .enumerate()
+            .map(|(r, x)| ring(x.position, Some(r as u32 + 1)))
+            .collect();
+        all.push(ring(matches.query_position, None));
+        picture(m, Some((all, matches.fingerprint())), params, ctx)
+    }
+}
+
+impl NodeKind for RenderGroups {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "render_groups",
+            version: 1,
+            doc: "`render` with every member of every group of `repeats` ringed and labelled with its group's number (1: the largest; rings of radius the group's eps, dashed where the surface hides the centre).",
+            inputs: vec![
+                PortSpec::new(
+                    "mesh",
+                    port_type::MESH,
+                    "what to show (`repeats`' mesh, coloured by group)",
+                ),
+                PortSpec::new("groups", port_type::GROUPS, "from `repeats`"),
+            ],
+            outputs: vec![written_port()],
+            params: picture_params(),
+        }
+    }
+    crate::files::writes_path_reads_texture!();
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+        let m = input::<MeshValue>(inputs, 0, "mesh")?;
+        let groups = input::<Groups>(inputs, 1, "groups")?;
+        let all: Vec<Mark> = groups
+            .groups
+            .iter()
+            .enumerate()
+            .flat_map(|(g, group)| {
+                group.members.iter().map(move |x| Mark {
+                    centre: x.position,
+                    radius: group.eps,
+                    rank: Some(g as u32 + 1),
+                })
+            })
+            .collect();
+        picture(m, Some((all, groups.fingerprint())), params, ctx)
     }
 }
