@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::fixture::Fixture;
-use sample_descriptor::scales::{LADDER, Level, Sampling, View};
+use sample_descriptor::scales::{Casting, LADDER, Level, Sampling, View};
 use sample_descriptor::{Overrides, run_auto_query};
 use sample_mesh::Mesh;
 
@@ -28,6 +28,8 @@ pub(crate) struct BenchArgs {
     pub retrieval: Option<(f32, PathBuf, bool)>,
     /// The paper's single scale (a fraction of the diagonal) instead of the ladder.
     pub radius: Option<f32>,
+    /// Heightmaps through the whole mesh at every scale (no level of detail).
+    pub exact: bool,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -110,7 +112,8 @@ fn run(args: &BenchArgs) -> Result<()> {
         let level = Level::new(&mesh, &adjacency, eps, sampling)?;
         let frames_secs = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let m = level.moments(&mesh, &bvh, 16, true, &mut |_| true)?;
+        let casting = if args.exact { Casting::Exact } else { Casting::Lod };
+        let m = level.moments_cast(&mesh, &bvh, 16, true, casting, &mut |_| true)?;
         let moments_secs = t.elapsed().as_secs_f64();
         let t = Instant::now();
         descriptors.push(level.blur(&mesh, &m, &mut |_| true)?);

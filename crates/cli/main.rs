@@ -103,6 +103,10 @@ enum Command {
         /// instead of their signed values.
         #[arg(long)]
         unsigned: bool,
+        /// Cast every scale's heightmaps through the whole mesh, never through its level of
+        /// detail (the reference the level of detail is measured against).
+        #[arg(long)]
+        exact: bool,
     },
 }
 
@@ -128,6 +132,7 @@ fn main() -> ExitCode {
             data,
             radius,
             unsigned,
+            exact,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -137,6 +142,7 @@ fn main() -> ExitCode {
             watch_saves: watch_latency,
             retrieval: retrieval.then_some((per_feature, data, !unsigned)),
             radius,
+            exact,
         }),
     }
 }

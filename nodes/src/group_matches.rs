@@ -36,12 +36,7 @@ impl NodeKind for GroupMatches {
                     "at",
                     "a vertex index, or a point [x, y, z] (mesh units), on the member you edit: the member of any group nearest to it is the query",
                 ),
-                ParamSpec::float(
-                    "angle_step",
-                    1.0,
-                    0.01..=90.0,
-                    "rotation step of the alpha search, degrees",
-                ),
+                crate::similar::angle_step_param(),
             ],
         }
     }
@@ -97,7 +92,7 @@ impl NodeKind for GroupMatches {
             .filter(|&(i, _)| i != member)
             .map(|(_, m)| (m.vertex, distances[m.vertex as usize]))
             .collect();
-        let angle_step = (params.float("angle_step")? as f32).to_radians();
+        let angle_step = crate::similar::angle_step(params)?;
         let matches = sample_descriptor::refine_matches(
             &h.mesh,
             view.frames,

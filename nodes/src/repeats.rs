@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
+use sample_engine::{Context, KindSpec, NodeError, NodeKind, Params, PortSpec, Value, input};
 
 use crate::port_type;
 use crate::{FramesValue, Groups, MeshValue, MomentsValue};
@@ -32,19 +32,14 @@ impl NodeKind for Repeats {
                     "the mesh with a `group` field and colours by group",
                 ),
             ],
-            params: vec![ParamSpec::float(
-                "angle_step",
-                1.0,
-                0.01..=90.0,
-                "rotation step of the alpha search, degrees",
-            )],
+            params: vec![crate::similar::angle_step_param()],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
         let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
         let views = crate::similar::views(h, d)?;
-        let angle_step = (params.float("angle_step")? as f32).to_radians();
+        let angle_step = crate::similar::angle_step(params)?;
         let progress = |f: f32| {
             ctx.progress(f);
             !ctx.is_cancelled()

@@ -28,6 +28,21 @@ pub mod names {
 
 pub(crate) struct Similar;
 
+/// The rotation step of the alpha search, for every kind that aligns regions.
+pub(crate) fn angle_step_param() -> ParamSpec {
+    ParamSpec::float(
+        "angle_step",
+        1.0,
+        0.01..=90.0,
+        "rotation step of the alpha search, degrees",
+    )
+}
+
+/// [`angle_step_param`]'s value, in radians.
+pub(crate) fn angle_step(params: &Params) -> Result<f32, NodeError> {
+    Ok((params.float("angle_step")? as f32).to_radians())
+}
+
 /// The levels of a feature space as a query sees them: the frames of a `heightmap` node with
 /// the region descriptors computed from them (the kinds that query take both).
 pub(crate) fn views<'a>(h: &'a FramesValue, d: &'a MomentsValue) -> Result<Vec<View<'a>>, NodeError> {
@@ -83,12 +98,7 @@ impl NodeKind for Similar {
                     0.0..=1e3,
                     "minimum distance between matches and the query, in eps; 0: 1 eps (no match's centre inside another's disc)",
                 ),
-                ParamSpec::float(
-                    "angle_step",
-                    1.0,
-                    0.01..=90.0,
-                    "rotation step of the alpha search, degrees",
-                ),
+                crate::similar::angle_step_param(),
             ],
         }
     }
@@ -113,7 +123,7 @@ impl NodeKind for Similar {
                 (pick.vertex as usize, Some(point))
             }
         };
-        let angle_step = (params.float("angle_step")? as f32).to_radians();
+        let angle_step = crate::similar::angle_step(params)?;
         let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
             .map_err(|e| e.to_string())?;
         let mut mesh = (*h.mesh).clone();

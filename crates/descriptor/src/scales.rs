@@ -55,6 +55,16 @@ pub const SEPARATION: f32 = 1.0;
 /// At most this many regions are ranked per level when looking for the jump.
 pub const MAX_RANKED: usize = 2000;
 
+/// What a level's heightmaps are cast through.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Casting {
+    /// The level of detail of the scale where the mesh is much finer than a heightmap cell
+    /// ([`crate::lod`]), else the mesh.
+    Lod,
+    /// Always the whole mesh (the reference the level of detail is measured against).
+    Exact,
+}
+
 /// Which vertices a level casts heightmaps at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sampling {
@@ -145,8 +155,10 @@ impl Level {
         }
     }
 
-    /// The Zernike moments of every source's heightmap (in source order), chunk by chunk;
-    /// `progress` gets the fraction done and stops the work when it returns false.
+    /// The Zernike moments of every source's heightmap (in source order), chunk by chunk,
+    /// cast through the level of detail of this scale where the mesh is much finer than the
+    /// heightmap's cells ([`crate::lod`]); `progress` gets the fraction done and stops the
+    /// work when it returns false.
     pub fn moments(
         &self,
         mesh: &Mesh,
@@ -155,9 +167,27 @@ impl Level {
         signed_m0: bool,
         progress: &mut dyn FnMut(f32) -> bool,
     ) -> Result<Vec<Moments>, DescriptorError> {
+        self.moments_cast(mesh, bvh, resolution, signed_m0, Casting::Lod, progress)
+    }
+
+    /// [`Level::moments`], through the level of detail or through `bvh` (the whole mesh's).
+    pub fn moments_cast(
+        &self,
+        mesh: &Mesh,
+        bvh: &TriangleBvh,
+        resolution: usize,
+        signed_m0: bool,
+        casting: Casting,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Vec<Moments>, DescriptorError> {
         if !(4..=128).contains(&resolution) {
             return Err(DescriptorError::BadResolution(resolution));
         }
+        let lod_bvh = match casting {
+            Casting::Lod => crate::lod::for_scale(mesh, self.eps, resolution).map(|m| TriangleBvh::build(&m)),
+            Casting::Exact => None,
+        };
+        let bvh = lod_bvh.as_ref().unwrap_or(bvh);
         let grid = Grid::new(resolution);
         let basis = Basis::new(&grid);
         let list = self.source_list();

@@ -1,0 +1,289 @@
+//! A level of detail for casting heightmaps at a coarse scale: the mesh simplified by vertex
+//! clustering until its triangles are about half a heightmap cell across (issue 14), each
+//! cluster's vertex placed where the planes of its faces meet best (Lindstrom's out-of-core
+//! simplification, 2000: a quadric per cluster).
+//!
+//! A heightmap samples the surface at cell centres eps/8 apart (16 cells over 2 eps). On a
+//! dense mesh at a coarse scale a cell holds many triangles, and rasterizing all of them costs
+//! far more than the 256 samples are worth: at 1M vertices the 3.07% rung's disc holds about
+//! 8,000 triangles. Clustering the vertices into voxels of half a cell (each cluster's vertex
+//! at the least-squares meeting point of its faces' planes, pulled towards its members' mean
+//! where they leave it free; triangles whose corners fall in fewer than three clusters
+//! dropped) keeps the surface within about a voxel of where it was, where a cell is two
+//! voxels, and casts through a few triangles per cell. Where the mesh is already that coarse
+//! (fewer than [`MIN_REDUCTION`] vertices per cluster) nothing is simplified, so the
+//! 100k-vertex fixture and the benchmark's meshes cast exactly as before.
+//!
+//! Deterministic: clusters are numbered in (voxel, lowest vertex) order and their means are
+//! summed in vertex order, whatever the thread count.
+
+use glam::{DVec3, IVec3, Vec3};
+use rayon::prelude::*;
+use sample_mesh::Mesh;
+
+/// The voxel side, in heightmap cells (a cell is 2 eps / resolution).
+pub const VOXEL_CELLS: f32 = 0.5;
+
+/// Simplify only when clustering merges at least this many vertices into one on average.
+pub const MIN_REDUCTION: f32 = 2.0;
+
+/// The mesh simplified for casting heightmaps of radius `eps` on a `resolution` grid, or
+/// `None` when the mesh is coarse enough already (see [`MIN_REDUCTION`]).
+pub fn for_scale(mesh: &Mesh, eps: f32, resolution: usize) -> Option<Mesh> {
+    let voxel = VOXEL_CELLS * 2.0 * eps / resolution as f32;
+    cluster(mesh, voxel, MIN_REDUCTION)
+}
+
+/// Vertex clustering into voxels of side `voxel`: `None` when it would keep more than one
+/// vertex in `min_reduction` (or `voxel` is not a positive length).
+pub fn cluster(mesh: &Mesh, voxel: f32, min_reduction: f32) -> Option<Mesh> {
+    if !(voxel.is_finite() && voxel > 0.0) {
+        return None;
+    }
+    let positions = mesh.positions();
+    let mut keyed: Vec<(IVec3, u32)> = positions
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| ((p / voxel).floor().as_ivec3(), i as u32))
+        .collect();
+    keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
+    let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
+    if runs.len() as f32 * min_reduction > positions.len() as f32 {
+        return None;
+    }
+    let mut cluster_of = vec![0u32; positions.len()];
+    for (c, run) in runs.iter().enumerate() {
+        for &(_, v) in run.iter() {
+            cluster_of[v as usize] = c as u32;
+        }
+    }
+    let triangles = mesh.triangles();
+    // Each face's plane n . x + d = 0 (n scaled by the face's area), for the quadrics.
+    let planes: Vec<(DVec3, f64)> = triangles
+        .par_iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|v| positions[v as usize].as_dvec3());
+            let n = 0.5 * (b - a).cross(c - a);
+            (n, -n.dot(a))
+        })
+        .collect();
+    let adjacency = mesh.vertex_faces();
+    let borders = border_planes(mesh, &adjacency);
+    let centres: Vec<Vec3> = runs
+        .par_iter()
+        .map(|run| {
+            let sum: DVec3 = run.iter().map(|&(_, v)| positions[v as usize].as_dvec3()).sum();
+            let mean = sum / run.len() as f64;
+            // The point nearest (least squares) to the planes of the faces around the
+            // cluster: on a flat or gently curved patch it stays on the surface, at an edge
+            // or a corner it stays on it, where the mean would cut across.
+            let (mut a, mut rhs) = (glam::DMat3::ZERO, DVec3::ZERO);
+            for &(_, v) in run.iter() {
+                for &f in adjacency.faces(v as usize) {
+                    let (n, d) = planes[f as usize];
+                    let len = n.length();
+                    if len > 0.0 {
+                        let u = n / len;
+                        a += glam::DMat3::from_cols(u * u.x, u * u.y, u * u.z) * len;
+                        rhs -= u * (d / len) * len;
+                    }
+                }
+                for &(u, d, w) in &borders[v as usize] {
+                    a += glam::DMat3::from_cols(u * u.x, u * u.y, u * u.z) * w;
+                    rhs -= u * d * w;
+                }
+            }
+            // Pulled towards the mean along the directions the planes leave free.
+            let lambda = 1e-3 * (a.x_axis.x + a.y_axis.y + a.z_axis.z).max(f64::MIN_POSITIVE);
+            let m = a + glam::DMat3::from_diagonal(DVec3::splat(lambda));
+            let x = m.inverse() * (rhs + mean * lambda);
+            // Never far from the cluster: a degenerate system keeps the mean.
+            if x.is_finite() && x.distance(mean) <= voxel as f64 {
+                x.as_vec3()
+            } else {
+                mean.as_vec3()
+            }
+        })
+        .collect();
+    let mut triangles: Vec<[u32; 3]> = triangles
+        .par_iter()
+        .filter_map(|t| {
+            let c = t.map(|v| cluster_of[v as usize]);
+            (c[0] != c[1] && c[1] != c[2] && c[0] != c[2]).then_some(c)
+        })
+        .collect();
+    // The same three clusters twice (either winding) cast the same heights: keep one.
+    let key = |t: &[u32; 3]| {
+        let mut k = *t;
+        k.sort_unstable();
+        k
+    };
+    triangles.par_sort_by_key(key);
+    triangles.dedup_by_key(|t| key(t));
+    Mesh::new(centres, triangles).ok()
+}
+
+/// Weight of a border's plane against the faces' planes, per squared edge length (Garland
+/// and Heckbert's boundary constraint): the border of an open surface stays where it was, so
+/// a heightmap's cells beyond it keep reading a miss and those before it a hit.
+const BORDER_WEIGHT: f64 = 10.0;
+
+/// For each vertex, the planes through its border edges (an edge of one face only),
+/// perpendicular to that face: (unit normal, offset, weight).
+fn border_planes(mesh: &Mesh, adjacency: &sample_mesh::VertexFaces) -> Vec<Vec<(DVec3, f64, f64)>> {
+    let positions = mesh.positions();
+    let triangles = mesh.triangles();
+    let n = positions.len();
+    // Each border edge once, from its lower vertex: (lower, upper, face).
+    let edges: Vec<(u32, u32, u32)> = (0..n)
+        .into_par_iter()
+        .flat_map_iter(|v| {
+            let mut ends: Vec<(u32, u32)> = Vec::new();
+            for &f in adjacency.faces(v) {
+                for &u in &triangles[f as usize] {
+                    if u as usize > v {
+                        ends.push((u, f));
+                    }
+                }
+            }
+            ends.sort_unstable();
+            let mut border = Vec::new();
+            for run in ends.chunk_by(|a, b| a.0 == b.0) {
+                if run.len() == 1 {
+                    border.push((v as u32, run[0].0, run[0].1));
+                }
+            }
+            border
+        })
+        .collect();
+    let mut planes = vec![Vec::new(); n];
+    for (a, b, f) in edges {
+        let [p, q, r] = triangles[f as usize].map(|v| positions[v as usize].as_dvec3());
+        let normal = (q - p).cross(r - p);
+        let (pa, pb) = (positions[a as usize].as_dvec3(), positions[b as usize].as_dvec3());
+        let along = pb - pa;
+        let u = along.cross(normal).normalize_or_zero();
+        if u == DVec3::ZERO {
+            continue;
+        }
+        let plane = (u, -u.dot(pa), BORDER_WEIGHT * along.length_squared());
+        planes[a as usize].push(plane);
+        planes[b as usize].push(plane);
+    }
+    planes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frames::tests::grid_mesh;
+
+    #[test]
+    fn clustering_keeps_the_surface_within_a_voxel_and_skips_coarse_meshes() {
+        // A 101 x 101 grid on a gentle bump, spacing 0.02: voxels of 0.1 hold about 25 vertices.
+        let mesh = grid_mesh(101, |x, y| 0.2 * (-(x * x + y * y) * 2.0).exp());
+        let lod = cluster(&mesh, 0.1, 2.0).expect("25 vertices a voxel is worth simplifying");
+        assert!(
+            lod.vertex_count() * 16 < mesh.vertex_count(),
+            "{} vertices",
+            lod.vertex_count()
+        );
+        assert!(lod.triangle_count() * 16 < mesh.triangle_count());
+        // Every cluster's vertex lies near the surface it stands for: within a voxel of the
+        // bump's height at its (x, y).
+        for p in lod.positions() {
+            let z = 0.2 * (-(p.x * p.x + p.y * p.y) * 2.0).exp();
+            assert!((p.z - z).abs() < 0.01, "{p}: {z}");
+        }
+        // No triangle repeats three clusters, and none is degenerate in index.
+        let mut keys: Vec<[u32; 3]> = lod
+            .triangles()
+            .iter()
+            .map(|t| {
+                let mut k = *t;
+                k.sort_unstable();
+                k
+            })
+            .collect();
+        assert!(keys.iter().all(|k| k[0] != k[1] && k[1] != k[2]));
+        let n = keys.len();
+        keys.dedup();
+        assert_eq!(keys.len(), n);
+        // Voxels finer than the spacing merge nothing: no simplification.
+        assert!(cluster(&mesh, 0.015, 2.0).is_none());
+        assert!(cluster(&mesh, 0.0, 2.0).is_none());
+    }
+
+    /// The accuracy contract: on a dense planted fixture (250k vertices; the coarsest rung's
+    /// disc holds about 3,700 of them), the region descriptors cast through the level of
+    /// detail are within 0.5% of the exact ones (median relative error), and 99% of them are
+    /// nearer their exact value than 4% of the median distance between two descriptors (what
+    /// a query tells apart). Measured here: see `docs/large-meshes.md`. Without the border
+    /// planes the second figure was 80% on the 1M fixture (cells at the plate's border flip
+    /// between hit and miss).
+    #[test]
+    fn region_descriptors_through_the_level_of_detail_are_within_the_contract() {
+        use crate::fixture::Fixture;
+        use crate::scales::{Casting, LADDER, Level, Sampling};
+        let mesh = Fixture::generate(7, 20, 20, 250_000).mesh;
+        let adjacency = mesh.vertex_faces();
+        let bvh = crate::bvh::TriangleBvh::build(&mesh);
+        let eps = LADDER[LADDER.len() - 1] * mesh.diagonal();
+        let lod = for_scale(&mesh, eps, 16).expect("the coarsest rung simplifies this mesh");
+        assert!(
+            lod.triangle_count() * 2 <= mesh.triangle_count(),
+            "{} triangles",
+            lod.triangle_count()
+        );
+        let level = Level::new(&mesh, &adjacency, eps, Sampling::Thinned).unwrap();
+        let cast = |casting| {
+            let m = level
+                .moments_cast(&mesh, &bvh, 16, true, casting, &mut |_| true)
+                .unwrap();
+            level.blur(&mesh, &m, &mut |_| true).unwrap()
+        };
+        let (fast, exact) = (cast(Casting::Lod), cast(Casting::Exact));
+        let length = |z: &[f32]| z.iter().map(|x| x * x).sum::<f32>().sqrt();
+        let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
+        let pairs: Vec<usize> = (0..exact.len()).filter(|&v| exact[v][0].is_finite()).collect();
+        let mut spread: Vec<f32> = (0..4000)
+            .map(|k| {
+                gap(
+                    &exact[pairs[(k * 7919) % pairs.len()]],
+                    &exact[pairs[(k * 104_729 + 13) % pairs.len()]],
+                )
+            })
+            .collect();
+        spread.sort_by(f32::total_cmp);
+        let median_distance = spread[spread.len() / 2];
+        let mut relative: Vec<f32> = pairs
+            .iter()
+            .map(|&v| gap(&fast[v], &exact[v]) / length(&exact[v]).max(1e-12))
+            .collect();
+        let mut against: Vec<f32> = pairs
+            .iter()
+            .map(|&v| gap(&fast[v], &exact[v]) / median_distance)
+            .collect();
+        relative.sort_by(f32::total_cmp);
+        against.sort_by(f32::total_cmp);
+        let at = |list: &[f32], share: f32| list[((list.len() - 1) as f32 * share) as usize];
+        println!(
+            "relative error median {:.5}, p99 {:.5}; error / median distance median {:.5}, p99 {:.5}, max {:.5}",
+            at(&relative, 0.5),
+            at(&relative, 0.99),
+            at(&against, 0.5),
+            at(&against, 0.99),
+            at(&against, 1.0)
+        );
+        assert!(
+            at(&relative, 0.5) < 0.005,
+            "median relative error {}",
+            at(&relative, 0.5)
+        );
+        assert!(
+            at(&against, 0.99) < 0.04,
+            "p99 error / median distance {}",
+            at(&against, 0.99)
+        );
+    }
+}
