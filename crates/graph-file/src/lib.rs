@@ -492,6 +492,17 @@ pub fn parse_override(s: &str) -> Result<(String, String, ParamValue), OverrideE
     Ok((node.to_owned(), param.to_owned(), value))
 }
 
+/// `NODE.PARAM=VALUE` with VALUE taken as text, when the graph's node NODE has a text or path
+/// parameter PARAM.
+fn unquoted_text(arg: &str, spec: &GraphSpec, registry: &Registry) -> Option<(String, String, ParamValue)> {
+    let (target, value) = arg.split_once('=')?;
+    let (node, param) = target.split_once('.')?;
+    let kind = registry.get(&spec.nodes.iter().find(|n| n.id == node)?.kind)?;
+    let spec = kind.params().iter().find(|p| p.name == param)?;
+    matches!(spec.kind, ParamKind::Text | ParamKind::Path)
+        .then(|| (node.to_owned(), param.to_owned(), ParamValue::Text(value.to_owned())))
+}
+
 /// Parses a graph file's bytes, applies `--set` overrides, resolves paths against the file's
 /// folder and validates; every problem is a message with `file:line:col`.
 pub fn prepare(
@@ -504,7 +515,15 @@ pub fn prepare(
     // Which parameters the command line set, to point their errors at the argument.
     let mut from_command_line: Vec<(String, String, &str)> = Vec::new();
     for s in sets {
-        let (node, param, value) = parse_override(s).map_err(|e| vec![format!("--set {e}")])?;
+        let (node, param, value) = match parse_override(s) {
+            Ok(parsed) => parsed,
+            // Unquoted text for a text or path parameter (`--set mesh.path=part.obj`: the
+            // shell has eaten the quotes, or there were none) is taken as it is.
+            Err(e @ (OverrideError::NotAValue { .. } | OverrideError::BadValue { .. })) => {
+                unquoted_text(s, &file.spec, registry).ok_or_else(|| vec![format!("--set {e}")])?
+            }
+            Err(e) => return Err(vec![format!("--set {e}")]),
+        };
         let Some(n) = file.spec.nodes.iter_mut().find(|n| n.id == node) else {
             let ids = file.spec.nodes.iter().map(|n| n.id.as_str());
             let suggestion = sample_engine::suggest(&node, ids)
