@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use sample_mesh::Mesh;
 
 use crate::bvh::TriangleBvh;
-use crate::scales::{CLEAR_JUMP, View, choose, featureless, length, length_percentile};
+use crate::scales::{CLEAR_JUMP, FEATURELESS_SHARE, View, choose, featureless, length, length_percentile};
 use crate::{DescriptorError, Match};
 
 /// Seed spacing, as a fraction of the bounding-box diagonal (twice the eps of the ladder's
@@ -79,6 +79,10 @@ pub fn find(
 ) -> Result<Vec<Group>, DescriptorError> {
     let positions = mesh.positions();
     let seeds = seeds(positions, views);
+    let bounds: Vec<PlainBounds> = views.iter().map(|v| PlainBounds::of(v.descriptors)).collect();
+    // A seed that is plain at every level makes no group whatever level its query chooses:
+    // it is passed over before the query (most seeds of a mostly flat mesh).
+    let plain_everywhere = |seed: usize| views.iter().zip(&bounds).all(|(v, b)| b.plain(v.descriptors, seed));
     let done = std::sync::atomic::AtomicUsize::new(0);
     let cancelled = std::sync::atomic::AtomicBool::new(false);
     let candidates: Vec<Option<Group>> = seeds
@@ -87,7 +91,11 @@ pub fn find(
             if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
                 return None;
             }
-            let group = seed_group(positions, views, seed as usize);
+            let group = if plain_everywhere(seed as usize) {
+                None
+            } else {
+                seed_group(positions, views, &bounds, seed as usize)
+            };
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if !progress(n as f32 / seeds.len().max(1) as f32) {
                 cancelled.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -107,11 +115,12 @@ pub fn find(
 /// The group a seed's automatic choice makes ([`crate::scales::choose`]: its scale and the
 /// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
 /// the members are not yet re-centred or aligned (see [`align`]).
-fn seed_group(positions: &[Vec3], views: &[View<'_>], seed: usize) -> Option<Group> {
+fn seed_group(positions: &[Vec3], views: &[View<'_>], bounds: &[PlainBounds], seed: usize) -> Option<Group> {
     let (levels, best) = choose(positions, views, seed);
     let chosen = &levels[best?];
     let cut = chosen.cut?;
-    if cut.score < CLEAR_JUMP || cut.count == 0 || plain(views[chosen.level].descriptors, seed) {
+    let level = chosen.level;
+    if cut.score < CLEAR_JUMP || cut.count == 0 || bounds[level].plain(views[level].descriptors, seed) {
         return None;
     }
     let member = |v: u32, distance: f32| Match {
@@ -173,6 +182,29 @@ pub fn plain(descriptors: &[crate::zernike::Moments], seed: usize) -> bool {
 
 /// See [`plain`].
 pub const PLAIN_FACTOR: f32 = 2.0;
+
+/// A level's lengths [`plain`] compares with, computed once for every seed.
+struct PlainBounds {
+    /// The median length ([`featureless`]).
+    median: Option<f32>,
+    /// The 20th percentile.
+    low: Option<f32>,
+}
+
+impl PlainBounds {
+    fn of(descriptors: &[crate::zernike::Moments]) -> Self {
+        Self {
+            median: length_percentile(descriptors, 0.5),
+            low: length_percentile(descriptors, 0.2),
+        }
+    }
+
+    /// [`plain`], with the bounds computed once.
+    fn plain(&self, descriptors: &[crate::zernike::Moments], seed: usize) -> bool {
+        let l = length(&descriptors[seed]);
+        self.median.is_some_and(|m| l < FEATURELESS_SHARE * m) || self.low.is_some_and(|low| l <= PLAIN_FACTOR * low)
+    }
+}
 
 /// Keeps the [`discrete`] part of every candidate group, then takes them tightest first
 /// (smallest [`Group::spread`]; ties: the larger, then the lower seed), dropping one whose
@@ -272,8 +304,31 @@ pub fn group_field(positions: &[Vec3], groups: &[Group]) -> Vec<f32> {
 mod tests {
     use glam::Vec3;
 
-    use super::{Group, select};
+    use super::{Group, PlainBounds, plain, select};
     use crate::Match;
+
+    /// The bounds computed once per level give every seed the same answer as [`plain`].
+    #[test]
+    fn plain_bounds_answer_as_plain_does() {
+        let mut rng = crate::fixture::Rng::new(5);
+        // Lengths spread over three orders of magnitude, a few featureless, one invalid.
+        let mut descriptors: Vec<crate::zernike::Moments> = (0..5000)
+            .map(|_| {
+                let scale = 10f32.powf(rng.range(-3.0, 0.0));
+                std::array::from_fn(|_| scale * rng.range(-1.0, 1.0))
+            })
+            .collect();
+        descriptors[7] = [0.0; crate::zernike::MOMENTS];
+        descriptors[8] = [f32::NAN; crate::zernike::MOMENTS];
+        let bounds = PlainBounds::of(&descriptors);
+        let (mut yes, mut no) = (0, 0);
+        for v in 0..descriptors.len() {
+            let p = plain(&descriptors, v);
+            assert_eq!(bounds.plain(&descriptors, v), p, "vertex {v}");
+            if p { yes += 1 } else { no += 1 }
+        }
+        assert!(yes > 100 && no > 100, "both answers occur: {yes} plain, {no} not");
+    }
 
     fn group(eps: f32, vertices: &[u32], spread: f32) -> Group {
         Group {
