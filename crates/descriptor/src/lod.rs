@@ -120,6 +120,10 @@ pub fn cluster(mesh: &Mesh, voxel: f32, min_reduction: f32) -> Option<Mesh> {
     };
     triangles.par_sort_by_key(key);
     triangles.dedup_by_key(|t| key(t));
+    // Everything collapsed (a mesh smaller than a voxel): cast through the mesh itself.
+    if triangles.is_empty() {
+        return None;
+    }
     Mesh::new(centres, triangles).ok()
 }
 
@@ -209,8 +213,12 @@ mod tests {
         let n = keys.len();
         keys.dedup();
         assert_eq!(keys.len(), n);
-        // Voxels finer than the spacing merge nothing: no simplification.
+        // Voxels finer than the spacing merge nothing: no simplification; voxels larger than
+        // the mesh leave no triangle: none either.
         assert!(cluster(&mesh, 0.015, 2.0).is_none());
+        let shifted: Vec<Vec3> = mesh.positions().iter().map(|&p| p + Vec3::splat(5.0)).collect();
+        let shifted = Mesh::new(shifted, mesh.triangles().to_vec()).unwrap();
+        assert!(cluster(&shifted, 100.0, 2.0).is_none());
         assert!(cluster(&mesh, 0.0, 2.0).is_none());
     }
 
