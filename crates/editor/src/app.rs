@@ -14,7 +14,7 @@ use egui_snarl::Snarl;
 use egui_snarl::ui::{SnarlStyle, SnarlWidget};
 use sample_engine::{ParamValue, Status, Value, downcast};
 use sample_graph_edit::{Clipboard, Document};
-use sample_nodes::{Matches, MeshValue};
+use sample_nodes::{Groups, Matches, MeshValue};
 use sample_nodes::{port_type, similar_names};
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
@@ -253,7 +253,7 @@ impl Editor {
             .map(|n| n.id.clone())
     }
 
-    fn value(&self, node: &str, output: usize) -> Option<&Value> {
+    pub(crate) fn value(&self, node: &str, output: usize) -> Option<&Value> {
         self.outcome.as_ref()?.values.get(node)?.get(output)
     }
 
@@ -344,6 +344,7 @@ impl Editor {
                     self.view_ui(ui);
                     ui.separator();
                     self.inspector_ui(ui);
+                    self.groups_ui(ui);
                 });
             });
         egui::CentralPanel::default()
@@ -700,6 +701,48 @@ impl Editor {
                 Ok(()) => self.edited(),
                 Err(e) => self.message = Some(e.to_string()),
             }
+        }
+    }
+
+    /// The groups of the first `repeats` node, largest first, each with a button that makes
+    /// its first member the `similar` node's query (so the copies of that feature are then
+    /// ranked, inspected and propagated from there).
+    fn groups_ui(&mut self, ui: &mut egui::Ui) {
+        let Some(repeats) = self
+            .doc
+            .nodes()
+            .iter()
+            .find(|n| n.kind == "repeats")
+            .map(|n| n.id.clone())
+        else {
+            return;
+        };
+        ui.separator();
+        ui.label(RichText::new(format!("`{repeats}`: groups of repeated regions")).strong());
+        let Some(groups) = self.value(&repeats, 0).and_then(|v| downcast::<Groups>(v)) else {
+            ui.label(RichText::new("not evaluated").weak());
+            return;
+        };
+        if groups.groups.is_empty() {
+            ui.label("no group found");
+            return;
+        }
+        let mut query = None;
+        for (i, g) in groups.groups.iter().enumerate() {
+            ui.horizontal(|ui| {
+                ui.label(format!(
+                    "group {}: {} members, eps {:.4}",
+                    i + 1,
+                    g.members.len(),
+                    g.eps
+                ));
+                if ui.button(format!("query from group {}", i + 1)).clicked() {
+                    query = g.members.first().map(|m| m.vertex);
+                }
+            });
+        }
+        if let Some(v) = query {
+            self.pick(v);
         }
     }
 }

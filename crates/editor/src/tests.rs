@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use egui::{Modifiers, Pos2};
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
-use sample_engine::ParamValue;
+use sample_engine::{ParamValue, downcast};
+use sample_nodes::Groups;
 
 use super::*;
 use crate::canvas::{NodeStatus, Side};
@@ -362,4 +363,43 @@ fn an_edit_during_an_evaluation_cancels_it_and_the_newest_runs() {
         o.log
     );
     assert!(first_cancelled, "the long evaluation ran to its end");
+}
+
+/// The graph above with a `repeats` node beside `similar`.
+fn with_repeats() -> String {
+    GRAPH.replacen(
+        r#"        "similar": ("#,
+        r#"        "repeats": (kind: "repeats", inputs: {"heightmaps": "heightmap", "descriptors": "blur"}),
+        "similar": ("#,
+        1,
+    )
+}
+
+#[test]
+fn the_groups_of_repeats_are_listed_and_one_becomes_the_query() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("graph.ron"), with_repeats()).unwrap();
+    let mut h = harness(dir.path());
+    settle(&mut h);
+    let groups = h
+        .state()
+        .value("repeats", 0)
+        .and_then(|v| downcast::<Groups>(v))
+        .expect("repeats evaluated")
+        .groups
+        .clone();
+    assert!(!groups.is_empty(), "the planted keys make a group");
+    h.get_by_label_contains(&format!("group 1: {} members", groups[0].members.len()));
+    h.get_by_label("query from group 1").click();
+    h.step();
+    let first = groups[0].members[0].vertex;
+    assert_eq!(
+        h.state().doc.node("similar").unwrap().params["query"],
+        ParamValue::Int(i64::from(first)),
+        "{:?}",
+        h.state().message
+    );
+    settle(&mut h);
+    assert!(matches!(status(&h, "similar"), NodeStatus::Done("computed", _)));
+    assert!(matches!(status(&h, "repeats"), NodeStatus::Done("cached", _)));
 }
