@@ -30,6 +30,10 @@ pub(crate) struct BenchArgs {
     pub radius: Option<f32>,
     /// Heightmaps through the whole mesh at every scale (no level of detail).
     pub exact: bool,
+    /// Measure the level of detail's accuracy instead.
+    pub lod_accuracy: bool,
+    /// Midpoint subdivisions of the mesh first.
+    pub subdivide: usize,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -69,6 +73,42 @@ fn steal_ticks() -> Option<(u64, u64)> {
     Some((steal, values.iter().take(8).sum()))
 }
 
+/// At every rung the level of detail simplifies: its size and the region descriptors'
+/// errors against the exact path ([`sample_descriptor::lod::accuracy`]).
+fn lod_accuracy(mesh: &Mesh, label: &str) -> Result<()> {
+    say!(
+        "mesh: {label}: {} vertices, {} faces; error = |lod - exact|, relative to |exact| and to the median distance between two descriptors",
+        mesh.vertex_count(),
+        mesh.triangle_count()
+    );
+    let adjacency = mesh.vertex_faces();
+    let bvh = TriangleBvh::build(mesh);
+    for f in LADDER {
+        let eps = f * mesh.diagonal();
+        let Some(lod) = sample_descriptor::lod::for_scale(mesh, eps, 16) else {
+            say!(
+                "  eps {:.2}% diag: cast exactly (the mesh is not finer than the cells)",
+                100.0 * f
+            );
+            continue;
+        };
+        let level = Level::new(mesh, &adjacency, eps, Sampling::Thinned)?;
+        let a = sample_descriptor::lod::accuracy(mesh, &bvh, &level, 16)?;
+        say!(
+            "  eps {:.2}% diag: level of detail {} vertices, {} faces; relative error median {:.4} p99 {:.4}; against the median distance median {:.4} p99 {:.4} max {:.4}",
+            100.0 * f,
+            lod.vertex_count(),
+            lod.triangle_count(),
+            a.relative.0,
+            a.relative.1,
+            a.against_spread.0,
+            a.against_spread.1,
+            a.against_spread.2
+        );
+    }
+    Ok(())
+}
+
 fn run(args: &BenchArgs) -> Result<()> {
     let (mesh, label, key): (Mesh, String, Option<usize>) = match &args.mesh {
         Some(path) => (sample_mesh_io::load(path)?.mesh, path.display().to_string(), None),
@@ -82,6 +122,13 @@ fn run(args: &BenchArgs) -> Result<()> {
             )
         }
     };
+    let mut mesh = mesh;
+    for _ in 0..args.subdivide {
+        mesh = mesh.subdivide_midpoint();
+    }
+    if args.lod_accuracy {
+        return lod_accuracy(&mesh, &label);
+    }
     say!(
         "mesh: {label}: {} vertices, {} faces; threads: {}",
         mesh.vertex_count(),

@@ -107,6 +107,14 @@ enum Command {
         /// detail (the reference the level of detail is measured against).
         #[arg(long)]
         exact: bool,
+        /// Measure the level of detail's accuracy instead: at every scale it simplifies, the
+        /// region descriptors through it against the exact ones.
+        #[arg(long)]
+        lod_accuracy: bool,
+        /// Subdivide the mesh (midpoints) this many times first, to make a dense mesh of a
+        /// real one.
+        #[arg(long, default_value_t = 0)]
+        subdivide: usize,
     },
 }
 
@@ -133,6 +141,8 @@ fn main() -> ExitCode {
             radius,
             unsigned,
             exact,
+            lod_accuracy,
+            subdivide,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -143,6 +153,8 @@ fn main() -> ExitCode {
             retrieval: retrieval.then_some((per_feature, data, !unsigned)),
             radius,
             exact,
+            lod_accuracy,
+            subdivide,
         }),
     }
 }

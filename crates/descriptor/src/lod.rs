@@ -127,6 +127,68 @@ pub fn cluster(mesh: &Mesh, voxel: f32, min_reduction: f32) -> Option<Mesh> {
     Mesh::new(centres, triangles).ok()
 }
 
+/// How far the region descriptors cast through the level of detail lie from the exact ones
+/// at one scale (every vertex with a descriptor).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Accuracy {
+    /// The level of detail's vertices and faces, `None` when the scale casts exactly.
+    pub lod: Option<(usize, usize)>,
+    /// |fast - exact| / |exact|: median and 99th percentile.
+    pub relative: (f32, f32),
+    /// |fast - exact| over the median distance between two exact descriptors (what a query
+    /// tells apart): median, 99th percentile and largest.
+    pub against_spread: (f32, f32, f32),
+}
+
+/// [`Accuracy`] of a level's region descriptors on `mesh` (its BVH `bvh`).
+pub fn accuracy(
+    mesh: &Mesh,
+    bvh: &crate::bvh::TriangleBvh,
+    level: &crate::scales::Level,
+    resolution: usize,
+) -> Result<Accuracy, crate::DescriptorError> {
+    use crate::scales::Casting;
+    let lod = for_scale(mesh, level.eps, resolution).map(|m| (m.vertex_count(), m.triangle_count()));
+    let cast = |casting| -> Result<Vec<crate::zernike::Moments>, crate::DescriptorError> {
+        let m = level.moments_cast(mesh, bvh, resolution, true, casting, &mut |_| true)?;
+        level.blur(mesh, &m, &mut |_| true)
+    };
+    let (fast, exact) = (cast(Casting::Lod)?, cast(Casting::Exact)?);
+    let length = |z: &[f32]| z.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
+    let with: Vec<usize> = (0..exact.len()).filter(|&v| exact[v][0].is_finite()).collect();
+    if with.is_empty() {
+        return Err(crate::DescriptorError::NoDescriptor(0));
+    }
+    // 4000 pairs spread through the vertices, in a fixed order.
+    let mut spread: Vec<f32> = (0..4000)
+        .map(|k| {
+            gap(
+                &exact[with[(k * 7919) % with.len()]],
+                &exact[with[(k * 104_729 + 13) % with.len()]],
+            )
+        })
+        .collect();
+    spread.sort_by(f32::total_cmp);
+    let median_distance = spread[spread.len() / 2].max(f32::MIN_POSITIVE);
+    let mut relative: Vec<f32> = with
+        .iter()
+        .map(|&v| gap(&fast[v], &exact[v]) / length(&exact[v]).max(1e-12))
+        .collect();
+    let mut against: Vec<f32> = with
+        .iter()
+        .map(|&v| gap(&fast[v], &exact[v]) / median_distance)
+        .collect();
+    relative.sort_by(f32::total_cmp);
+    against.sort_by(f32::total_cmp);
+    let at = |list: &[f32], share: f32| list[((list.len() - 1) as f32 * share) as usize];
+    Ok(Accuracy {
+        lod,
+        relative: (at(&relative, 0.5), at(&relative, 0.99)),
+        against_spread: (at(&against, 0.5), at(&against, 0.99), at(&against, 1.0)),
+    })
+}
+
 /// Weight of a border's plane against the faces' planes, per squared edge length (Garland
 /// and Heckbert's boundary constraint): the border of an open surface stays where it was, so
 /// a heightmap's cells beyond it keep reading a miss and those before it a hit.
@@ -232,66 +294,20 @@ mod tests {
     #[test]
     fn region_descriptors_through_the_level_of_detail_are_within_the_contract() {
         use crate::fixture::Fixture;
-        use crate::scales::{Casting, LADDER, Level, Sampling};
+        use crate::scales::{LADDER, Level, Sampling};
         let mesh = Fixture::generate(7, 20, 20, 250_000).mesh;
-        let adjacency = mesh.vertex_faces();
         let bvh = crate::bvh::TriangleBvh::build(&mesh);
         let eps = LADDER[LADDER.len() - 1] * mesh.diagonal();
-        let lod = for_scale(&mesh, eps, 16).expect("the coarsest rung simplifies this mesh");
+        let level = Level::new(&mesh, &mesh.vertex_faces(), eps, Sampling::Thinned).unwrap();
+        let a = accuracy(&mesh, &bvh, &level, 16).unwrap();
+        println!("{a:?}");
+        let (_, faces) = a.lod.expect("the coarsest rung simplifies this mesh");
+        assert!(faces * 2 <= mesh.triangle_count(), "{faces} triangles");
+        assert!(a.relative.0 < 0.005, "median relative error {}", a.relative.0);
         assert!(
-            lod.triangle_count() * 2 <= mesh.triangle_count(),
-            "{} triangles",
-            lod.triangle_count()
-        );
-        let level = Level::new(&mesh, &adjacency, eps, Sampling::Thinned).unwrap();
-        let cast = |casting| {
-            let m = level
-                .moments_cast(&mesh, &bvh, 16, true, casting, &mut |_| true)
-                .unwrap();
-            level.blur(&mesh, &m, &mut |_| true).unwrap()
-        };
-        let (fast, exact) = (cast(Casting::Lod), cast(Casting::Exact));
-        let length = |z: &[f32]| z.iter().map(|x| x * x).sum::<f32>().sqrt();
-        let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
-        let pairs: Vec<usize> = (0..exact.len()).filter(|&v| exact[v][0].is_finite()).collect();
-        let mut spread: Vec<f32> = (0..4000)
-            .map(|k| {
-                gap(
-                    &exact[pairs[(k * 7919) % pairs.len()]],
-                    &exact[pairs[(k * 104_729 + 13) % pairs.len()]],
-                )
-            })
-            .collect();
-        spread.sort_by(f32::total_cmp);
-        let median_distance = spread[spread.len() / 2];
-        let mut relative: Vec<f32> = pairs
-            .iter()
-            .map(|&v| gap(&fast[v], &exact[v]) / length(&exact[v]).max(1e-12))
-            .collect();
-        let mut against: Vec<f32> = pairs
-            .iter()
-            .map(|&v| gap(&fast[v], &exact[v]) / median_distance)
-            .collect();
-        relative.sort_by(f32::total_cmp);
-        against.sort_by(f32::total_cmp);
-        let at = |list: &[f32], share: f32| list[((list.len() - 1) as f32 * share) as usize];
-        println!(
-            "relative error median {:.5}, p99 {:.5}; error / median distance median {:.5}, p99 {:.5}, max {:.5}",
-            at(&relative, 0.5),
-            at(&relative, 0.99),
-            at(&against, 0.5),
-            at(&against, 0.99),
-            at(&against, 1.0)
-        );
-        assert!(
-            at(&relative, 0.5) < 0.005,
-            "median relative error {}",
-            at(&relative, 0.5)
-        );
-        assert!(
-            at(&against, 0.99) < 0.04,
+            a.against_spread.1 < 0.04,
             "p99 error / median distance {}",
-            at(&against, 0.99)
+            a.against_spread.1
         );
     }
 }
