@@ -41,12 +41,7 @@ pub fn cluster(mesh: &Mesh, voxel: f32, min_reduction: f32) -> Option<Mesh> {
         return None;
     }
     let positions = mesh.positions();
-    let mut keyed: Vec<(IVec3, u32)> = positions
-        .par_iter()
-        .enumerate()
-        .map(|(i, &p)| ((p / voxel).floor().as_ivec3(), i as u32))
-        .collect();
-    keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
+    let keyed = crate::sampling::by_cell(positions, voxel);
     let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
     if runs.len() as f32 * min_reduction > positions.len() as f32 {
         return None;

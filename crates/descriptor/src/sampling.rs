@@ -82,16 +82,23 @@ pub struct PointGrid {
     rows: CellMap<(u32, u32)>,
 }
 
+/// Each point's cell (of side `cell`) with its index, sorted by cell (z, then y, then x),
+/// then index: a cell's points are one run, in index order.
+pub fn by_cell(points: &[Vec3], cell: f32) -> Vec<(IVec3, u32)> {
+    let mut keyed: Vec<(IVec3, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
+        .collect();
+    keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
+    keyed
+}
+
 impl PointGrid {
     /// Buckets `points` into cells of side `cell` (> 0).
     pub fn new(points: &[Vec3], cell: f32) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
-        let mut keyed: Vec<(IVec3, u32)> = points
-            .par_iter()
-            .enumerate()
-            .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
-            .collect();
-        keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
+        let keyed = by_cell(points, cell);
         let mut cells = Vec::new();
         let mut start = 0;
         for run in keyed.chunk_by(|a, b| a.0 == b.0) {
@@ -171,12 +178,7 @@ impl PointGrid {
         receivers: &[Vec3],
         f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
     ) -> Vec<T> {
-        let mut keyed: Vec<(IVec3, u32)> = receivers
-            .par_iter()
-            .enumerate()
-            .map(|(i, &p)| ((p / self.cell).floor().as_ivec3(), i as u32))
-            .collect();
-        keyed.par_sort_unstable_by_key(|&(k, i)| (k.x, k.y, k.z, i));
+        let keyed = by_cell(receivers, self.cell);
         let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
         let mut out: Vec<(u32, T)> = runs
             .par_iter()
