@@ -79,14 +79,20 @@ impl NodeKind for SaveMatches {
             "tau": m.tau.is_finite().then_some(m.tau),
             "matches": m.matches.iter().map(match_json).collect::<Vec<_>>(),
         });
-        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
-        sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
-        Ok(vec![Arc::new(Written::of_bytes(
-            path,
-            m.fingerprint(),
-            text.as_bytes(),
-        ))])
+        write_json(path, &doc, m.fingerprint())
     }
+}
+
+/// Writes `doc` as pretty JSON to `path` through a temporary file; the written record keeps
+/// the fingerprint of what it was made from.
+fn write_json(
+    path: std::path::PathBuf,
+    doc: &serde_json::Value,
+    from: sample_engine::value::Fingerprint,
+) -> Result<Vec<Value>, NodeError> {
+    let text = serde_json::to_string_pretty(doc).map_err(|e| e.to_string())?;
+    sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
+    Ok(vec![Arc::new(Written::of_bytes(path, from, text.as_bytes()))])
 }
 
 /// A match or a group's member as JSON.
@@ -128,12 +134,6 @@ impl NodeKind for SaveGroups {
                 "members": x.members.iter().map(match_json).collect::<Vec<_>>(),
             })).collect::<Vec<_>>(),
         });
-        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
-        sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
-        Ok(vec![Arc::new(Written::of_bytes(
-            path,
-            g.fingerprint(),
-            text.as_bytes(),
-        ))])
+        write_json(path, &doc, g.fingerprint())
     }
 }
