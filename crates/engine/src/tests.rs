@@ -807,8 +807,19 @@ fn every_entry_reaches_the_sink_as_its_node_settles_in_log_order() {
     };
     let e = Engine::new().run_with(&g, &opts);
     let logged: Vec<(String, Status)> = e.log.iter().map(|l| (l.node.clone(), l.status)).collect();
-    assert_eq!(*seen.lock().unwrap(), logged);
     assert_eq!(logged.len(), 5);
+    // The sink gets every entry of the log, in the order the nodes settled: each after the
+    // nodes it reads (the log itself is in the graph's order; `a` and `b` may settle either
+    // way round).
+    let seen = seen.lock().unwrap().clone();
+    let (mut a, mut b) = (seen.clone(), logged);
+    a.sort_by(|x, y| x.0.cmp(&y.0));
+    b.sort_by(|x, y| x.0.cmp(&y.0));
+    assert_eq!(a, b);
+    let at = |id: &str| seen.iter().position(|(n, _)| n == id).unwrap();
+    for (before, after) in [("a", "s"), ("b", "s"), ("s", "c"), ("c", "d"), ("b", "d")] {
+        assert!(at(before) < at(after), "{before} settles before {after}: {seen:?}");
+    }
 }
 
 /// Waits (up to 20 s) for a flag another node raises, then passes its input on.
