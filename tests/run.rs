@@ -533,6 +533,44 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
         (39, 39),
         "one region on each other pin: {s:?}"
     );
+    // The k nearest neighbours: at the first group's scale, those of the centre nearest its
+    // first member are on other pins at the same spot (with reversed descriptors, 3 of 16
+    // are); every list is nearest first and outside the separation.
+    let knn: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/neighbours.json")).unwrap()).unwrap();
+    let levels = knn["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), sample_descriptor::scales::LADDER.len());
+    let eps = groups[0]["eps"].as_f64().unwrap();
+    let level = levels
+        .iter()
+        .find(|l| (l["eps"].as_f64().unwrap() - eps).abs() < 1e-6 * eps)
+        .expect("the first group's scale");
+    let numbers =
+        |x: &serde_json::Value| -> Vec<f64> { x.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect() };
+    let centres = numbers(&level["centres"]);
+    let k = level["k"].as_u64().unwrap() as usize;
+    let separation = level["separation"].as_f64().unwrap() as f32;
+    let p = |v: f64| mesh.positions()[v as usize];
+    for (i, &c) in centres.iter().enumerate() {
+        let near = numbers(&level["neighbours"][i]);
+        let d = numbers(&level["distances"][i]);
+        assert!(near.len() <= k && near.len() == d.len());
+        assert!(d.windows(2).all(|w| w[0] <= w[1]), "centre {c}: nearest first");
+        assert!(near.iter().all(|&n| p(n).distance(p(c)) >= separation), "centre {c}");
+    }
+    let (i, _) = centres
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| (i, p(c).distance(first)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap();
+    let near: Vec<glam::Vec3> = numbers(&level["neighbours"][i]).into_iter().map(p).collect();
+    let s = rows.score(p(centres[i]), &near);
+    assert_eq!(
+        (s.at_spot, s.matches),
+        (k, k),
+        "the neighbours of a pin are other pins at the same spot: {s:?}"
+    );
     // Recomputed to verify the cache, the groups are the same as the ones stored (the
     // result is deterministic).
     let again = run_sample(

@@ -34,6 +34,8 @@ pub(crate) struct BenchArgs {
     pub lod_accuracy: bool,
     /// Midpoint subdivisions of the mesh first.
     pub subdivide: usize,
+    /// Also time the k nearest neighbours (both indices) and the groups.
+    pub repeats: bool,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -256,6 +258,47 @@ fn run(args: &BenchArgs) -> Result<()> {
         selected.len(),
         peak_rss_mib().unwrap_or(f64::NAN)
     );
+    if args.repeats {
+        repeats(&mesh, &bvh, &views)?;
+    }
+    Ok(())
+}
+
+/// The repeats stages after the feature space: the k nearest neighbours at every scale by
+/// both exact indices (checked equal), then the groups.
+fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>]) -> Result<()> {
+    use sample_descriptor::knn::{DEFAULT_K, Index, knn};
+    use sample_descriptor::scales::SEPARATION;
+    let positions = mesh.positions();
+    let (mut tree_total, mut brute_total) = (0.0, 0.0);
+    for view in views {
+        let sep = SEPARATION * view.eps;
+        let t = Instant::now();
+        let tree = knn(positions, view, DEFAULT_K, sep, Index::Tree, &|_| true)?;
+        let tree_secs = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let brute = knn(positions, view, DEFAULT_K, sep, Index::BruteForce, &|_| true)?;
+        let brute_secs = t.elapsed().as_secs_f64();
+        anyhow::ensure!(tree == brute, "the tree and the brute force differ at eps {}", view.eps);
+        say!(
+            "  knn (k {DEFAULT_K}) eps {:.4}, {:>7} centres: tree {tree_secs:.3} s, brute force {brute_secs:.3} s (equal)",
+            view.eps,
+            tree.centres.len()
+        );
+        tree_total += tree_secs;
+        brute_total += brute_secs;
+    }
+    say!("  knn, every scale: tree {tree_total:.3} s, brute force {brute_total:.3} s");
+    let (t, cpu) = (Instant::now(), cpu_secs());
+    let groups = sample_descriptor::repeats::find(mesh, bvh, views, 16, 1f32.to_radians(), &|_| true)?;
+    let secs = t.elapsed().as_secs_f64();
+    let sizes: Vec<usize> = groups.iter().map(|g| g.members.len()).collect();
+    let cpu = match (cpu, cpu_secs()) {
+        (Some(a), Some(b)) => format!(" (cpu {:.3} s)", b - a),
+        _ => String::new(),
+    };
+    say!("  repeats {secs:.3} s{cpu}: groups of {sizes:?}");
+    say!("  peak memory {:.0} MiB", peak_rss_mib().unwrap_or(f64::NAN));
     Ok(())
 }
 

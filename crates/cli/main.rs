@@ -115,6 +115,10 @@ enum Command {
         /// real one.
         #[arg(long, default_value_t = 0)]
         subdivide: usize,
+        /// Also time the repeats stages after the query: the k nearest neighbours at every
+        /// scale by the k-d tree and by the brute force, and the groups (`repeats`).
+        #[arg(long)]
+        repeats: bool,
     },
 }
 
@@ -143,6 +147,7 @@ fn main() -> ExitCode {
             exact,
             lod_accuracy,
             subdivide,
+            repeats,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -155,6 +160,7 @@ fn main() -> ExitCode {
             exact,
             lod_accuracy,
             subdivide,
+            repeats,
         }),
     }
 }

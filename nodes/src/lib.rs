@@ -16,6 +16,7 @@ mod files;
 mod fixture;
 mod group_matches;
 mod heightmap;
+mod knn;
 mod load;
 mod parameterize;
 mod propagate;
@@ -36,7 +37,7 @@ use sample_engine::{Registry, RegistryError};
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
 pub use similar::names as similar_names;
-pub use values::{FramesValue, Groups, LevelMoments, Matches, MeshValue, MomentsValue, Written};
+pub use values::{FramesValue, Groups, LevelMoments, Matches, MeshValue, MomentsValue, NeighboursValue, Written};
 
 /// The catalogue's port types: a wire joins an output and an input of one type, and a cached
 /// value is decoded by its type.
@@ -53,6 +54,8 @@ pub mod port_type {
     pub const MATCHES: &str = "Matches";
     /// Groups of repeated regions ([`crate::Groups`]).
     pub const GROUPS: &str = "Groups";
+    /// The k nearest neighbours in feature space ([`crate::NeighboursValue`]).
+    pub const NEIGHBOURS: &str = "Neighbours";
     /// A disc patch with its frame ([`crate::ExemplarValue`]).
     pub const EXEMPLAR: &str = "Exemplar";
     /// Values on an exemplar's patch ([`crate::FieldValue`]).
@@ -79,6 +82,8 @@ pub fn register_all(registry: &mut Registry) -> Result<(), RegistryError> {
     registry.register(Arc::new(colorize::Colorize))?;
     registry.register(Arc::new(save::Save))?;
     registry.register(Arc::new(save::SaveMatches))?;
+    registry.register(Arc::new(knn::Knn))?;
+    registry.register(Arc::new(save::SaveNeighbours))?;
     registry.register(Arc::new(repeats::Repeats))?;
     registry.register(Arc::new(save::SaveGroups))?;
     registry.register(Arc::new(group_matches::GroupMatches))?;
@@ -124,7 +129,7 @@ mod tests {
             names.dedup();
             assert_eq!(names.len(), k.inputs().len(), "{}: duplicate input names", k.id());
         }
-        assert_eq!(count, 23);
+        assert_eq!(count, 25);
     }
 
     /// Runs a graph and returns the fractions strictly between 0 and 1 that `node` reported

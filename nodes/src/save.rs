@@ -1,6 +1,6 @@
-//! `save`, `save_matches` and `save_groups`: write a mesh (PLY, OBJ, GLB, with its fields
-//! where the format holds them), a query's matches or the groups of repeats (JSON), each
-//! through a temporary file renamed into place.
+//! `save`, `save_matches`, `save_groups` and `save_neighbours`: write a mesh (PLY, OBJ, GLB,
+//! with its fields where the format holds them), a query's matches, the groups of repeats or
+//! the k nearest neighbours (JSON), each through a temporary file renamed into place.
 
 use std::sync::Arc;
 
@@ -9,11 +9,12 @@ use serde_json::json;
 
 use crate::files::{path_param, png, target, target_path, texture, texture_param, written_port};
 use crate::port_type;
-use crate::{Groups, Matches, MeshValue, Written};
+use crate::{Groups, Matches, MeshValue, NeighboursValue, Written};
 
 pub(crate) struct Save;
 pub(crate) struct SaveMatches;
 pub(crate) struct SaveGroups;
+pub(crate) struct SaveNeighbours;
 
 impl NodeKind for Save {
     fn spec(&self) -> KindSpec {
@@ -79,18 +80,32 @@ impl NodeKind for SaveMatches {
             "tau": m.tau.is_finite().then_some(m.tau),
             "matches": m.matches.iter().map(match_json).collect::<Vec<_>>(),
         });
-        write_json(path, &doc, m.fingerprint())
+        write_json(path, &doc, Layout::Pretty, m.fingerprint())
     }
 }
 
-/// Writes `doc` as pretty JSON to `path` through a temporary file; the written record keeps
-/// the fingerprint of what it was made from.
+/// How a JSON document is laid out.
+#[derive(Clone, Copy, PartialEq)]
+enum Layout {
+    /// Indented, one value per line: for files people read.
+    Pretty,
+    /// One line: for lists of millions of numbers, which indented would be a line each.
+    Compact,
+}
+
+/// Writes `doc` as JSON to `path` through a temporary file; the written record keeps the
+/// fingerprint of what it was made from.
 fn write_json(
     path: std::path::PathBuf,
     doc: &serde_json::Value,
+    layout: Layout,
     from: sample_engine::value::Fingerprint,
 ) -> Result<Vec<Value>, NodeError> {
-    let text = serde_json::to_string_pretty(doc).map_err(|e| e.to_string())?;
+    let text = match layout {
+        Layout::Pretty => serde_json::to_string_pretty(doc),
+        Layout::Compact => serde_json::to_string(doc),
+    }
+    .map_err(|e| e.to_string())?;
     sample_mesh_io::write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string())?;
     Ok(vec![Arc::new(Written::of_bytes(path, from, text.as_bytes()))])
 }
@@ -134,6 +149,42 @@ impl NodeKind for SaveGroups {
                 "members": x.members.iter().map(match_json).collect::<Vec<_>>(),
             })).collect::<Vec<_>>(),
         });
-        write_json(path, &doc, g.fingerprint())
+        write_json(path, &doc, Layout::Pretty, g.fingerprint())
+    }
+}
+
+impl NodeKind for SaveNeighbours {
+    fn spec(&self) -> KindSpec {
+        KindSpec {
+            id: "save_neighbours",
+            version: 1,
+            doc: "Writes the k nearest neighbours of `knn` as one-line JSON: levels, finest first, each with eps and separation (mesh units), k, centres (vertex indices), and per centre its neighbours (vertex indices, nearest first) and their feature-space distances; shorter lists where fewer centres lie outside the separation.",
+            inputs: vec![PortSpec::new("neighbours", port_type::NEIGHBOURS, "from `knn`")],
+            outputs: vec![written_port()],
+            params: vec![path_param()],
+        }
+    }
+    fn has_effects(&self) -> bool {
+        true
+    }
+    fn writes(&self, params: &Params) -> Vec<std::path::PathBuf> {
+        target_path(params)
+    }
+    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+        let n = input::<NeighboursValue>(inputs, 0, "neighbours")?;
+        let path = target(params)?;
+        let level = |l: &sample_descriptor::knn::Neighbours| {
+            let lists = (0..l.centres.len()).map(|i| l.of(i));
+            json!({
+                "eps": l.eps,
+                "separation": l.separation,
+                "k": l.k,
+                "centres": l.centres,
+                "neighbours": lists.clone().map(|x| x.map(|(v, _)| v).collect::<Vec<_>>()).collect::<Vec<_>>(),
+                "distances": lists.map(|x| x.map(|(_, d)| d).collect::<Vec<_>>()).collect::<Vec<_>>(),
+            })
+        };
+        let doc = json!({ "levels": n.levels.iter().map(level).collect::<Vec<_>>() });
+        write_json(path, &doc, Layout::Compact, n.fingerprint())
     }
 }

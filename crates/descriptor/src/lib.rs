@@ -20,6 +20,7 @@ pub mod bvh;
 pub mod fixture;
 pub mod frames;
 pub mod heightmap;
+pub mod knn;
 pub mod lod;
 pub mod query;
 pub mod repeats;

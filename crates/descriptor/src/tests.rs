@@ -856,3 +856,76 @@ fn repeats_report() {
         );
     }
 }
+
+/// The k-d tree and the brute force give the same neighbour lists, float for float, at every
+/// level of a feature space; each list is ascending, never holds its centre or a centre
+/// within the separation, and is the same whatever the thread count.
+#[test]
+fn the_knn_tree_equals_the_brute_force_and_keeps_the_separation() {
+    use crate::knn::{Index, knn};
+    let fixture = Fixture::generate(9, 4, 4, 12_000);
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let views = space.views(&fixture.mesh);
+    let positions = fixture.mesh.positions();
+    for view in &views {
+        let sep = crate::scales::SEPARATION * view.eps;
+        let tree = knn(positions, view, 8, sep, Index::Tree, &|_| true).unwrap();
+        let brute = knn(positions, view, 8, sep, Index::BruteForce, &|_| true).unwrap();
+        assert_eq!(tree, brute, "eps {}", view.eps);
+        let one = with_threads(1, || knn(positions, view, 8, sep, Index::Tree, &|_| true).unwrap());
+        assert_eq!(tree, one);
+        assert!(tree.centres.len() > 50, "{} centres", tree.centres.len());
+        for (i, &c) in tree.centres.iter().enumerate() {
+            let list: Vec<(u32, f32)> = tree.of(i).collect();
+            assert_eq!(list.len(), 8, "centre {c}");
+            assert!(list.windows(2).all(|w| w[0].1 <= w[1].1), "centre {c}: {list:?}");
+            for &(v, _) in &list {
+                assert!(
+                    positions[v as usize].distance(positions[c as usize]) >= sep,
+                    "centre {c}, neighbour {v}"
+                );
+            }
+        }
+    }
+}
+
+/// At the scale a query on a key chooses, the key's nearest neighbours are the other keys
+/// (within half a feature radius of one's centre), never a dent (its negative), a round bump
+/// or a ridge.
+#[test]
+fn the_nearest_neighbours_of_a_key_are_the_other_keys() {
+    use crate::knn::{Index, knn};
+    let keys = 8;
+    let fixture = Fixture::generate(5, keys, 9, 40_000);
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let views = space.views(&fixture.mesh);
+    let positions = fixture.mesh.positions();
+    let query = fixture.centre_vertex(0);
+    let level = crate::scales::choose(positions, &views, query).1.unwrap();
+    let view = &views[level];
+    let found = knn(
+        positions,
+        view,
+        keys - 1,
+        crate::scales::SEPARATION * view.eps,
+        Index::Tree,
+        &|_| true,
+    )
+    .unwrap();
+    // The centre nearest the key's centre.
+    let (i, _) = found
+        .centres
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| (i, positions[c as usize].distance(positions[query])))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap();
+    let on: Vec<Option<usize>> = found
+        .of(i)
+        .map(|(v, _)| fixture.feature_at(positions[v as usize], 0.5))
+        .collect();
+    println!("eps {}: neighbours on features {on:?}", view.eps);
+    let on_keys = on.iter().filter(|f| f.is_some_and(|f| f > 0 && f < keys)).count();
+    assert!(on_keys * 10 >= 9 * on.len(), "{on:?}");
+    assert!(on.iter().flatten().all(|&f| f < keys), "{on:?}");
+}

@@ -6,6 +6,7 @@ mod groups;
 mod matches;
 mod mesh;
 mod moments;
+mod neighbours;
 mod written;
 
 pub use frames::FramesValue;
@@ -13,6 +14,7 @@ pub use groups::Groups;
 pub use matches::Matches;
 pub use mesh::MeshValue;
 pub use moments::{LevelMoments, MomentsValue};
+pub use neighbours::NeighboursValue;
 pub use written::Written;
 
 use std::any::Any;
@@ -158,6 +160,7 @@ pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), RegistryE
     registry.register_decoder(port_type::MOMENTS, MomentsValue::decode)?;
     registry.register_decoder(port_type::MATCHES, Matches::decode)?;
     registry.register_decoder(port_type::GROUPS, Groups::decode)?;
+    registry.register_decoder(port_type::NEIGHBOURS, NeighboursValue::decode)?;
     registry.register_decoder(port_type::WRITTEN, Written::decode)?;
     Ok(())
 }
