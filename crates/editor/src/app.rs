@@ -19,7 +19,7 @@ use sample_nodes::{port_type, similar_names};
 
 use crate::canvas::{self, NodeStatus, NodeView, PinRects, Viewer};
 use crate::inspector::{Inspected, InspectorPanel};
-use crate::view3d::{Marks, Renderer, ViewEvent, ViewPanel};
+use crate::view3d::{Coloring, Marks, Renderer, ViewEvent, ViewPanel};
 use crate::worker::{Outcome, Request, Worker};
 
 /// How the editor starts.
@@ -64,6 +64,9 @@ pub struct Editor {
     inspector: InspectorPanel,
     outcome: Option<Arc<Outcome>>,
     frame_secs: VecDeque<f32>,
+    /// The group of the `repeats` node shown by itself in the 3D view (its index, largest
+    /// first), if one is.
+    pub viewed_group: Option<usize>,
 }
 
 impl Editor {
@@ -102,6 +105,7 @@ impl Editor {
             inspector: InspectorPanel::default(),
             outcome: None,
             frame_secs: VecDeque::new(),
+            viewed_group: None,
         })
     }
 
@@ -626,13 +630,15 @@ impl Editor {
             ui.label(RichText::new("no mesh evaluated yet").weak());
             return;
         };
-        let marks = self.similar_node().map(|similar| Marks {
-            matches: self
-                .value(&similar, 0)
-                .and_then(|v| downcast::<Matches>(v))
-                .map(|m| m.matches.iter().map(|x| x.vertex).collect())
-                .unwrap_or_default(),
-            query: self.query_vertex(&similar),
+        let marks = self.viewed_group_marks().or_else(|| {
+            self.similar_node().map(|similar| Marks {
+                matches: self
+                    .value(&similar, 0)
+                    .and_then(|v| downcast::<Matches>(v))
+                    .map(|m| m.matches.iter().map(|x| x.vertex).collect())
+                    .unwrap_or_default(),
+                query: self.query_vertex(&similar),
+            })
         });
         match self.view.ui(ui, &mut self.renderer, mesh, fp, marks.as_ref()) {
             Some(ViewEvent::Picked(v)) => self.pick(v),
@@ -665,6 +671,8 @@ impl Editor {
         {
             Ok(()) => {
                 self.message = Some(format!("query = vertex {v}"));
+                // The marks go back to the query's matches.
+                self.viewed_group = None;
                 self.edited();
             }
             Err(e) => self.message = Some(e.to_string()),
@@ -704,17 +712,39 @@ impl Editor {
         }
     }
 
-    /// The groups of the first `repeats` node, largest first, each with a button that makes
-    /// its first member the `similar` node's query (so the copies of that feature are then
-    /// ranked, inspected and propagated from there).
-    fn groups_ui(&mut self, ui: &mut egui::Ui) {
-        let Some(repeats) = self
-            .doc
+    /// The node output the 3D view shows.
+    pub fn viewed_source(&self) -> Option<&(String, usize)> {
+        self.view.source.as_ref()
+    }
+
+    /// The first `repeats` node of the graph.
+    fn repeats_node(&self) -> Option<String> {
+        self.doc
             .nodes()
             .iter()
             .find(|n| n.kind == "repeats")
             .map(|n| n.id.clone())
-        else {
+    }
+
+    /// The members of the group viewed by itself ([`Editor::viewed_group`]) as the view's
+    /// marks: the group's first member as the query, the others as its matches.
+    pub fn viewed_group_marks(&self) -> Option<Marks> {
+        let repeats = self.repeats_node()?;
+        let groups = downcast::<Groups>(self.value(&repeats, 0)?)?;
+        let group = groups.groups.get(self.viewed_group?)?;
+        Some(Marks {
+            matches: group.members[1..].iter().map(|m| m.vertex).collect(),
+            query: group.members.first().map(|m| m.vertex),
+        })
+    }
+
+    /// The groups of the first `repeats` node, largest first, each with a toggle that shows
+    /// it by itself in the 3D view (the `repeats` mesh in its group colours, the group's
+    /// members marked, the first as the query) and a button that makes its first member the
+    /// `similar` node's query (so the copies of that feature are then ranked, inspected and
+    /// propagated from there).
+    fn groups_ui(&mut self, ui: &mut egui::Ui) {
+        let Some(repeats) = self.repeats_node() else {
             return;
         };
         ui.separator();
@@ -728,6 +758,7 @@ impl Editor {
             return;
         }
         let mut query = None;
+        let mut viewed = self.viewed_group;
         for (i, g) in groups.groups.iter().enumerate() {
             ui.horizontal(|ui| {
                 ui.label(format!(
@@ -736,10 +767,21 @@ impl Editor {
                     g.members.len(),
                     g.eps
                 ));
+                let on = viewed == Some(i);
+                if ui.selectable_label(on, format!("view group {}", i + 1)).clicked() {
+                    viewed = (!on).then_some(i);
+                }
                 if ui.button(format!("query from group {}", i + 1)).clicked() {
                     query = g.members.first().map(|m| m.vertex);
                 }
             });
+        }
+        if viewed != self.viewed_group {
+            self.viewed_group = viewed;
+            if viewed.is_some() {
+                self.view.source = self.mesh_output(&repeats).map(|k| (repeats, k));
+                self.view.coloring = Some(Coloring::VertexColors);
+            }
         }
         if let Some(v) = query {
             self.pick(v);

@@ -390,8 +390,30 @@ fn the_groups_of_repeats_are_listed_and_one_becomes_the_query() {
         .clone();
     assert!(!groups.is_empty(), "the planted keys make a group");
     h.get_by_label_contains(&format!("group 1: {} members", groups[0].members.len()));
+    // Viewed by itself: the 3D view shows the `repeats` mesh with the group's members marked,
+    // the first as the query; clicked again, the view goes back to the query's matches.
+    h.get_by_label("view group 1").click();
+    h.step();
+    let marks = h.state().viewed_group_marks().expect("group 1 viewed");
+    assert_eq!(marks.query, Some(groups[0].members[0].vertex));
+    let others: Vec<u32> = groups[0].members[1..].iter().map(|m| m.vertex).collect();
+    assert_eq!(marks.matches, others);
+    assert_eq!(
+        h.state().viewed_source().map(|(n, k)| (n.as_str(), *k)),
+        Some(("repeats", 1))
+    );
+    h.step();
+    h.get_by_label("view group 1").click();
+    h.step();
+    assert!(
+        h.state().viewed_group_marks().is_none(),
+        "clicked again, no group is viewed"
+    );
+    h.get_by_label("view group 1").click();
+    h.step();
     h.get_by_label("query from group 1").click();
     h.step();
+    assert!(h.state().viewed_group.is_none(), "a new query shows its own matches");
     let first = groups[0].members[0].vertex;
     assert_eq!(
         h.state().doc.node("similar").unwrap().params["query"],
