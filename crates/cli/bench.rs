@@ -34,8 +34,10 @@ pub(crate) struct BenchArgs {
     pub lod_accuracy: bool,
     /// Midpoint subdivisions of the mesh first.
     pub subdivide: usize,
-    /// Also time the k nearest neighbours (both indices) and the groups.
+    /// Also time the k nearest neighbours and the groups.
     pub repeats: bool,
+    /// With `repeats`, the brute force's neighbours too.
+    pub brute_force: bool,
 }
 
 /// Prints a line, ignoring a closed pipe (`sample bench | head` must not panic).
@@ -259,14 +261,14 @@ fn run(args: &BenchArgs) -> Result<()> {
         peak_rss_mib().unwrap_or(f64::NAN)
     );
     if args.repeats {
-        repeats(&mesh, &bvh, &views)?;
+        repeats(&mesh, &bvh, &views, args.brute_force)?;
     }
     Ok(())
 }
 
-/// The repeats stages after the feature space: the k nearest neighbours at every scale by
-/// both exact indices (checked equal), then the groups.
-fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>]) -> Result<()> {
+/// The repeats stages after the feature space: the k nearest neighbours at every scale by the
+/// tree (and by the brute force, checked equal, with `brute_force`), then the groups.
+fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>], brute_force: bool) -> Result<()> {
     use sample_descriptor::knn::{DEFAULT_K, Index, knn};
     use sample_descriptor::scales::SEPARATION;
     let positions = mesh.positions();
@@ -276,19 +278,29 @@ fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>]) -> Result<()> {
         let t = Instant::now();
         let tree = knn(positions, view, DEFAULT_K, sep, Index::Tree, &|_| true)?;
         let tree_secs = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let brute = knn(positions, view, DEFAULT_K, sep, Index::BruteForce, &|_| true)?;
-        let brute_secs = t.elapsed().as_secs_f64();
-        anyhow::ensure!(tree == brute, "the tree and the brute force differ at eps {}", view.eps);
+        let brute = if brute_force {
+            let t = Instant::now();
+            let brute = knn(positions, view, DEFAULT_K, sep, Index::BruteForce, &|_| true)?;
+            let secs = t.elapsed().as_secs_f64();
+            anyhow::ensure!(tree == brute, "the tree and the brute force differ at eps {}", view.eps);
+            brute_total += secs;
+            format!(", brute force {secs:.3} s (equal)")
+        } else {
+            String::new()
+        };
         say!(
-            "  knn (k {DEFAULT_K}) eps {:.4}, {:>7} centres: tree {tree_secs:.3} s, brute force {brute_secs:.3} s (equal)",
+            "  knn (k {DEFAULT_K}) eps {:.4}, {:>7} centres: tree {tree_secs:.3} s{brute}",
             view.eps,
             tree.centres.len()
         );
         tree_total += tree_secs;
-        brute_total += brute_secs;
     }
-    say!("  knn, every scale: tree {tree_total:.3} s, brute force {brute_total:.3} s");
+    let brute = if brute_force {
+        format!(", brute force {brute_total:.3} s")
+    } else {
+        String::new()
+    };
+    say!("  knn, every scale: tree {tree_total:.3} s{brute}");
     let (t, cpu) = (Instant::now(), cpu_secs());
     let groups = sample_descriptor::repeats::find(mesh, bvh, views, 16, 1f32.to_radians(), &|_| true)?;
     let secs = t.elapsed().as_secs_f64();

@@ -119,6 +119,10 @@ enum Command {
         /// scale by the k-d tree and by the brute force, and the groups (`repeats`).
         #[arg(long)]
         repeats: bool,
+        /// With --repeats, also time the k nearest neighbours by the brute force (checked
+        /// equal to the tree's).
+        #[arg(long)]
+        brute_force: bool,
     },
 }
 
@@ -148,6 +152,7 @@ fn main() -> ExitCode {
             lod_accuracy,
             subdivide,
             repeats,
+            brute_force,
         } => bench::main(bench::BenchArgs {
             mesh,
             vertices,
@@ -161,6 +166,7 @@ fn main() -> ExitCode {
             lod_accuracy,
             subdivide,
             repeats,
+            brute_force,
         }),
     }
 }

@@ -80,13 +80,14 @@ impl Neighbours {
     }
 }
 
-/// A level's candidate centres: its valid vertices, one per voxel of [`CENTRE_SPACING`] eps.
-pub fn centres(positions: &[Vec3], view: &View<'_>) -> Vec<u32> {
+/// A level's candidate centres: its valid vertices (a frame and a finite descriptor), one per
+/// voxel of `spacing` eps ([`CENTRE_SPACING`] for the neighbours), ascending.
+pub fn centres(positions: &[Vec3], view: &View<'_>, spacing: f32) -> Vec<u32> {
     let valid: Vec<bool> = (0..positions.len())
         .into_par_iter()
         .map(|v| view.frames.is_valid(v) && view.descriptors[v].iter().all(|z| z.is_finite()))
         .collect();
-    crate::sampling::thin(positions, &valid, CENTRE_SPACING * view.eps)
+    crate::sampling::thin(positions, &valid, spacing * view.eps)
 }
 
 /// The `k` nearest neighbours of every candidate centre of a level ([`centres`]), none within
@@ -100,7 +101,7 @@ pub fn knn(
     index: Index,
     progress: &(dyn Fn(f32) -> bool + Sync),
 ) -> Result<Neighbours, DescriptorError> {
-    let centres = centres(positions, view);
+    let centres = centres(positions, view, CENTRE_SPACING);
     let exact: Vec<Moments> = centres.iter().map(|&v| view.descriptors[v as usize]).collect();
     let points = snapped(&exact);
     let places: Vec<Vec3> = centres.iter().map(|&v| positions[v as usize]).collect();

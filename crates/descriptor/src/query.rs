@@ -54,6 +54,22 @@ pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
     out
 }
 
+/// [`distances`] at the vertices `at` alone; every other vertex is at +infinity.
+pub fn distances_at(descriptors: &[Moments], q: usize, at: &[u32]) -> Vec<f32> {
+    let zq = descriptors[q];
+    let mut out = vec![f32::INFINITY; descriptors.len()];
+    for &v in at {
+        let z = &descriptors[v as usize];
+        let mut s = 0f32;
+        for k in 0..MOMENTS {
+            let d = z[k] - zq[k];
+            s += d * d;
+        }
+        out[v as usize] = if s.is_nan() { f32::INFINITY } else { s.sqrt() };
+    }
+    out
+}
+
 /// Which vertices count as matches.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Selection {

@@ -19,13 +19,25 @@ use rayon::prelude::*;
 use sample_mesh::Mesh;
 
 use crate::bvh::TriangleBvh;
-use crate::scales::{CLEAR_JUMP, FEATURELESS_SHARE, View, choose, featureless, length, length_percentile};
+use crate::scales::{
+    CLEAR_JUMP, Candidates, FEATURELESS_SHARE, View, choose_among, featureless, length, length_percentile,
+};
 use crate::{DescriptorError, Match};
 
 /// Seed spacing, as a fraction of the bounding-box diagonal (twice the eps of the ladder's
 /// 3.07% rung): about 16 seeds along the diagonal. One seed on any copy of a feature is enough
 /// to find the others.
 pub const SEED_SPACING: f32 = 0.0614;
+
+/// Spacing of the vertices a seed's regions are ranked among, in eps (one valid vertex per
+/// voxel; see [`crate::knn::centres`]). Ranking among every vertex, each seed marked every
+/// vertex of each region's disc, six scales over: at coarse scales of a dense mesh a disc
+/// holds thousands. Among vertices this far apart a disc holds about 140 at any density.
+/// The groups kept are re-centred on the best vertex near each member ([`align`]). Measured
+/// on the 1M-vertex fixture: 23.0 s every vertex, 6.9 s at 0.15, 5.6 s at 0.25; at 0.25 and
+/// 0.5 the planted keys' recall fell (0.5 to 0.25 on two cases at 0.25), at 0.15 it is as
+/// with every vertex or better (docs/repeats.md).
+pub const CANDIDATE_SPACING: f32 = 0.15;
 
 /// One group of repeated regions.
 #[derive(Clone, Debug, PartialEq)]
@@ -79,6 +91,10 @@ pub fn find(
 ) -> Result<Vec<Group>, DescriptorError> {
     let positions = mesh.positions();
     let seeds = seeds(positions, views);
+    let centres: Vec<Candidates> = views
+        .iter()
+        .map(|v| Candidates::new(positions, v, crate::knn::centres(positions, v, CANDIDATE_SPACING)))
+        .collect();
     let bounds: Vec<PlainBounds> = views.iter().map(|v| PlainBounds::of(v.descriptors)).collect();
     // A seed that is plain at every level makes no group whatever level its query chooses:
     // it is passed over before the query (most seeds of a mostly flat mesh).
@@ -94,7 +110,7 @@ pub fn find(
             let group = if plain_everywhere(seed as usize) {
                 None
             } else {
-                seed_group(positions, views, &bounds, seed as usize)
+                seed_group(positions, views, &centres, &bounds, seed as usize)
             };
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if !progress(n as f32 / seeds.len().max(1) as f32) {
@@ -115,8 +131,14 @@ pub fn find(
 /// The group a seed's automatic choice makes ([`crate::scales::choose`]: its scale and the
 /// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
 /// the members are not yet re-centred or aligned (see [`align`]).
-fn seed_group(positions: &[Vec3], views: &[View<'_>], bounds: &[PlainBounds], seed: usize) -> Option<Group> {
-    let (levels, best) = choose(positions, views, seed);
+fn seed_group(
+    positions: &[Vec3],
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    seed: usize,
+) -> Option<Group> {
+    let (levels, best) = choose_among(positions, views, seed, Some(centres));
     let chosen = &levels[best?];
     let cut = chosen.cut?;
     let level = chosen.level;

@@ -120,6 +120,18 @@ impl PointGrid {
         }
     }
 
+    /// A grid over the points `subset` of `points` (indices into `points`), which visits and
+    /// reports them by those indices: [`PointGrid::for_each_within`] is then given the whole
+    /// `points`.
+    pub fn of_subset(points: &[Vec3], subset: &[u32], cell: f32) -> Self {
+        let chosen: Vec<Vec3> = subset.iter().map(|&i| points[i as usize]).collect();
+        let mut grid = Self::new(&chosen, cell);
+        for i in &mut grid.order {
+            *i = subset[*i as usize];
+        }
+        grid
+    }
+
     /// The side of the cells.
     pub fn cell(&self) -> f32 {
         self.cell

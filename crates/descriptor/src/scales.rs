@@ -299,18 +299,50 @@ pub const CLEAR_JUMP: f32 = 0.4;
 /// rungs its surroundings too, which differ between copies. Levels where the query vertex has
 /// no descriptor are skipped; `None` when it has none anywhere.
 pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (Vec<LevelChoice>, Option<usize>) {
+    choose_among(positions, views, vertex, None)
+}
+
+/// The vertices a level's regions may be centred at, when not every vertex.
+#[derive(Debug)]
+pub struct Candidates {
+    /// Ascending vertex indices.
+    pub vertices: Vec<u32>,
+    /// The same vertices in cells of the separation, for the non-overlap test.
+    pub grid: PointGrid,
+}
+
+impl Candidates {
+    /// A level's candidates: `vertices` (ascending) of `positions`.
+    pub fn new(positions: &[glam::Vec3], view: &View<'_>, vertices: Vec<u32>) -> Self {
+        let grid = PointGrid::of_subset(positions, &vertices, SEPARATION * view.eps);
+        Self { vertices, grid }
+    }
+}
+
+/// [`choose`] with the regions ranked among `candidates` alone, one set per level (the other
+/// vertices at +infinity), or among every vertex with `None`.
+pub fn choose_among(
+    positions: &[glam::Vec3],
+    views: &[View<'_>],
+    vertex: usize,
+    candidates: Option<&[Candidates]>,
+) -> (Vec<LevelChoice>, Option<usize>) {
     let levels: Vec<LevelChoice> = views
         .par_iter()
         .enumerate()
         .filter(|(_, view)| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite())
         .map(|(i, view)| {
-            let distances = query::distances(view.descriptors, vertex);
+            let distances = match candidates {
+                None => query::distances(view.descriptors, vertex),
+                Some(c) => query::distances_at(view.descriptors, vertex, &c[i].vertices),
+            };
+            let grid = candidates.map_or(view.grid, |c| &c[i].grid);
             let selection = Selection {
                 threshold: None,
                 k: Some(MAX_RANKED),
                 separation: SEPARATION * view.eps,
             };
-            let ranked = query::select(positions, &distances, vertex, &selection, Some(view.grid));
+            let ranked = query::select(positions, &distances, vertex, &selection, Some(grid));
             let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
             let cut = query::gap_cut(&sorted);
             LevelChoice {
