@@ -16,16 +16,18 @@
 //! - [`Index::Tree`]: a k-d tree over the descriptors, split at the median of the widest of
 //!   the 25 dimensions. The descriptors are a smooth function of a 2-dimensional surface, so
 //!   their intrinsic dimension is low and the tree prunes most of the set.
-//! - [`Index::BruteForce`]: every centre against every other, [`BLOCK`] centres at a time
+//! - [`Index::BruteForce`]: every centre against every other, eight centres at a time
 //!   against each candidate (the block's descriptors stay in registers; the sums of the block
 //!   are independent): quadratic in the centres.
 //!
-//! The node uses the tree: measured in `docs/repeats.md` (`sample bench --knn`).
+//! The node uses the tree: measured in `docs/repeats.md` (`sample bench --repeats
+//! --brute-force`).
 
 use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::DescriptorError;
+use crate::query::{LANES as BLOCK, squared_distance};
 use crate::scales::View;
 use crate::zernike::{MOMENTS, Moments};
 
@@ -34,9 +36,6 @@ pub const CENTRE_SPACING: f32 = 0.5;
 
 /// Neighbours per centre when a graph does not say.
 pub const DEFAULT_K: usize = 16;
-
-/// Centres per block of the brute force.
-pub const BLOCK: usize = 8;
 
 /// The rounding of the ranked descriptors, as a share of their typical length ([`snapped`]).
 pub const QUANTUM: f32 = 1e-3;
@@ -162,18 +161,7 @@ fn snapped(exact: &[Moments]) -> Vec<Moments> {
     exact.par_iter().map(|z| z.map(|x| (x / step).round() * step)).collect()
 }
 
-/// Squared Euclidean distance, summed in moment order (the same float wherever computed).
-#[inline]
-fn distance2(a: &Moments, b: &Moments) -> f32 {
-    let mut s = 0f32;
-    for m in 0..MOMENTS {
-        let d = a[m] - b[m];
-        s += d * d;
-    }
-    s
-}
-
-/// [`distance2`] if it does not exceed `bound`: the sum is abandoned once a partial sum
+/// [`squared_distance`] if it does not exceed `bound`: the sum is abandoned once a partial sum
 /// exceeds it (partial sums only grow, in floats too), most of it in the first moments,
 /// the low orders, which vary most.
 #[inline]
@@ -249,13 +237,16 @@ impl Best {
     /// their distances from the exact descriptors, in that order (ties: the lower vertex).
     fn write(&self, centres: &[u32], exact: &[Moments], i: usize, out: &mut [(u32, f32)]) {
         for (o, &(_, j)) in out.iter_mut().zip(&self.items) {
-            *o = (centres[j as usize], distance2(&exact[i], &exact[j as usize]).sqrt());
+            *o = (
+                centres[j as usize],
+                squared_distance(&exact[i], &exact[j as usize]).sqrt(),
+            );
         }
         out[..self.items.len()].sort_unstable_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
     }
 }
 
-/// Centres `first..first + count` against every centre, [`BLOCK`] at a time.
+/// Centres `first..first + count` against every centre, eight at a time.
 #[allow(clippy::too_many_arguments)]
 fn brute_force(
     points: &[Moments],
@@ -278,6 +269,8 @@ fn brute_force(
         }
         let mut bounds = [f32::INFINITY; BLOCK];
         for (j, p) in points.iter().enumerate() {
+            // The block's descriptors in a local array, so that they stay in registers (through
+            // `query::squared_distances`' references this loop measured 1.6 times slower).
             let mut s = [0f32; BLOCK];
             for m in 0..MOMENTS {
                 for b in 0..BLOCK {

@@ -16,39 +16,58 @@ use crate::heightmap::Grid;
 use crate::sampling::{GrowingGrid, PointGrid};
 use crate::zernike::{MOMENTS, Moments};
 
+/// Lanes of [`squared_distances`].
+pub(crate) const LANES: usize = 8;
+
+/// The squared distances from `one` to each of `many`: eight independent sums in flight
+/// instead of one chain of 25 dependent additions, each still taken in moment order, so each
+/// is the same float as [`squared_distance`]'s (`(a - b)²` and `(b - a)²` are equal floats).
+#[inline]
+pub(crate) fn squared_distances(one: &Moments, many: [&Moments; LANES]) -> [f32; LANES] {
+    let mut s = [0f32; LANES];
+    for k in 0..MOMENTS {
+        for j in 0..LANES {
+            let d = many[j][k] - one[k];
+            s[j] += d * d;
+        }
+    }
+    s
+}
+
+/// The squared distance between two descriptors, summed in moment order.
+#[inline]
+pub(crate) fn squared_distance(a: &Moments, b: &Moments) -> f32 {
+    let mut s = 0f32;
+    for k in 0..MOMENTS {
+        let d = a[k] - b[k];
+        s += d * d;
+    }
+    s
+}
+
+/// A distance from its square; NaN (a vertex without a descriptor) is +infinity.
+fn finish(s: f32) -> f32 {
+    if s.is_nan() { f32::INFINITY } else { s.sqrt() }
+}
+
 /// Euclidean distance in feature space from descriptor `q` to every descriptor. Vertices
 /// without a descriptor (NaN) are at +infinity.
 pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
-    // Eight vertices at a time: eight independent sums in flight instead of one chain of 25
-    // dependent additions, each vertex's sum still taken in moment order (the same float).
-    const BLOCK: usize = 8;
     let zq = descriptors[q];
-    let finish = |s: f32| if s.is_nan() { f32::INFINITY } else { s.sqrt() };
     let mut out = vec![0f32; descriptors.len()];
     out.par_chunks_mut(1024)
         .zip(descriptors.par_chunks(1024))
         .for_each(|(out, zs)| {
-            let mut blocks = out.chunks_exact_mut(BLOCK).zip(zs.chunks_exact(BLOCK));
+            let mut blocks = out.chunks_exact_mut(LANES).zip(zs.chunks_exact(LANES));
             for (o, z) in &mut blocks {
-                let mut s = [0f32; BLOCK];
-                for k in 0..MOMENTS {
-                    for j in 0..BLOCK {
-                        let d = z[j][k] - zq[k];
-                        s[j] += d * d;
-                    }
-                }
-                for j in 0..BLOCK {
+                let s = squared_distances(&zq, std::array::from_fn(|j| &z[j]));
+                for j in 0..LANES {
                     o[j] = finish(s[j]);
                 }
             }
-            let done = out.len() / BLOCK * BLOCK;
+            let done = out.len() / LANES * LANES;
             for (o, z) in out[done..].iter_mut().zip(&zs[done..]) {
-                let mut s = 0f32;
-                for k in 0..MOMENTS {
-                    let d = z[k] - zq[k];
-                    s += d * d;
-                }
-                *o = finish(s);
+                *o = finish(squared_distance(z, &zq));
             }
         });
     out
@@ -58,14 +77,15 @@ pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
 pub fn distances_at(descriptors: &[Moments], q: usize, at: &[u32]) -> Vec<f32> {
     let zq = descriptors[q];
     let mut out = vec![f32::INFINITY; descriptors.len()];
-    for &v in at {
-        let z = &descriptors[v as usize];
-        let mut s = 0f32;
-        for k in 0..MOMENTS {
-            let d = z[k] - zq[k];
-            s += d * d;
+    let mut blocks = at.chunks_exact(LANES);
+    for vs in &mut blocks {
+        let s = squared_distances(&zq, std::array::from_fn(|j| &descriptors[vs[j] as usize]));
+        for j in 0..LANES {
+            out[vs[j] as usize] = finish(s[j]);
         }
-        out[v as usize] = if s.is_nan() { f32::INFINITY } else { s.sqrt() };
+    }
+    for &v in blocks.remainder() {
+        out[v as usize] = finish(squared_distance(&descriptors[v as usize], &zq));
     }
     out
 }

@@ -2,7 +2,8 @@
 //!
 //! Seeds are spread over the mesh (one valid vertex per voxel of [`SEED_SPACING`] times the
 //! bounding-box diagonal). Each seed is queried as a user's pick would be
-//! ([`crate::scales::choose`]: its own scale, separation and count), so a group's scale is
+//! ([`crate::scales::choose_among`]: its own scale, separation and count, the regions ranked
+//! among each level's valid vertices [`CANDIDATE_SPACING`] eps apart), so a group's scale is
 //! chosen as in the zero-parameter retrieval. A seed makes a candidate group when its chosen
 //! level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one match before it
 //! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
