@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::fixture::Fixture;
-use sample_descriptor::scales::{Casting, LADDER, Level, Sampling, View};
+use sample_descriptor::scales::{Casting, LADDER, Level, Receivers, Sampling, View};
 use sample_descriptor::{Overrides, run_auto_query};
 use sample_mesh::Mesh;
 
@@ -77,8 +77,42 @@ fn steal_ticks() -> Option<(u64, u64)> {
     Some((steal, values.iter().take(8).sum()))
 }
 
-/// At every rung the level of detail simplifies: its size and the region descriptors'
-/// errors against the exact path ([`sample_descriptor::lod::accuracy`]).
+/// A stage's wall and CPU seconds, summed over the scales.
+#[derive(Clone, Copy, Default)]
+struct StageTime {
+    wall: f64,
+    cpu: f64,
+}
+
+/// A running stage: its start on the wall clock and on the process's CPU clock.
+struct StageClock {
+    wall: Instant,
+    cpu: Option<f64>,
+}
+
+impl StageClock {
+    fn start() -> StageClock {
+        StageClock {
+            wall: Instant::now(),
+            cpu: cpu_secs(),
+        }
+    }
+
+    /// Adds the time since the start to `total`; returns the wall seconds.
+    fn stop(self, total: &mut StageTime) -> f64 {
+        let wall = self.wall.elapsed().as_secs_f64();
+        total.wall += wall;
+        if let (Some(a), Some(b)) = (self.cpu, cpu_secs()) {
+            total.cpu += b - a;
+        }
+        wall
+    }
+}
+
+/// At every rung where the receivers are thinned, their frames' and region descriptors'
+/// errors against every vertex ([`sample_descriptor::receivers::accuracy`]); where the level
+/// of detail simplifies, its size and the region descriptors' errors against the exact path
+/// ([`sample_descriptor::lod::accuracy`]).
 fn lod_accuracy(mesh: &Mesh, label: &str) -> Result<()> {
     say!(
         "mesh: {label}: {} vertices, {} faces; error = |lod - exact|, relative to |exact| and to the median distance between two descriptors",
@@ -89,6 +123,26 @@ fn lod_accuracy(mesh: &Mesh, label: &str) -> Result<()> {
     let bvh = TriangleBvh::build(mesh);
     for f in LADDER {
         let eps = f * mesh.diagonal();
+        match sample_descriptor::receivers::accuracy(mesh, &adjacency, &bvh, eps, 16)? {
+            None => say!("  eps {:.2}% diag: every vertex a receiver", 100.0 * f),
+            Some(a) => say!(
+                "  eps {:.2}% diag: receivers {} of {} vertices; normals off by median {:.3} p99 {:.3} max {:.3} degrees; descriptors relative error median {:.4} p99 {:.4}; against the median distance median {:.4} p99 {:.4} max {:.4} (the exact ones from a vertex to the next: {:.4} / {:.4} / {:.4})",
+                100.0 * f,
+                a.receivers.0,
+                a.receivers.1,
+                a.normal_degrees.0,
+                a.normal_degrees.1,
+                a.normal_degrees.2,
+                a.relative.0,
+                a.relative.1,
+                a.against_spread.0,
+                a.against_spread.1,
+                a.against_spread.2,
+                a.neighbour_change.0,
+                a.neighbour_change.1,
+                a.neighbour_change.2
+            ),
+        }
         let Some(lod) = sample_descriptor::lod::for_scale(mesh, eps, 16) else {
             say!(
                 "  eps {:.2}% diag: cast exactly (the mesh is not finer than the cells)",
@@ -158,17 +212,26 @@ fn run(args: &BenchArgs) -> Result<()> {
     let (t_all, cpu_all) = (Instant::now(), cpu_secs());
     let mut levels = Vec::new();
     let mut descriptors = Vec::new();
+    // Each stage's (wall, cpu) seconds summed over the scales: frames, heightmaps, blur.
+    let mut stages = [StageTime::default(); 3];
     for eps in ladder {
-        let (t, cpu) = (Instant::now(), cpu_secs());
-        let level = Level::new(&mesh, &adjacency, eps, sampling)?;
-        let frames_secs = t.elapsed().as_secs_f64();
-        let t = Instant::now();
+        let cpu = cpu_secs();
+        let clock = StageClock::start();
+        // The exact path: heightmaps through the whole mesh, frames and blur at every vertex.
+        let receivers = if args.exact {
+            Receivers::Every
+        } else {
+            Receivers::Thinned
+        };
+        let level = Level::with_receivers(&mesh, &adjacency, eps, sampling, receivers)?;
+        let frames_secs = clock.stop(&mut stages[0]);
+        let clock = StageClock::start();
         let casting = if args.exact { Casting::Exact } else { Casting::Lod };
         let m = level.moments_cast(&mesh, &bvh, 16, true, casting, &mut |_| true)?;
-        let moments_secs = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        descriptors.push(level.blur(&mesh, &m, &mut |_| true)?);
-        let blur_secs = t.elapsed().as_secs_f64();
+        let moments_secs = clock.stop(&mut stages[1]);
+        let clock = StageClock::start();
+        descriptors.push(level.blur_with(&mesh, &m, receivers, &mut |_| true)?);
+        let blur_secs = clock.stop(&mut stages[2]);
         let cpu = match (cpu, cpu_secs()) {
             (Some(a), Some(b)) => format!("  (cpu {:.3} s)", b - a),
             _ => String::new(),
@@ -183,6 +246,14 @@ fn run(args: &BenchArgs) -> Result<()> {
             blur_secs
         );
         levels.push(level);
+    }
+    for (name, stage) in ["frames", "heightmaps + Zernike", "blur"].iter().zip(&stages) {
+        say!(
+            "  {:<28} {:>9.3} s   (cpu {:.3} s), every scale",
+            name,
+            stage.wall,
+            stage.cpu
+        );
     }
     timed("feature space (all scales)", t_all.elapsed().as_secs_f64(), cpu_all);
     if let (Some((s0, t0)), Some((s1, t1))) = (steal_start, steal_ticks()) {

@@ -107,8 +107,10 @@ enum Command {
         /// detail (the reference the level of detail is measured against).
         #[arg(long)]
         exact: bool,
-        /// Measure the level of detail's accuracy instead: at every scale it simplifies, the
-        /// region descriptors through it against the exact ones.
+        /// Measure the fast path's accuracy instead: at every scale where the receivers are
+        /// thinned, their frames and region descriptors against every vertex's; at every
+        /// scale the level of detail simplifies, the region descriptors through it against
+        /// the exact ones.
         #[arg(long)]
         lod_accuracy: bool,
         /// Subdivide the mesh (midpoints) this many times first, to make a dense mesh of a

@@ -16,7 +16,7 @@ impl NodeKind for RegionBlur {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "region_blur",
-            version: 4,
+            version: 5,
             doc: "Region descriptors at every scale: Gaussian average (sigma = eps/2) of the moments within eps.",
             inputs: vec![
                 PortSpec::new("heightmaps", port_type::FRAMES, "for the positions and eps"),

@@ -17,7 +17,7 @@ impl NodeKind for Zernike {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "zernike",
-            version: 3,
+            version: 4,
             doc: "Heightmaps cast at every scale's sources, projected on the 25 Zernike polynomials (order <= 8, m >= 0).",
             inputs: vec![PortSpec::new("heightmaps", port_type::FRAMES, "from `heightmap`")],
             outputs: vec![PortSpec::new(

@@ -209,11 +209,122 @@ pub fn blur_from_sources(
 ) -> Option<Vec<Moments>> {
     assert_eq!(sources.len(), moments.len());
     let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
-    let grid = crate::sampling::PointGrid::new(&points, eps);
+    blur_at(&points, moments, eps, positions, progress)
+}
+
+/// [`blur_from_sources`] where the mesh is dense: equation (5) is evaluated at one vertex per
+/// voxel of `spacing` (a fraction of eps), and every other vertex takes the value at its own
+/// position of a linear fit made at its voxel's vertex ([`linear_fits`]). Applied only where
+/// the voxels hold at least `min_reduction` vertices each on average; else every vertex is a
+/// receiver. Deterministic as [`blur_from_sources`] is.
+pub fn blur_from_sources_thinned(
+    positions: &[Vec3],
+    sources: &[u32],
+    moments: &[Moments],
+    eps: f32,
+    spacing: f32,
+    min_reduction: f32,
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Vec<Moments>> {
+    assert_eq!(sources.len(), moments.len());
+    let every = vec![true; positions.len()];
+    let (kept, owner) = crate::sampling::thin_with_owners(positions, &every, spacing);
+    if (kept.len() as f32) * min_reduction > positions.len() as f32 {
+        return blur_from_sources(positions, sources, moments, eps, progress);
+    }
+    let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
+    let receivers: Vec<Vec3> = kept.iter().map(|&i| positions[i as usize]).collect();
+    let at_kept = blur_at(&points, moments, eps, &receivers, &mut |f| progress(0.8 * f))?;
+    let fits = linear_fits(&receivers, &at_kept, 2.0 * spacing);
+    if !progress(0.9) {
+        return None;
+    }
+    Some(
+        (0..positions.len())
+            .into_par_iter()
+            .map(|v| {
+                let k = owner[v] as usize;
+                let (value, gradient) = &fits[k];
+                let d = positions[v] - receivers[k];
+                std::array::from_fn(|q| value[q] + gradient[q].dot(d))
+            })
+            .collect(),
+    )
+}
+
+/// The value and the gradient of a field of moments (`values` at `points`) at each point: the
+/// Gaussian-weighted (sigma = `radius` / 2, cut off at `radius`) least-squares linear fit to
+/// the finite values around it (moving least squares of degree one). A linear field is
+/// reproduced exactly, so a vertex near a mesh's border, whose neighbours all lie on one
+/// side, is not pulled towards the inside as a weighted average would pull it (that was 33%
+/// of the median distance between two descriptors at the 99th percentile on the planted
+/// fixture's border). The gradient's terms get a small ridge, which keeps the fit defined
+/// along the normal, where points on a surface do not spread. NaN where the point's own
+/// value is NaN.
+fn linear_fits(points: &[Vec3], values: &[Moments], radius: f32) -> Vec<(Moments, [Vec3; MOMENTS])> {
+    let finite: Vec<u32> = (0..points.len() as u32)
+        .filter(|&i| values[i as usize][0].is_finite())
+        .collect();
+    let grid = crate::sampling::PointGrid::of_subset(points, &finite, radius);
+    let minus_inv_two_sigma2 = -2.0 / (radius * radius);
+    let inv = 1.0 / f64::from(radius);
+    let undefined = ([f32::NAN; MOMENTS], [Vec3::splat(f32::NAN); MOMENTS]);
+    (0..points.len())
+        .into_par_iter()
+        .map_init(Vec::new, |near: &mut Vec<(u32, f64)>, k| {
+            if !values[k][0].is_finite() {
+                return undefined;
+            }
+            let p = points[k];
+            near.clear();
+            grid.for_each_within(points, p, radius, |j, d2| {
+                near.push((j, f64::from(d2 * minus_inv_two_sigma2).exp()));
+            });
+            // The weighted normal equations of (1, d), d the offset in radii.
+            let mut m = glam::DMat4::ZERO;
+            for &(j, w) in near.iter() {
+                let d = (points[j as usize] - p).as_dvec3() * inv;
+                let x = glam::DVec4::new(1.0, d.x, d.y, d.z);
+                m += glam::DMat4::from_cols(x * x.x, x * x.y, x * x.z, x * x.w) * w;
+            }
+            let ridge = 1e-3 * m.x_axis.x;
+            m.y_axis.y += ridge;
+            m.z_axis.z += ridge;
+            m.w_axis.w += ridge;
+            let m = m.inverse();
+            // The fit's value and gradient: M^-1 times the weighted sums of x z, per moment
+            // (the gradient back in mesh units).
+            let (mut value, mut gradient) = ([0f32; MOMENTS], [Vec3::ZERO; MOMENTS]);
+            let scale = inv as f32;
+            for &(j, w) in near.iter() {
+                let d = (points[j as usize] - p).as_dvec3() * inv;
+                let c = (m * glam::DVec4::new(1.0, d.x, d.y, d.z)) * w;
+                let (c0, cg) = (c.x as f32, Vec3::new(c.y as f32, c.z as f32, c.w as f32) * scale);
+                let z = &values[j as usize];
+                for q in 0..MOMENTS {
+                    value[q] += c0 * z[q];
+                    gradient[q] += cg * z[q];
+                }
+            }
+            (value, gradient)
+        })
+        .collect()
+}
+
+/// The Gaussian-weighted average (sigma = eps / 2, cut off at eps) of `moments` at `points`,
+/// evaluated at each of `receivers`; NaN where no point lies within eps.
+fn blur_at(
+    points: &[Vec3],
+    moments: &[Moments],
+    eps: f32,
+    receivers: &[Vec3],
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Vec<Moments>> {
+    let grid = crate::sampling::PointGrid::new(points, eps);
     let minus_inv_two_sigma2 = -2.0 / (eps * eps);
     let r2 = eps * eps;
-    let mut out = Vec::with_capacity(positions.len());
-    for (c, chunk) in positions.chunks(RECEIVER_CHUNK * 8).enumerate() {
+    let mut out = Vec::with_capacity(receivers.len());
+    for (c, chunk) in receivers.chunks(RECEIVER_CHUNK * 8).enumerate() {
         let part = grid.map_receivers(chunk, |near: &mut SourceScratch, i, candidates| {
             let p = chunk[i];
             near.weigh(
@@ -238,7 +349,7 @@ pub fn blur_from_sources(
             }
         });
         out.extend(part);
-        if !progress(((c + 1) * RECEIVER_CHUNK * 8).min(positions.len()) as f32 / positions.len().max(1) as f32) {
+        if !progress(((c + 1) * RECEIVER_CHUNK * 8).min(receivers.len()) as f32 / receivers.len().max(1) as f32) {
             return None;
         }
     }

@@ -137,87 +137,154 @@ const SAME_SIDE_COS: f32 = 0.5;
 /// [`fallback_basis`] is used, as in [`compute_frames`].
 pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32, sources: &[u32]) -> Frames {
     let ring_normals = mesh.area_weighted_normals(adjacency);
+    let all: Vec<u32> = (0..mesh.vertex_count() as u32).collect();
+    Frames::from_rows(frames_at(mesh, &ring_normals, radius, sources, &all))
+}
+
+/// [`compute_frames_at_scale`] where the mesh is dense: the frames are estimated at one
+/// vertex per voxel of `spacing` (a fraction of the radius) and every other vertex takes its
+/// voxel's frame, unless that frame's normal is more than 60 degrees from the vertex's own
+/// one-ring normal (the other side of a thin part, or across a sharp edge: those vertices,
+/// and those `exact` lists, are estimated themselves; `exact` is given which vertices have a
+/// normal, what [`Frames::is_valid`] will say). Applied only where the voxels hold at
+/// least `min_reduction` vertices each on average; else every vertex is estimated. The
+/// frames' normals are averages over sigma = radius / 2, so a neighbour's frame a fraction of
+/// `spacing` away differs from the vertex's own by a fraction of that: the error is measured
+/// in the tests and in `docs/large-meshes.md`.
+pub fn compute_frames_at_scale_thinned(
+    mesh: &Mesh,
+    adjacency: &VertexFaces,
+    radius: f32,
+    sources: &[u32],
+    spacing: f32,
+    min_reduction: f32,
+    exact: impl FnOnce(&[bool]) -> Vec<u32>,
+) -> Frames {
+    let ring_normals = mesh.area_weighted_normals(adjacency);
+    let has_normal: Vec<bool> = ring_normals.iter().map(|&n| n != Vec3::ZERO).collect();
+    let valid = has_normal.iter().filter(|&&v| v).count();
+    let exact = exact(&has_normal);
+    let (kept, owner) = crate::sampling::thin_with_owners(mesh.positions(), &has_normal, spacing);
+    if (kept.len() as f32) * min_reduction > valid as f32 {
+        let all: Vec<u32> = (0..mesh.vertex_count() as u32).collect();
+        return Frames::from_rows(frames_at(mesh, &ring_normals, radius, sources, &all));
+    }
+
+    let at_kept = frames_at(mesh, &ring_normals, radius, sources, &kept);
+    let mut rows: Vec<(Vec3, Vec3, Vec3, FrameKind)> = (0..mesh.vertex_count())
+        .into_par_iter()
+        .map(|v| match owner[v] {
+            u32::MAX => (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid),
+            k => at_kept[k as usize],
+        })
+        .collect();
+    // The vertices whose voxel's frame faces away from their own normal.
+    let mut own: Vec<u32> = (0..mesh.vertex_count() as u32)
+        .into_par_iter()
+        .filter(|&v| {
+            let (n, _, _, kind) = rows[v as usize];
+            kind != FrameKind::Invalid && n.dot(ring_normals[v as usize]) <= SAME_SIDE_COS
+        })
+        .collect();
+    own.extend(exact);
+    own.par_sort_unstable();
+    own.dedup();
+    for (&v, row) in own.iter().zip(frames_at(mesh, &ring_normals, radius, sources, &own)) {
+        rows[v as usize] = row;
+    }
+    Frames::from_rows(rows)
+}
+
+/// One (normal, tangent, bitangent, kind) row per vertex of `targets`, in their order: the
+/// estimate of [`compute_frames_at_scale`] from the one-ring normals of `sources`.
+fn frames_at(
+    mesh: &Mesh,
+    ring_normals: &[Vec3],
+    radius: f32,
+    sources: &[u32],
+    targets: &[u32],
+) -> Vec<(Vec3, Vec3, Vec3, FrameKind)> {
     let positions = mesh.positions();
     let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
     let normals: Vec<Vec3> = sources.iter().map(|&i| ring_normals[i as usize]).collect();
     let grid = crate::sampling::PointGrid::new(&points, radius.max(f32::MIN_POSITIVE));
     let minus_inv_two_sigma2 = -2.0 / (radius * radius);
     let r2 = radius * radius;
-    let per_vertex: Vec<(Vec3, Vec3, Vec3, FrameKind)> =
-        grid.map_receivers(positions, |near: &mut SourceScratch, v, candidates| {
-            let own = ring_normals[v];
-            if own == Vec3::ZERO {
-                return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
+    let receivers: Vec<Vec3> = targets.iter().map(|&v| positions[v as usize]).collect();
+    grid.map_receivers(&receivers, |near: &mut SourceScratch, i, candidates| {
+        let v = targets[i] as usize;
+        let own = ring_normals[v];
+        if own == Vec3::ZERO {
+            return (Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, FrameKind::Invalid);
+        }
+        let p = positions[v];
+        // Each source within the radius with its Gaussian weight, computed once for both passes.
+        near.weigh(
+            candidates,
+            |j| points[j as usize].distance_squared(p),
+            r2,
+            minus_inv_two_sigma2,
+        );
+        let near = near.sources.iter().zip(&near.weights).map(|(&j, &w)| (j, f64::from(w)));
+        // Pass 1: the sources in the vertex's own hemisphere.
+        let mut sum = glam::DVec3::ZERO;
+        for (j, w) in near.clone() {
+            let n = normals[j as usize];
+            if n.dot(own) > 0.0 {
+                sum += n.as_dvec3() * w;
             }
-            let p = positions[v];
-            // Each source within the radius with its Gaussian weight, computed once for both passes.
-            near.weigh(
-                candidates,
-                |j| points[j as usize].distance_squared(p),
-                r2,
-                minus_inv_two_sigma2,
-            );
-            let near = near.sources.iter().zip(&near.weights).map(|(&j, &w)| (j, f64::from(w)));
-            // Pass 1: the sources in the vertex's own hemisphere.
-            let mut sum = glam::DVec3::ZERO;
-            for (j, w) in near.clone() {
-                let n = normals[j as usize];
-                if n.dot(own) > 0.0 {
-                    sum += n.as_dvec3() * w;
+        }
+        let first = match sum.normalize_or_zero().as_vec3() {
+            Vec3::ZERO => own,
+            n => n,
+        };
+        // Pass 2: those within 60 degrees of the first average, with the second moments of
+        // their normals (world axes) for the tangent.
+        let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
+        for (j, w) in near {
+            let m = normals[j as usize];
+            if m.dot(first) > SAME_SIDE_COS {
+                let m = m.as_dvec3();
+                sum += m * w;
+                for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
+                    .into_iter()
+                    .enumerate()
+                {
+                    moments[k] += w * v;
                 }
+                total += w;
             }
-            let first = match sum.normalize_or_zero().as_vec3() {
-                Vec3::ZERO => own,
-                n => n,
-            };
-            // Pass 2: those within 60 degrees of the first average, with the second moments of
-            // their normals (world axes) for the tangent.
-            let (mut sum, mut moments, mut total) = (glam::DVec3::ZERO, [0f64; 6], 0f64);
-            for (j, w) in near {
-                let m = normals[j as usize];
-                if m.dot(first) > SAME_SIDE_COS {
-                    let m = m.as_dvec3();
-                    sum += m * w;
-                    for (k, v) in [m.x * m.x, m.x * m.y, m.x * m.z, m.y * m.y, m.y * m.z, m.z * m.z]
-                        .into_iter()
-                        .enumerate()
-                    {
-                        moments[k] += w * v;
-                    }
-                    total += w;
-                }
-            }
-            let n = match sum.normalize_or_zero().as_vec3() {
-                Vec3::ZERO => first,
-                n => n,
-            };
-            let (e1, e2) = fallback_basis(n);
-            // The normals' spread on the tangent plane, in the (e1, e2) basis: u^T M v.
-            let [xx, xy, xz, yy, yz, zz] = moments;
-            let form = |u: glam::DVec3, v: glam::DVec3| {
-                u.x * (xx * v.x + xy * v.y + xz * v.z)
-                    + u.y * (xy * v.x + yy * v.y + yz * v.z)
-                    + u.z * (xz * v.x + yz * v.y + zz * v.z)
-            };
-            let (d1, d2) = (e1.as_dvec3(), e2.as_dvec3());
-            let (a, b, c) = (form(d1, d1), form(d1, d2), form(d2, d2));
-            let half_diff = 0.5 * (a - c);
-            let root = (half_diff * half_diff + b * b).sqrt();
-            if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
-                return (n, e1, e2, FrameKind::Fallback);
-            }
-            let theta = 0.5 * (2.0 * b).atan2(a - c);
-            let (e1d, e2d) = (e1.as_dvec3(), e2.as_dvec3());
-            let mut t1 = e1d * theta.cos() + e2d * theta.sin();
-            if t1.dot(e1d) < 0.0 || (t1.dot(e1d) == 0.0 && t1.dot(e2d) < 0.0) {
-                t1 = -t1;
-            }
-            let t1 = t1.normalize().as_vec3();
-            // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
-            let t1 = (t1 - n * n.dot(t1)).normalize();
-            (n, t1, n.cross(t1), FrameKind::Principal)
-        });
-    Frames::from_rows(per_vertex)
+        }
+        let n = match sum.normalize_or_zero().as_vec3() {
+            Vec3::ZERO => first,
+            n => n,
+        };
+        let (e1, e2) = fallback_basis(n);
+        // The normals' spread on the tangent plane, in the (e1, e2) basis: u^T M v.
+        let [xx, xy, xz, yy, yz, zz] = moments;
+        let form = |u: glam::DVec3, v: glam::DVec3| {
+            u.x * (xx * v.x + xy * v.y + xz * v.z)
+                + u.y * (xy * v.x + yy * v.y + yz * v.z)
+                + u.z * (xz * v.x + yz * v.y + zz * v.z)
+        };
+        let (d1, d2) = (e1.as_dvec3(), e2.as_dvec3());
+        let (a, b, c) = (form(d1, d1), form(d1, d2), form(d2, d2));
+        let half_diff = 0.5 * (a - c);
+        let root = (half_diff * half_diff + b * b).sqrt();
+        if total == 0.0 || 2.0 * root < ANISOTROPY_TOLERANCE * total {
+            return (n, e1, e2, FrameKind::Fallback);
+        }
+        let theta = 0.5 * (2.0 * b).atan2(a - c);
+        let (e1d, e2d) = (e1.as_dvec3(), e2.as_dvec3());
+        let mut t1 = e1d * theta.cos() + e2d * theta.sin();
+        if t1.dot(e1d) < 0.0 || (t1.dot(e1d) == 0.0 && t1.dot(e2d) < 0.0) {
+            t1 = -t1;
+        }
+        let t1 = t1.normalize().as_vec3();
+        // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
+        let t1 = (t1 - n * n.dot(t1)).normalize();
+        (n, t1, n.cross(t1), FrameKind::Principal)
+    })
 }
 
 /// Relative spread `|l1 - l2| / (l1 + l2 + ...)` of the normals' tangent components below which

@@ -23,6 +23,7 @@ pub mod heightmap;
 pub mod knn;
 pub mod lod;
 pub mod query;
+pub mod receivers;
 pub mod repeats;
 pub mod retrieval;
 pub mod sampling;

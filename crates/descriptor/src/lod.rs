@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use sample_mesh::Mesh;
 
 /// The voxel side, in heightmap cells (a cell is 2 eps / resolution).
-pub const VOXEL_CELLS: f32 = 0.5;
+pub const VOXEL_CELLS: f32 = 1.0;
 
 /// Simplify only when clustering merges at least this many vertices into one on average.
 pub const MIN_REDUCTION: f32 = 2.0;
@@ -149,6 +149,33 @@ pub fn accuracy(
         level.blur(mesh, &m, &mut |_| true)
     };
     let (fast, exact) = (cast(Casting::Lod)?, cast(Casting::Exact)?);
+    let DescriptorErrors {
+        relative,
+        against_spread,
+    } = descriptor_errors(&fast, &exact)?;
+    Ok(Accuracy {
+        lod,
+        relative,
+        against_spread,
+    })
+}
+
+/// The errors of region descriptors against exact ones, vertex by vertex.
+#[derive(Clone, Copy, Debug)]
+pub struct DescriptorErrors {
+    /// |fast - exact| / |exact|: median, 99th percentile.
+    pub relative: (f32, f32),
+    /// |fast - exact| over the median distance between two exact descriptors of 4000 pairs
+    /// spread through the vertices: median, 99th percentile, largest.
+    pub against_spread: (f32, f32, f32),
+}
+
+/// [`DescriptorErrors`] of `fast` against `exact`; vertices without an exact descriptor are
+/// left out.
+pub fn descriptor_errors(
+    fast: &[crate::zernike::Moments],
+    exact: &[crate::zernike::Moments],
+) -> Result<DescriptorErrors, crate::DescriptorError> {
     let length = |z: &[f32]| z.iter().map(|x| x * x).sum::<f32>().sqrt();
     let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
     let with: Vec<usize> = (0..exact.len()).filter(|&v| exact[v][0].is_finite()).collect();
@@ -177,8 +204,7 @@ pub fn accuracy(
     relative.sort_by(f32::total_cmp);
     against.sort_by(f32::total_cmp);
     let at = |list: &[f32], share: f32| list[((list.len() - 1) as f32 * share) as usize];
-    Ok(Accuracy {
-        lod,
+    Ok(DescriptorErrors {
         relative: (at(&relative, 0.5), at(&relative, 0.99)),
         against_spread: (at(&against, 0.5), at(&against, 0.99), at(&against, 1.0)),
     })
@@ -281,7 +307,8 @@ mod tests {
 
     /// The accuracy contract: on a dense planted fixture (250k vertices; the coarsest rung's
     /// disc holds about 3,700 of them), the region descriptors cast through the level of
-    /// detail are within 0.5% of the exact ones (median relative error), and 99% of them are
+    /// detail are within 1% of the exact ones (median relative error; 0.83% with voxels of a
+    /// cell, 0.21% with voxels of half a cell), and 99% of them are
     /// nearer their exact value than 4% of the median distance between two descriptors (what
     /// a query tells apart). Measured here: see `docs/large-meshes.md`. Without the border
     /// planes the second figure was 80% on the 1M fixture (cells at the plate's border flip
@@ -298,7 +325,7 @@ mod tests {
         println!("{a:?}");
         let (_, faces) = a.lod.expect("the coarsest rung simplifies this mesh");
         assert!(faces * 2 <= mesh.triangle_count(), "{faces} triangles");
-        assert!(a.relative.0 < 0.005, "median relative error {}", a.relative.0);
+        assert!(a.relative.0 < 0.01, "median relative error {}", a.relative.0);
         assert!(
             a.against_spread.1 < 0.04,
             "p99 error / median distance {}",

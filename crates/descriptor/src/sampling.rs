@@ -46,6 +46,16 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return (0..positions.len() as u32).filter(|&i| valid[i as usize]).collect();
     }
+    let keyed = by_voxel(positions, valid, spacing);
+    let mut kept: Vec<u32> = keyed.chunk_by(|a, b| a.0 == b.0).map(|run| run[0].2).collect();
+    kept.par_sort_unstable();
+    kept
+}
+
+/// The valid vertices with their voxel (of side `spacing`) and squared distance to its
+/// centre, sorted by voxel, then by that distance, then by index: a voxel's vertices are one
+/// run, the one [`thin`] keeps first.
+fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(IVec3, f32, u32)> {
     let mut keyed: Vec<(IVec3, f32, u32)> = positions
         .par_iter()
         .enumerate()
@@ -62,9 +72,26 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
             .then(a.1.total_cmp(&b.1))
             .then(a.2.cmp(&b.2))
     });
-    let mut kept: Vec<u32> = keyed.chunk_by(|a, b| a.0 == b.0).map(|run| run[0].2).collect();
-    kept.par_sort_unstable();
-    kept
+    keyed
+}
+
+/// [`thin`], and for every vertex the position in the kept list of the vertex kept for its
+/// voxel (its *owner*; `u32::MAX` where `valid` is false): what lets a dense mesh's vertices
+/// take a value computed once per voxel.
+pub fn thin_with_owners(positions: &[Vec3], valid: &[bool], spacing: f32) -> (Vec<u32>, Vec<u32>) {
+    assert!(spacing > 0.0 && spacing.is_finite(), "spacing must be positive");
+    let keyed = by_voxel(positions, valid, spacing);
+    let runs: Vec<&[(IVec3, f32, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
+    let mut order: Vec<u32> = (0..runs.len() as u32).collect();
+    order.par_sort_unstable_by_key(|&r| runs[r as usize][0].2);
+    let kept: Vec<u32> = order.iter().map(|&r| runs[r as usize][0].2).collect();
+    let mut owner = vec![u32::MAX; positions.len()];
+    for (k, &r) in order.iter().enumerate() {
+        for &(_, _, v) in runs[r as usize] {
+            owner[v as usize] = k as u32;
+        }
+    }
+    (kept, owner)
 }
 
 /// Points bucketed into cubic cells, for radius queries. Cells are kept in rows along x: a
@@ -294,6 +321,15 @@ mod tests {
         expected.sort_unstable();
         assert_eq!(kept, expected);
         assert_eq!(thin(&points, &valid, 0.0).len(), valid.iter().filter(|&&v| v).count());
+        // With owners: the same kept list, and every valid point owned by its voxel's kept one.
+        let (with_owners, owner) = thin_with_owners(&points, &valid, 1.0);
+        assert_eq!(with_owners, kept);
+        for (i, p) in points.iter().enumerate() {
+            match owner[i] {
+                u32::MAX => assert!(!valid[i]),
+                k => assert_eq!(points[kept[k as usize] as usize].floor(), p.floor(), "point {i}"),
+            }
+        }
     }
 
     #[test]

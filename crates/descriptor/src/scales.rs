@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use sample_mesh::{Mesh, VertexFaces};
 
 use crate::bvh::TriangleBvh;
-use crate::frames::{Frames, compute_frames_at_scale};
+use crate::frames::{Frames, compute_frames_at_scale, compute_frames_at_scale_thinned};
 use crate::heightmap::{self, Grid};
 use crate::query::{self, Cut, Selection};
 use crate::sampling::PointGrid;
@@ -47,6 +47,16 @@ pub const FRAME_SPACING: f32 = 0.125;
 /// Radius of the neighbourhood the frames are estimated over, in eps.
 pub const FRAME_RADIUS: f32 = 0.5;
 
+/// Spacing of a dense level's receivers, in eps: where the mesh is finer than this, the
+/// frames and the region blur are evaluated at one vertex per voxel of this side and spread to
+/// the others ([`crate::frames::compute_frames_at_scale_thinned`],
+/// [`crate::blur::blur_from_sources_thinned`]), so that their cost per scale stops growing
+/// with the vertex count.
+pub const RECEIVER_SPACING: f32 = 1.0 / 16.0;
+
+/// Receivers are thinned only where a voxel holds at least this many vertices on average.
+pub const MIN_RECEIVER_REDUCTION: f32 = 2.0;
+
 /// Least distance between a match's centre and the query's or another match's, in eps: each
 /// centre lies outside every other's disc, so features packed at a pitch close to their own
 /// width are all found.
@@ -65,6 +75,16 @@ pub enum Casting {
     Exact,
 }
 
+/// Where a level's frames and region descriptors are evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Receivers {
+    /// At one vertex per voxel of [`RECEIVER_SPACING`] eps where the mesh is that dense (and
+    /// at every source), spread to the other vertices.
+    Thinned,
+    /// At every vertex (the reference the thinned receivers are measured against).
+    Every,
+}
+
 /// Which vertices a level casts heightmaps at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sampling {
@@ -79,7 +99,8 @@ pub enum Sampling {
 pub struct Level {
     /// The radius in mesh units.
     pub eps: f32,
-    /// Frames of every vertex, estimated at this scale.
+    /// Frames of every vertex, estimated at this scale (at one vertex per voxel of
+    /// [`RECEIVER_SPACING`] eps where the mesh is dense, and at every source).
     pub frames: Frames,
     /// The vertices heightmaps are cast at, ascending; empty: every vertex.
     pub sources: Vec<u32>,
@@ -109,18 +130,50 @@ impl Level {
 
     /// The frames and sources of one scale.
     pub fn new(mesh: &Mesh, adjacency: &VertexFaces, eps: f32, sampling: Sampling) -> Result<Self, DescriptorError> {
+        Self::with_receivers(mesh, adjacency, eps, sampling, Receivers::Thinned)
+    }
+
+    /// [`Level::new`], with the frames estimated at every vertex or at thinned receivers.
+    pub fn with_receivers(
+        mesh: &Mesh,
+        adjacency: &VertexFaces,
+        eps: f32,
+        sampling: Sampling,
+        receivers: Receivers,
+    ) -> Result<Self, DescriptorError> {
         if !(eps.is_finite() && eps > 0.0) {
             return Err(DescriptorError::BadRadius(eps));
         }
         let positions = mesh.positions();
         let has_faces: Vec<bool> = (0..positions.len()).map(|v| !adjacency.faces(v).is_empty()).collect();
         let frame_points = crate::sampling::thin(positions, &has_faces, FRAME_SPACING * eps);
-        let frames = compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points);
-        let sources = match sampling {
-            Sampling::Every => Vec::new(),
-            Sampling::Thinned => {
+        let (frames, sources) = match (sampling, receivers) {
+            (Sampling::Thinned, Receivers::Every) => {
+                let frames = compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points);
                 let valid: Vec<bool> = (0..positions.len()).map(|v| frames.is_valid(v)).collect();
-                crate::sampling::thin(positions, &valid, SOURCE_SPACING * eps)
+                let sources = crate::sampling::thin(positions, &valid, SOURCE_SPACING * eps);
+                (frames, sources)
+            }
+            (Sampling::Every, _) => (
+                compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points),
+                Vec::new(),
+            ),
+            (Sampling::Thinned, Receivers::Thinned) => {
+                // Every source's frame is its own: its heightmap is cast along that normal.
+                let mut sources = Vec::new();
+                let frames = compute_frames_at_scale_thinned(
+                    mesh,
+                    adjacency,
+                    FRAME_RADIUS * eps,
+                    &frame_points,
+                    RECEIVER_SPACING * eps,
+                    MIN_RECEIVER_REDUCTION,
+                    |valid| {
+                        sources = crate::sampling::thin(positions, valid, SOURCE_SPACING * eps);
+                        sources.clone()
+                    },
+                );
+                (frames, sources)
             }
         };
         Ok(Self::from_parts(eps, frames, sources))
@@ -203,19 +256,41 @@ impl Level {
         Ok(values)
     }
 
-    /// Equation (5) at every vertex from the sources' moments.
+    /// Equation (5) at every vertex from the sources' moments (at thinned receivers where the
+    /// mesh is dense).
     pub fn blur(
         &self,
         mesh: &Mesh,
         moments: &[Moments],
         progress: &mut dyn FnMut(f32) -> bool,
     ) -> Result<Vec<Moments>, DescriptorError> {
+        self.blur_with(mesh, moments, Receivers::Thinned, progress)
+    }
+
+    /// [`Level::blur`], evaluated at every vertex or at thinned receivers.
+    pub fn blur_with(
+        &self,
+        mesh: &Mesh,
+        moments: &[Moments],
+        receivers: Receivers,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Vec<Moments>, DescriptorError> {
         let positions = mesh.positions();
         let out = if self.sources.is_empty() {
             let valid: Vec<bool> = (0..positions.len()).map(|v| self.frames.is_valid(v)).collect();
             crate::blur::region_blur_with_progress(positions, moments, &valid, self.eps, progress)
-        } else {
+        } else if receivers == Receivers::Every {
             crate::blur::blur_from_sources(positions, &self.sources, moments, self.eps, progress)
+        } else {
+            crate::blur::blur_from_sources_thinned(
+                positions,
+                &self.sources,
+                moments,
+                self.eps,
+                RECEIVER_SPACING * self.eps,
+                MIN_RECEIVER_REDUCTION,
+                progress,
+            )
         };
         out.ok_or(DescriptorError::Cancelled)
     }

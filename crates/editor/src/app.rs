@@ -56,6 +56,8 @@ pub struct Editor {
     /// Where each pin was drawn in the last frame (canvas coordinates).
     pub pins: PinRects,
     view: ViewPanel,
+    /// Whether the 3D view had no mesh to show at its last frame.
+    view_empty: bool,
     /// Fit the graph into the canvas on the next frame.
     fit_view: bool,
     /// The node last clicked: what copy and delete act on when nothing is selected.
@@ -100,6 +102,7 @@ impl Editor {
             transform: TSTransform::IDENTITY,
             pins: Arc::new(Mutex::new(Default::default())),
             view: ViewPanel::default(),
+            view_empty: true,
             fit_view: true,
             clicked: None,
             inspector: InspectorPanel::default(),
@@ -124,9 +127,15 @@ impl Editor {
         self.outcome.as_ref()
     }
 
-    /// Whether the 3D view shows a full-size picture of the current scene.
+    /// Whether the 3D view shows a full-size picture of the current scene, or has no mesh to
+    /// show from the latest evaluation (a picture requested before that evaluation took the
+    /// mesh away is never delivered: waiting for it would wait for ever).
     pub fn view_settled(&self) -> bool {
-        self.view.settled()
+        let polled = self
+            .outcome
+            .as_ref()
+            .is_some_and(|o| o.generation == self.worker.generation());
+        self.view.settled() || (polled && self.view_empty)
     }
 
     /// Turns the 3D view's camera a little, as a drag would (for measuring).
@@ -626,6 +635,7 @@ impl Editor {
             let f = v.fingerprint().0;
             Some((downcast::<MeshValue>(v)?.mesh.clone(), (f as u64) ^ ((f >> 64) as u64)))
         });
+        self.view_empty = shown.is_none();
         let Some((mesh, fp)) = shown else {
             ui.label(RichText::new("no mesh evaluated yet").weak());
             return;
