@@ -275,7 +275,13 @@ fn run(args: &BenchArgs) -> Result<()> {
         .zip(&descriptors)
         .map(|(l, d)| l.view(mesh.positions(), d))
         .collect();
-    time("vertex grids (once per level)", t.elapsed().as_secs_f64());
+    for view in &views {
+        view.query_candidates(mesh.positions());
+    }
+    time(
+        "vertex grids and query candidates (once per level)",
+        t.elapsed().as_secs_f64(),
+    );
     // The scale choice alone (distances, ranking and jump at every level): median of 21.
     let mut runs = Vec::new();
     for _ in 0..21 {

@@ -114,13 +114,23 @@ pub fn select(
     sel: &Selection,
     grid: Option<&PointGrid>,
 ) -> Vec<(u32, f32)> {
+    let at = distances.iter().enumerate().map(|(i, &d)| (d, i as u32));
+    select_from(positions, at, query, sel, grid)
+}
+
+/// [`select`] among some vertices alone: `at` gives each one's distance, in ascending vertex
+/// order, and `grid` (if any) buckets those vertices.
+pub fn select_from(
+    positions: &[Vec3],
+    at: impl Iterator<Item = (f32, u32)>,
+    query: usize,
+    sel: &Selection,
+    grid: Option<&PointGrid>,
+) -> Vec<(u32, f32)> {
     let tau = sel.threshold.unwrap_or(f32::INFINITY);
     // Sequential: a filter over 100k floats is faster than waking the pool for it.
-    let mut candidates: Vec<(f32, u32)> = distances
-        .iter()
-        .enumerate()
-        .filter(|&(i, &d)| i != query && d < tau && d.is_finite())
-        .map(|(i, &d)| (d, i as u32))
+    let mut candidates: Vec<(f32, u32)> = at
+        .filter(|&(d, i)| i as usize != query && d < tau && d.is_finite())
         .collect();
     sort_by_distance(&mut candidates);
     let limit = sel.k.unwrap_or(usize::MAX);

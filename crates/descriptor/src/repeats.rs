@@ -21,7 +21,7 @@ use sample_mesh::Mesh;
 
 use crate::bvh::TriangleBvh;
 use crate::scales::{
-    CLEAR_JUMP, Candidates, FEATURELESS_SHARE, View, choose_among, featureless, length, length_percentile,
+    Among, CLEAR_JUMP, Candidates, FEATURELESS_SHARE, View, choose_among, featureless, length, length_percentile,
 };
 use crate::{DescriptorError, Match};
 
@@ -139,7 +139,8 @@ fn seed_group(
     bounds: &[PlainBounds],
     seed: usize,
 ) -> Option<Group> {
-    let (levels, best) = choose_among(positions, views, seed, Some(centres));
+    let centres: Vec<&Candidates> = centres.iter().collect();
+    let (levels, best) = choose_among(positions, views, seed, Among::Candidates(&centres));
     let chosen = &levels[best?];
     let cut = chosen.cut?;
     let level = chosen.level;

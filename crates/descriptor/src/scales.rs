@@ -65,6 +65,15 @@ pub const SEPARATION: f32 = 1.0;
 /// At most this many regions are ranked per level when looking for the jump.
 pub const MAX_RANKED: usize = 2000;
 
+/// Spacing of the vertices a query ranks its regions among, in eps (one vertex with a frame
+/// per voxel; [`Level::query_candidates`]); the matches are then re-centred on the vertex
+/// near each whose heightmap aligns best (within [`crate::CENTRE_SEARCH_RADIUS`] eps, more
+/// than this voxel's half-diagonal). Ranking among every vertex marked every vertex of each
+/// kept region's disc, at six scales: at the coarse scales of a dense mesh a disc holds
+/// thousands, and the scale choice took 186 ms at 1M vertices (docs/large-meshes.md). The
+/// same spacing as a group seed's ([`crate::repeats::CANDIDATE_SPACING`]).
+pub const QUERY_CANDIDATE_SPACING: f32 = 0.15;
+
 /// What a level's heightmaps are cast through.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Casting {
@@ -107,6 +116,9 @@ pub struct Level {
     /// The mesh's vertices in cells of [`SEPARATION`] eps, built on first use (see
     /// [`Level::vertex_grid`]); not part of the level's value or its cache entry.
     vertex_grid: OnceLock<Arc<PointGrid>>,
+    /// The vertices a query ranks regions among ([`Level::query_candidates`]), built on first
+    /// use like the grid.
+    query_candidates: OnceLock<Arc<Voxels>>,
 }
 
 impl Level {
@@ -117,7 +129,27 @@ impl Level {
             frames,
             sources,
             vertex_grid: OnceLock::new(),
+            query_candidates: OnceLock::new(),
         }
+    }
+
+    /// The vertices with a frame thinned to one per voxel of [`QUERY_CANDIDATE_SPACING`] eps
+    /// (`positions`, the mesh this level was computed on), in a grid of the separation: what
+    /// a query ranks its regions among ([`choose`]). Built once per level and kept for every
+    /// later query.
+    pub fn query_candidates(&self, positions: &[glam::Vec3]) -> &Voxels {
+        self.query_candidates.get_or_init(|| {
+            let valid: Vec<bool> = (0..positions.len())
+                .into_par_iter()
+                .map(|v| self.frames.is_valid(v))
+                .collect();
+            let (vertices, owner) =
+                crate::sampling::thin_with_owners(positions, &valid, QUERY_CANDIDATE_SPACING * self.eps);
+            Arc::new(Voxels {
+                candidates: Candidates::with_eps(positions, self.eps, vertices),
+                owner,
+            })
+        })
     }
 
     /// The mesh's vertices (`positions`, the mesh this level was computed on) bucketed in
@@ -187,6 +219,7 @@ impl Level {
             frames: &self.frames,
             descriptors,
             grid: self.vertex_grid(positions),
+            level: self,
         }
     }
 
@@ -307,6 +340,15 @@ pub struct View<'a> {
     pub descriptors: &'a [Moments],
     /// The mesh's vertices in cells of about the separation ([`Level::vertex_grid`]).
     pub grid: &'a PointGrid,
+    level: &'a Level,
+}
+
+impl<'a> View<'a> {
+    /// The vertices a query ranks its regions among at this level
+    /// ([`Level::query_candidates`]).
+    pub fn query_candidates(&self, positions: &[glam::Vec3]) -> &'a Voxels {
+        self.level.query_candidates(positions)
+    }
 }
 
 /// What a query found at one level.
@@ -374,7 +416,8 @@ pub const CLEAR_JUMP: f32 = 0.4;
 /// rungs its surroundings too, which differ between copies. Levels where the query vertex has
 /// no descriptor are skipped; `None` when it has none anywhere.
 pub fn choose(positions: &[glam::Vec3], views: &[View<'_>], vertex: usize) -> (Vec<LevelChoice>, Option<usize>) {
-    choose_among(positions, views, vertex, None)
+    let voxels: Vec<&Voxels> = views.iter().map(|v| v.query_candidates(positions)).collect();
+    choose_among(positions, views, vertex, Among::Voxels(&voxels))
 }
 
 /// The vertices a level's regions may be centred at, when not every vertex.
@@ -389,35 +432,95 @@ pub struct Candidates {
 impl Candidates {
     /// A level's candidates: `vertices` (ascending) of `positions`.
     pub fn new(positions: &[glam::Vec3], view: &View<'_>, vertices: Vec<u32>) -> Self {
-        let grid = PointGrid::of_subset(positions, &vertices, SEPARATION * view.eps);
+        Self::with_eps(positions, view.eps, vertices)
+    }
+
+    /// Candidates at a level of radius `eps`: `vertices` (ascending) of `positions`.
+    pub fn with_eps(positions: &[glam::Vec3], eps: f32, vertices: Vec<u32>) -> Self {
+        let grid = PointGrid::of_subset(positions, &vertices, SEPARATION * eps);
         Self { vertices, grid }
     }
 }
 
-/// [`choose`] with the regions ranked among `candidates` alone, one set per level (the other
-/// vertices at +infinity), or among every vertex with `None`.
+/// A level's vertices in voxels of [`QUERY_CANDIDATE_SPACING`] eps, for a query's ranking
+/// ([`Level::query_candidates`]).
+#[derive(Debug)]
+pub struct Voxels {
+    /// One vertex per voxel (the one nearest its centre), in a grid of the separation.
+    pub candidates: Candidates,
+    /// For every vertex, the position of its voxel's in `candidates.vertices` (`u32::MAX`
+    /// without a frame).
+    owner: Vec<u32>,
+}
+
+impl Voxels {
+    /// For each voxel, in the order of `candidates.vertices`: the least of `distances` over
+    /// its vertices and the vertex it is at (ties: the lower index).
+    pub fn best(&self, distances: &[f32]) -> Vec<(f32, u32)> {
+        let mut best = vec![(f32::INFINITY, u32::MAX); self.candidates.vertices.len()];
+        for (v, (&k, &d)) in self.owner.iter().zip(distances).enumerate() {
+            if k != u32::MAX && d < best[k as usize].0 {
+                best[k as usize] = (d, v as u32);
+            }
+        }
+        best
+    }
+}
+
+/// What a query's regions are ranked among at each level.
+#[derive(Clone, Copy, Debug)]
+pub enum Among<'c> {
+    /// Every vertex, with the distances to every vertex.
+    Every,
+    /// Each level's candidates alone, with the distances at them (every other vertex at
+    /// +infinity): a group seed's, whose distances serve the ranking only.
+    Candidates(&'c [&'c Candidates]),
+    /// Each voxel's best vertex ([`Voxels::best`]), with the distances to every vertex: a
+    /// query's, which reports the distances as a field and re-centres its matches with them.
+    Voxels(&'c [&'c Voxels]),
+}
+
+/// [`choose`] with the regions ranked among what `among` says.
 pub fn choose_among(
     positions: &[glam::Vec3],
     views: &[View<'_>],
     vertex: usize,
-    candidates: Option<&[Candidates]>,
+    among: Among<'_>,
 ) -> (Vec<LevelChoice>, Option<usize>) {
     let levels: Vec<LevelChoice> = views
         .par_iter()
         .enumerate()
         .filter(|(_, view)| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite())
         .map(|(i, view)| {
-            let distances = match candidates {
-                None => query::distances(view.descriptors, vertex),
-                Some(c) => query::distances_at(view.descriptors, vertex, &c[i].vertices),
-            };
-            let grid = candidates.map_or(view.grid, |c| &c[i].grid);
             let selection = Selection {
                 threshold: None,
                 k: Some(MAX_RANKED),
                 separation: SEPARATION * view.eps,
             };
-            let ranked = query::select(positions, &distances, vertex, &selection, Some(grid));
+            let (distances, ranked) = match among {
+                Among::Every => {
+                    let distances = query::distances(view.descriptors, vertex);
+                    let ranked = query::select(positions, &distances, vertex, &selection, Some(view.grid));
+                    (distances, ranked)
+                }
+                Among::Candidates(c) => {
+                    let distances = query::distances_at(view.descriptors, vertex, &c[i].vertices);
+                    let ranked = query::select(positions, &distances, vertex, &selection, Some(&c[i].grid));
+                    (distances, ranked)
+                }
+                Among::Voxels(voxels) => {
+                    // Each voxel stands at its own vertex for the non-overlap test and is
+                    // ranked, and reported, at its best vertex.
+                    let distances = query::distances(view.descriptors, vertex);
+                    let (c, best) = (&voxels[i].candidates, voxels[i].best(&distances));
+                    let at = c.vertices.iter().zip(&best).map(|(&v, &(d, _))| (d, v));
+                    let ranked = query::select_from(positions, at, vertex, &selection, Some(&c.grid))
+                        .into_iter()
+                        .map(|(v, d)| (best[voxels[i].owner[v as usize] as usize].1, d))
+                        .collect();
+                    (distances, ranked)
+                }
+            };
             let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
             let cut = query::gap_cut(&sorted);
             LevelChoice {

@@ -929,3 +929,56 @@ fn the_nearest_neighbours_of_a_key_are_the_other_keys() {
     assert!(on_keys * 10 >= 9 * on.len(), "{on:?}");
     assert!(on.iter().flatten().all(|&f| f < keys), "{on:?}");
 }
+
+/// A query ranks its regions at each voxel's best vertex ([`crate::scales::Voxels`]): at
+/// every level, each voxel's entry is the least distance over its vertices, and the regions
+/// ranked are those ranked among every vertex (the same distances in the same order, each at
+/// a vertex within a voxel's diagonal of the other's), up to where the non-overlap tests,
+/// made at slightly different points, first part.
+#[test]
+fn a_query_ranked_at_voxels_finds_the_regions_ranked_at_every_vertex() {
+    use crate::scales::{Among, QUERY_CANDIDATE_SPACING, choose_among};
+    let fixture = Fixture::generate(5, 8, 9, 40_000);
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let views = space.views(&fixture.mesh);
+    let positions = fixture.mesh.positions();
+    let query = fixture.centre_vertex(0);
+    let voxels: Vec<_> = views.iter().map(|v| v.query_candidates(positions)).collect();
+    let (every, chosen_every) = choose_among(positions, &views, query, Among::Every);
+    let (thinned, chosen_thinned) = choose_among(positions, &views, query, Among::Voxels(&voxels));
+    assert_eq!(chosen_every, chosen_thinned);
+    for (e, t) in every.iter().zip(&thinned) {
+        let v = &voxels[e.level];
+        let best = v.best(&e.distances);
+        assert_eq!(best.len(), v.candidates.vertices.len());
+        let brute = |k: usize| {
+            let owner = v.candidates.vertices[k];
+            let cell = |p: glam::Vec3| (p / (QUERY_CANDIDATE_SPACING * e.eps)).floor();
+            (0..positions.len())
+                .filter(|&i| space.levels[e.level].frames.is_valid(i))
+                .filter(|&i| cell(positions[i]) == cell(positions[owner as usize]))
+                .map(|i| (e.distances[i], i as u32))
+                .fold((f32::INFINITY, u32::MAX), |b, x| if x.0 < b.0 { x } else { b })
+        };
+        for k in (0..best.len()).step_by(97) {
+            assert_eq!(best[k], brute(k), "level {}, voxel {k}", e.level);
+        }
+        assert_eq!(e.distances, t.distances);
+        let same = e
+            .ranked
+            .iter()
+            .zip(&t.ranked)
+            .take_while(|(a, b)| a.1 == b.1)
+            .inspect(|(a, b)| {
+                let apart = positions[a.0 as usize].distance(positions[b.0 as usize]);
+                assert!(
+                    apart <= QUERY_CANDIDATE_SPACING * e.eps * 3f32.sqrt(),
+                    "level {}: {a:?} {b:?}",
+                    e.level
+                );
+            })
+            .count();
+        let cut = e.cut.map_or(0, |c| c.count);
+        assert!(same >= cut, "level {}: {same} of the first {cut} agree", e.level);
+    }
+}
