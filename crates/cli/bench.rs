@@ -268,13 +268,9 @@ fn run(args: &BenchArgs) -> Result<()> {
             .find(|&v| levels[0].frames.is_valid(v))
             .context("no valid vertex")?,
     };
-    // A view builds its level's vertex grid on first use; later queries reuse it.
+    // A level builds its query voxels on first use; later queries reuse them.
     let t = Instant::now();
-    let views: Vec<View<'_>> = levels
-        .iter()
-        .zip(&descriptors)
-        .map(|(l, d)| l.view(mesh.positions(), d))
-        .collect();
+    let views: Vec<View<'_>> = levels.iter().zip(&descriptors).map(|(l, d)| l.view(d)).collect();
     for view in &views {
         view.query_candidates(mesh.positions());
     }

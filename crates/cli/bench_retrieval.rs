@@ -117,7 +117,7 @@ pub(crate) fn run(
         let space = FeatureSpace::build(&mesh, &config(mesh.diagonal()))?;
         let result = space.query(&mesh, query)?;
         if rungs {
-            let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(&mesh), query);
+            let (levels, best) = sample_descriptor::scales::choose(mesh.positions(), &space.views(), query);
             for (k, l) in levels.iter().enumerate() {
                 let cut = l
                     .cut

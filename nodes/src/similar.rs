@@ -54,11 +54,7 @@ pub(crate) fn views<'a>(h: &'a FramesValue, d: &'a MomentsValue) -> Result<Vec<V
         )
         .into());
     }
-    Ok(h.levels
-        .iter()
-        .zip(&d.levels)
-        .map(|(l, m)| l.view(h.mesh.positions(), &m.values))
-        .collect())
+    Ok(h.levels.iter().zip(&d.levels).map(|(l, m)| l.view(&m.values)).collect())
 }
 
 impl NodeKind for Similar {

@@ -21,17 +21,19 @@
 //! - The size is bounded: after each write, least-recently-used entries (by modification
 //!   time, refreshed on every hit) are evicted until the total is under the limit.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::fs::{self, File};
 use std::hash::Hasher;
-use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, SystemTime};
 
 use sample_engine::codec::{ByteReader, ByteWriter};
+use sample_engine::store::Decode;
 use sample_engine::value::FingerprintHasher;
-use sample_engine::{Fingerprint, Store, StoreError, StoredOutput};
+use sample_engine::{Fingerprint, Payload, Store, StoreError, StoredOutput, Value};
 
 /// The on-disk format version: entries of another version are ignored.
 pub const FORMAT: u32 = 2;
@@ -51,6 +53,8 @@ pub struct DiskCache {
     root: PathBuf,
     limit: u64,
     counter: AtomicU64,
+    /// The entries the current evaluation looked up or wrote: never evicted by it.
+    working: Mutex<HashSet<PathBuf>>,
 }
 
 /// What `sample cache stats` shows.
@@ -245,6 +249,7 @@ impl DiskCache {
             root,
             limit,
             counter: AtomicU64::new(0),
+            working: Mutex::default(),
         })
     }
 
@@ -312,52 +317,53 @@ impl DiskCache {
         Ok(n)
     }
 
-    /// Evicts least-recently-used entries until the total is within the limit, keeping `keep`.
-    fn evict(&self, keep: &Path) {
+    /// Evicts least-recently-used entries until the total is within the limit, keeping the
+    /// current evaluation's (a run whose own entries are larger than the limit leaves the
+    /// directory above it until a later evaluation evicts them).
+    fn evict(&self) {
         let mut files = self.entry_files();
         let mut total: u64 = files.iter().map(|f| f.1).sum();
         if total <= self.limit {
             return;
         }
         files.sort_by_key(|f| f.2);
+        let working = self.working.lock().unwrap_or_else(|p| p.into_inner());
         for (path, len, _) in files {
             if total <= self.limit {
                 break;
             }
-            if path != keep && fs::remove_file(&path).is_ok() {
+            if !working.contains(&path) && fs::remove_file(&path).is_ok() {
                 total -= len;
             }
         }
     }
 
-    fn write_entry(
-        &self,
-        key: Fingerprint,
-        kind: &str,
-        outputs: &[(StoredOutput, Vec<u8>)],
-    ) -> Result<PathBuf, CacheError> {
-        // Header lengths do not depend on offsets (fixed width), so lay it out twice.
-        let header = |offsets: &[u64]| {
+    /// Counts an entry in the current evaluation's working set.
+    fn in_use(&self, path: &Path) {
+        self.working
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(path.to_owned());
+    }
+
+    fn write_entry(&self, key: Fingerprint, kind: &str, outputs: &[Payload<'_>]) -> Result<PathBuf, CacheError> {
+        // Header lengths do not depend on offsets, lengths or checksums (fixed width): a
+        // header of zeros holds the place while the payloads stream, and the real one is
+        // written over it once they are known.
+        let header = |records: &[(u64, u64, u64)]| {
             let mut w = ByteWriter::new();
             w.u128(key.0).str(kind).u32(outputs.len() as u32);
-            for ((o, bytes), &offset) in outputs.iter().zip(offsets) {
-                w.str(&o.ty)
-                    .u128(o.fingerprint.0)
+            for (p, &(offset, len, sum)) in outputs.iter().zip(records) {
+                w.str(&p.output.ty)
+                    .u128(p.output.fingerprint.0)
                     .u64(offset)
-                    .u64(bytes.len() as u64)
-                    .u64(checksum(bytes));
+                    .u64(len)
+                    .u64(sum);
             }
             w.finish()
         };
-        let probe = header(&vec![0; outputs.len()]);
-        let mut offsets = Vec::with_capacity(outputs.len());
-        let mut at = (PREFIX + probe.len() + 8) as u64;
-        for (_, bytes) in outputs {
-            offsets.push(at);
-            at += bytes.len() as u64;
-        }
-        let header = header(&offsets);
-        let header_len = u32::try_from(header.len())
+        let probe = header(&vec![(0, 0, 0); outputs.len()]);
+        let header_len = u32::try_from(probe.len())
             .ok()
             .filter(|&l| l <= MAX_HEADER)
             .ok_or_else(|| CacheError::HeaderTooLarge { kind: kind.to_owned() })?;
@@ -375,16 +381,34 @@ impl DiskCache {
             self.counter.fetch_add(1, Ordering::Relaxed)
         ));
         let write = || -> io::Result<()> {
-            let mut f = BufWriter::new(File::create(&tmp)?);
+            let mut f = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
             f.write_all(MAGIC)?;
             f.write_all(&FORMAT.to_le_bytes())?;
             f.write_all(&header_len.to_le_bytes())?;
+            f.write_all(&probe)?;
+            f.write_all(&0u64.to_le_bytes())?;
+            let mut records = Vec::with_capacity(outputs.len());
+            let mut at = (PREFIX + probe.len() + 8) as u64;
+            for p in outputs {
+                let mut counted = Counted {
+                    inner: &mut f,
+                    len: 0,
+                    hash: FingerprintHasher::default(),
+                };
+                (p.write)(&mut counted)?;
+                let (len, sum) = (counted.len, counted.hash.finish());
+                records.push((at, len, sum));
+                at += len;
+            }
+            let header = header(&records);
+            debug_assert_eq!(header.len(), probe.len());
+            f.seek(SeekFrom::Start(PREFIX as u64))?;
             f.write_all(&header)?;
             f.write_all(&checksum(&header).to_le_bytes())?;
-            for (_, bytes) in outputs {
-                f.write_all(bytes)?;
-            }
             let f = f.into_inner().map_err(|e| e.into_error())?;
+            if f.metadata()?.len() != at {
+                return Err(io::Error::other("the entry's length does not match its payloads"));
+            }
             f.sync_all()?;
             drop(f);
             fs::rename(&tmp, &dest)?;
@@ -399,6 +423,27 @@ impl DiskCache {
     }
 }
 
+/// A sink that counts and hashes what passes through it: a payload's length and checksum as
+/// it streams to the entry's file.
+struct Counted<'a, W: Write> {
+    inner: &'a mut W,
+    len: u64,
+    hash: FingerprintHasher,
+}
+
+impl<W: Write> Write for Counted<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hash.write(&buf[..n]);
+        self.len += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 impl Store for DiskCache {
     fn lookup(&self, key: Fingerprint) -> Option<Vec<StoredOutput>> {
         let path = self.entry_path(key);
@@ -407,6 +452,7 @@ impl Store for DiskCache {
         }
         match read_header(&path) {
             Ok(h) if h.key == key => {
+                self.in_use(&path);
                 // Refresh the last-use time for eviction; failing to is harmless.
                 if let Ok(f) = File::options().write(true).open(&path) {
                     let _ = f.set_modified(SystemTime::now());
@@ -428,24 +474,31 @@ impl Store for DiskCache {
         }
     }
 
-    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError> {
-        Ok(self.load_output(key, output)?)
+    fn load(&self, key: Fingerprint, output: usize, decode: &mut Decode<'_>) -> Result<Value, StoreError> {
+        Ok(self.load_output(key, output, decode)?)
     }
 
-    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), StoreError> {
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[Payload<'_>]) -> Result<(), StoreError> {
         let written = self.write_entry(key, kind, outputs)?;
-        self.evict(&written);
+        self.in_use(&written);
+        self.evict();
         Ok(())
     }
 
     fn forget(&self, key: Fingerprint) {
         let _ = fs::remove_file(self.entry_path(key));
     }
+
+    fn begin_evaluation(&self) {
+        self.working.lock().unwrap_or_else(|p| p.into_inner()).clear();
+    }
 }
 
 impl DiskCache {
-    /// One output's bytes, checked against the entry's key and the payload's checksum.
-    fn load_output(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, CacheError> {
+    /// One output decoded as its bytes stream from the file (through a 1 MiB buffer), then
+    /// checked against the payload's checksum, counted on the way (a value whose bytes fail it
+    /// is dropped); the entry's key is checked first. `decode` must read every byte.
+    fn load_output(&self, key: Fingerprint, output: usize, decode: &mut Decode<'_>) -> Result<Value, CacheError> {
         let path = self.entry_path(key);
         let corrupt = |why: &str| CacheError::Corrupt {
             path: path.clone(),
@@ -456,14 +509,33 @@ impl DiskCache {
             return Err(corrupt("the entry's key does not match its name"));
         }
         let o = h.outputs.get(output).ok_or_else(|| corrupt("no such output"))?;
+        let len = usize::try_from(o.len).map_err(|_| corrupt("payload too large"))?;
         let mut f = File::open(&path).map_err(|e| io_err(&path, e))?;
         f.seek(SeekFrom::Start(o.offset)).map_err(|e| io_err(&path, e))?;
-        let mut bytes = vec![0u8; usize::try_from(o.len).map_err(|_| corrupt("payload too large"))?];
-        f.read_exact(&mut bytes).map_err(|e| io_err(&path, e))?;
-        if checksum(&bytes) != o.checksum {
+        let mut payload = Hashed {
+            inner: BufReader::with_capacity(1 << 20, f.take(o.len)),
+            hash: FingerprintHasher::default(),
+        };
+        // A decoder reads every byte or fails, so the hash is the whole payload's.
+        let value = decode(&mut ByteReader::stream(&mut payload, len)).map_err(|e| corrupt(&e.to_string()))?;
+        if payload.hash.finish() != o.checksum {
             return Err(corrupt("payload checksum mismatch"));
         }
-        Ok(bytes)
+        Ok(value)
+    }
+}
+
+/// A reader that hashes what passes through it: a payload's checksum as it streams in.
+struct Hashed<R: Read> {
+    inner: R,
+    hash: FingerprintHasher,
+}
+
+impl<R: Read> Read for Hashed<R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.hash.write(&buf[..n]);
+        Ok(n)
     }
 }
 

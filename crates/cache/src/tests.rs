@@ -17,12 +17,37 @@ fn sample_entry() -> Vec<(StoredOutput, Vec<u8>)> {
     vec![out("Mesh", 11, b"first payload"), out("Moments", 22, &[7u8; 300])]
 }
 
+/// A payload's bytes as a value.
+#[derive(Debug)]
+struct Raw(Vec<u8>);
+
+impl sample_engine::PortValue for Raw {
+    fn fingerprint(&self) -> Fingerprint {
+        sample_engine::fingerprint_of(&self.0)
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
+/// One payload's bytes, streamed back a byte at a time.
+fn load_bytes(cache: &DiskCache, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError> {
+    let value = cache.load(key, output, &mut |r| {
+        let mut bytes = Vec::new();
+        while r.finish().is_err() {
+            bytes.push(r.u8()?);
+        }
+        Ok(std::sync::Arc::new(Raw(bytes)))
+    })?;
+    Ok(sample_engine::downcast::<Raw>(&value).expect("a Raw").0.clone())
+}
+
 /// Reads everything back; `None` when the entry is a miss or any payload fails its check.
 fn read_all(cache: &DiskCache, key: Fingerprint) -> Option<Vec<(StoredOutput, Vec<u8>)>> {
     let outs = cache.lookup(key)?;
     let mut all = Vec::new();
     for (i, o) in outs.into_iter().enumerate() {
-        all.push((o, cache.load(key, i).ok()?));
+        all.push((o, load_bytes(cache, key, i).ok()?));
     }
     Some(all)
 }
@@ -33,7 +58,7 @@ fn an_entry_round_trips_and_a_missing_one_is_a_miss() {
     let cache = DiskCache::open(dir.path(), DEFAULT_LIMIT).unwrap();
     let key = Fingerprint(0xabc);
     assert!(cache.lookup(key).is_none());
-    cache.save(key, "load", &sample_entry()).unwrap();
+    cache.save_bytes(key, "load", &sample_entry()).unwrap();
     assert_eq!(read_all(&cache, key), Some(sample_entry()));
     let s = cache.stats();
     assert_eq!((s.entries, s.unreadable), (1, 0));
@@ -51,7 +76,7 @@ fn every_truncation_and_every_flipped_byte_is_a_miss_never_a_wrong_value() {
     let dir = tempfile::tempdir().unwrap();
     let cache = DiskCache::open(dir.path(), DEFAULT_LIMIT).unwrap();
     let key = Fingerprint(0x1234_5678);
-    cache.save(key, "zernike", &sample_entry()).unwrap();
+    cache.save_bytes(key, "zernike", &sample_entry()).unwrap();
     let path = cache.entry_path(key);
     let good = fs::read(&path).unwrap();
     for cut in 0..good.len() {
@@ -76,7 +101,7 @@ fn every_truncation_and_every_flipped_byte_is_a_miss_never_a_wrong_value() {
     assert!(cache.lookup(key).is_none());
     assert!(!path.exists(), "an unusable entry is removed");
     // An entry under another key's name.
-    cache.save(key, "zernike", &sample_entry()).unwrap();
+    cache.save_bytes(key, "zernike", &sample_entry()).unwrap();
     let other = Fingerprint(0x9999);
     let other_path = cache.entry_path(other);
     fs::create_dir_all(other_path.parent().unwrap()).unwrap();
@@ -91,7 +116,7 @@ fn a_writer_killed_mid_write_leaves_nothing_that_reads_as_valid() {
     let cache = DiskCache::open(dir.path(), DEFAULT_LIMIT).unwrap();
     let key = Fingerprint(77);
     // What a kill -9 leaves: a partial temporary file, never renamed.
-    cache.save(key, "blur", &sample_entry()).unwrap();
+    cache.save_bytes(key, "blur", &sample_entry()).unwrap();
     let full = fs::read(cache.entry_path(key)).unwrap();
     cache.forget(key);
     let tmp = cache.root.join("tmp").join(format!("{:032x}.1.0.0.tmp", key.0));
@@ -119,7 +144,7 @@ fn concurrent_writers_and_readers_of_one_directory_never_corrupt_it() {
                     // Keys 0..20 are written by every thread; the rest by one.
                     let key = Fingerprint(if i < 20 { i } else { 1000 * (t + 1) + i });
                     let payload = vec![(key.0 % 251) as u8; 1000 + key.0 as usize % 5000];
-                    cache.save(key, "k", &[out("T", key.0, &payload)]).unwrap();
+                    cache.save_bytes(key, "k", &[out("T", key.0, &payload)]).unwrap();
                     if let Some(got) = read_all(&cache, Fingerprint(i / 2)) {
                         let k = i / 2;
                         assert_eq!(got[0].1, vec![(k % 251) as u8; 1000 + k as usize % 5000]);
@@ -140,7 +165,7 @@ fn the_size_bound_evicts_the_least_recently_used() {
     let payload = vec![0u8; 10_000];
     let entry_size = {
         let probe = DiskCache::open(&dir.path().join("probe"), DEFAULT_LIMIT).unwrap();
-        probe.save(Fingerprint(0), "k", &[out("T", 0, &payload)]).unwrap();
+        probe.save_bytes(Fingerprint(0), "k", &[out("T", 0, &payload)]).unwrap();
         probe.stats().bytes
     };
     let cache = DiskCache::open(dir.path(), 3 * entry_size).unwrap();
@@ -152,17 +177,44 @@ fn the_size_bound_evicts_the_least_recently_used() {
         f.set_modified(SystemTime::now() - Duration::from_secs(secs)).unwrap();
     };
     for k in 1..=3 {
-        cache.save(Fingerprint(k), "k", &[out("T", k, &payload)]).unwrap();
+        cache.save_bytes(Fingerprint(k), "k", &[out("T", k, &payload)]).unwrap();
     }
     age(1, 300);
     age(2, 200);
     age(3, 100);
-    // Using 1 makes it the most recent; adding a fourth then evicts 2, the least recent.
+    // In a later evaluation, using 1 makes it the most recent; adding a fourth then evicts
+    // 2, the least recent.
+    cache.begin_evaluation();
     assert!(cache.lookup(Fingerprint(1)).is_some());
-    cache.save(Fingerprint(4), "k", &[out("T", 4, &payload)]).unwrap();
+    cache.save_bytes(Fingerprint(4), "k", &[out("T", 4, &payload)]).unwrap();
     let present: Vec<u128> = (1..=4).filter(|&k| cache.lookup(Fingerprint(k)).is_some()).collect();
     assert_eq!(present, [1, 3, 4]);
     assert!(cache.stats().bytes <= 3 * entry_size);
+}
+
+/// An evaluation's own entries (saved, or looked up) are never evicted while it runs, even
+/// when together they are over the limit: a large mesh's run would otherwise evict its first
+/// results as it writes its last, and recompute them on every warm run. The next evaluation
+/// evicts them as usual.
+#[test]
+fn an_evaluation_never_evicts_its_own_entries() {
+    let dir = tempfile::tempdir().unwrap();
+    let payload = vec![0u8; 10_000];
+    let cache = DiskCache::open(dir.path(), 15_000).unwrap();
+    cache.begin_evaluation();
+    for k in 1..=3 {
+        cache.save_bytes(Fingerprint(k), "k", &[out("T", k, &payload)]).unwrap();
+    }
+    let present = |keys: std::ops::RangeInclusive<u128>| -> Vec<u128> {
+        keys.filter(|&k| cache.entry_path(Fingerprint(k)).exists()).collect()
+    };
+    assert_eq!(present(1..=3), [1, 2, 3]);
+    assert!(cache.stats().bytes > cache.stats().limit);
+    // The next evaluation reads 3 and writes 4: the others go.
+    cache.begin_evaluation();
+    assert!(cache.lookup(Fingerprint(3)).is_some());
+    cache.save_bytes(Fingerprint(4), "k", &[out("T", 4, &payload)]).unwrap();
+    assert_eq!(present(1..=4), [3, 4]);
 }
 
 #[test]

@@ -7,7 +7,6 @@
 //! absolute 1e-4 and culls what lies behind the origin); callers get candidate triangles from
 //! a box query and run their own exact tests, so results do not depend on the mesh's scale.
 
-use std::collections::HashSet;
 use std::time::Duration;
 
 use glam::{Vec3, Vec3A};
@@ -72,6 +71,36 @@ pub struct BvhParts {
     pub max_depth: usize,
 }
 
+/// A [`TriangleBvh`]'s [`BvhParts`], borrowed ([`TriangleBvh::parts`]).
+pub struct BorrowedParts<'a> {
+    bvh: &'a Bvh2,
+    /// Corner positions per kept triangle, in leaf order.
+    pub corners: &'a [[Vec3; 3]],
+    /// Mesh face index per kept triangle.
+    pub face: &'a [u32],
+    /// What was left out.
+    pub dropped: Dropped,
+    /// The traversal stack size the tree needs.
+    pub max_depth: usize,
+}
+
+impl BorrowedParts<'_> {
+    /// How many nodes the tree has.
+    pub fn node_count(&self) -> usize {
+        self.bvh.nodes.len()
+    }
+
+    /// The nodes, root first.
+    pub fn nodes(&self) -> impl Iterator<Item = BvhNodeParts> + '_ {
+        self.bvh.nodes.iter().map(|n| BvhNodeParts {
+            min: Vec3::from(n.aabb.min),
+            max: Vec3::from(n.aabb.max),
+            prim_count: n.prim_count,
+            first_index: n.first_index,
+        })
+    }
+}
+
 /// The triangles that can be hit, and a BVH over them.
 pub struct TriangleBvh {
     bvh: Bvh2,
@@ -132,28 +161,39 @@ impl TriangleBvh {
                 }
             })
             .collect();
+        // A duplicate has the same three corners, in any order, as an earlier face: the faces
+        // are sorted (in parallel) by their sorted corners, then by index, and each run of
+        // equal corners keeps its first face.
+        let mut keyed: Vec<([u32; 9], u32)> = keep
+            .par_iter()
+            .enumerate()
+            .filter(|&(_, &k)| k == 0)
+            .map(|(f, _)| {
+                let mut key = mesh.triangle_positions(f).map(sample_mesh::position_key);
+                key.sort_unstable();
+                let flat: [u32; 9] = key.as_flattened().try_into().expect("nine words");
+                (flat, f as u32)
+            })
+            .collect();
+        keyed.par_sort_unstable();
+        let mut duplicate = vec![false; tris.len()];
+        for pair in keyed.windows(2) {
+            if pair[0].0 == pair[1].0 {
+                duplicate[pair[1].1 as usize] = true;
+            }
+        }
+        drop(keyed);
         let mut dropped = Dropped::default();
-        let mut seen: HashSet<[u32; 9]> = HashSet::with_capacity(tris.len());
         let mut corners = Vec::with_capacity(tris.len());
         let mut face = Vec::with_capacity(tris.len());
         for (f, &k) in keep.iter().enumerate() {
             match k {
                 1 => dropped.huge += 1,
                 2 => dropped.degenerate += 1,
+                _ if duplicate[f] => dropped.duplicate += 1,
                 _ => {
-                    let c = mesh.triangle_positions(f);
-                    let mut key = c.map(sample_mesh::position_key);
-                    key.sort_unstable();
-                    let flat: [u32; 9] = [
-                        key[0][0], key[0][1], key[0][2], key[1][0], key[1][1], key[1][2], key[2][0], key[2][1],
-                        key[2][2],
-                    ];
-                    if seen.insert(flat) {
-                        corners.push(c);
-                        face.push(f as u32);
-                    } else {
-                        dropped.duplicate += 1;
-                    }
+                    corners.push(mesh.triangle_positions(f));
+                    face.push(f as u32);
                 }
             }
         }
@@ -190,20 +230,23 @@ impl TriangleBvh {
     /// The BVH as plain data, for a persistent cache (rebuilding takes longer than reading:
     /// 0.15 s against a few ms for 200k triangles).
     pub fn to_parts(&self) -> BvhParts {
+        let parts = self.parts();
         BvhParts {
-            nodes: self
-                .bvh
-                .nodes
-                .iter()
-                .map(|n| BvhNodeParts {
-                    min: Vec3::from(n.aabb.min),
-                    max: Vec3::from(n.aabb.max),
-                    prim_count: n.prim_count,
-                    first_index: n.first_index,
-                })
-                .collect(),
-            corners: self.corners.clone(),
-            face: self.face.clone(),
+            nodes: parts.nodes().collect(),
+            corners: parts.corners.to_vec(),
+            face: parts.face.to_vec(),
+            dropped: parts.dropped,
+            max_depth: parts.max_depth,
+        }
+    }
+
+    /// What [`to_parts`](Self::to_parts) copies, borrowed: to write a large BVH out without
+    /// a copy of it.
+    pub fn parts(&self) -> BorrowedParts<'_> {
+        BorrowedParts {
+            bvh: &self.bvh,
+            corners: &self.corners,
+            face: &self.face,
             dropped: self.dropped,
             max_depth: self.bvh.max_depth,
         }

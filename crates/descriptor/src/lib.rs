@@ -441,7 +441,13 @@ pub fn run_auto_query(
             ..selection
         };
         (
-            query::select(mesh.positions(), &chosen.distances, vertex, &selection, Some(view.grid)),
+            query::select(
+                mesh.positions(),
+                &chosen.distances,
+                vertex,
+                &selection,
+                Some(view.vertex_grid(mesh.positions())),
+            ),
             tau,
         )
     };

@@ -162,13 +162,12 @@ impl FeatureSpace {
         })
     }
 
-    /// The levels as a query on `mesh` (the one the space was built on) sees them.
-    pub fn views(&self, mesh: &Mesh) -> Vec<View<'_>> {
-        let positions = mesh.positions();
+    /// The levels as a query sees them.
+    pub fn views(&self) -> Vec<View<'_>> {
         self.levels
             .iter()
             .zip(&self.descriptors)
-            .map(|(l, d)| l.view(positions, d))
+            .map(|(l, d)| l.view(d))
             .collect()
     }
 
@@ -177,7 +176,7 @@ impl FeatureSpace {
         run_auto_query(
             mesh,
             &self.bvh,
-            &self.views(mesh),
+            &self.views(),
             16,
             vertex,
             &Overrides::default(),
@@ -333,7 +332,7 @@ pub fn run_case(case: &Case, config: &Config) -> Result<CaseResult, DescriptorEr
     let result = space.query(mesh, fixture.centres[query])?;
     let positions: Vec<Vec3> = result.result.matches.iter().map(|m| m.position).collect();
     let centre = fixture.centres[query];
-    let (choices, chosen) = crate::scales::choose(mesh.positions(), &space.views(mesh), centre);
+    let (choices, chosen) = crate::scales::choose(mesh.positions(), &space.views(), centre);
     let levels = choices
         .iter()
         .enumerate()

@@ -211,14 +211,12 @@ impl Level {
         Ok(Self::from_parts(eps, frames, sources))
     }
 
-    /// The level as a query sees it, with its region descriptors; `positions` are the
-    /// mesh's (see [`Level::vertex_grid`]).
-    pub fn view<'a>(&'a self, positions: &[glam::Vec3], descriptors: &'a [Moments]) -> View<'a> {
+    /// The level as a query sees it, with its region descriptors.
+    pub fn view<'a>(&'a self, descriptors: &'a [Moments]) -> View<'a> {
         View {
             eps: self.eps,
             frames: &self.frames,
             descriptors,
-            grid: self.vertex_grid(positions),
             level: self,
         }
     }
@@ -338,12 +336,16 @@ pub struct View<'a> {
     pub frames: &'a Frames,
     /// Its region descriptors, one per vertex.
     pub descriptors: &'a [Moments],
-    /// The mesh's vertices in cells of about the separation ([`Level::vertex_grid`]).
-    pub grid: &'a PointGrid,
     level: &'a Level,
 }
 
 impl<'a> View<'a> {
+    /// The mesh's vertices in cells of the separation ([`Level::vertex_grid`], built on
+    /// first use): for ranking among every vertex.
+    pub fn vertex_grid(&self, positions: &[glam::Vec3]) -> &'a PointGrid {
+        self.level.vertex_grid(positions)
+    }
+
     /// The vertices a query ranks its regions among at this level
     /// ([`Level::query_candidates`]).
     pub fn query_candidates(&self, positions: &[glam::Vec3]) -> &'a Voxels {
@@ -500,7 +502,13 @@ pub fn choose_among(
             let (distances, ranked) = match among {
                 Among::Every => {
                     let distances = query::distances(view.descriptors, vertex);
-                    let ranked = query::select(positions, &distances, vertex, &selection, Some(view.grid));
+                    let ranked = query::select(
+                        positions,
+                        &distances,
+                        vertex,
+                        &selection,
+                        Some(view.vertex_grid(positions)),
+                    );
                     (distances, ranked)
                 }
                 Among::Candidates(c) => {

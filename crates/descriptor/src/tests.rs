@@ -527,7 +527,7 @@ fn report_retrieval_levels() {
         let space = crate::retrieval::FeatureSpace::build(mesh, &crate::retrieval::Config::default()).unwrap();
         let secs = t.elapsed().as_secs_f64();
         let q = crate::retrieval::query_feature(&fixture).unwrap();
-        let (levels, best) = crate::scales::choose(mesh.positions(), &space.views(mesh), fixture.centres[q]);
+        let (levels, best) = crate::scales::choose(mesh.positions(), &space.views(), fixture.centres[q]);
         println!("{} ({} vertices, {:.1} s)", case.name, mesh.vertex_count(), secs);
         if std::env::var("DUMP").is_ok() {
             for l in &levels {
@@ -818,7 +818,7 @@ fn repeats_group_the_planted_keys_without_a_pick() {
     for case in crate::retrieval::family(100.0) {
         let fixture = crate::fixture::Fixture::from_layout(&case.layout());
         let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-        let views = space.views(&fixture.mesh);
+        let views = space.views();
         let groups = crate::repeats::find(&fixture.mesh, &space.bvh, &views, 16, 1f32.to_radians(), &|_| true).unwrap();
         let s = crate::retrieval::score_groups(&fixture, &groups);
         let line = format!("{}: {s:?}", case.name);
@@ -844,7 +844,7 @@ fn repeats_report() {
     for case in crate::retrieval::family(per_feature) {
         let fixture = crate::fixture::Fixture::from_layout(&case.layout());
         let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-        let views = space.views(&fixture.mesh);
+        let views = space.views();
         let t = std::time::Instant::now();
         let groups = crate::repeats::find(&fixture.mesh, &space.bvh, &views, 16, 1f32.to_radians(), &|_| true).unwrap();
         let secs = t.elapsed().as_secs_f64();
@@ -865,7 +865,7 @@ fn the_knn_tree_equals_the_brute_force_and_keeps_the_separation() {
     use crate::knn::{Index, knn};
     let fixture = Fixture::generate(9, 4, 4, 12_000);
     let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-    let views = space.views(&fixture.mesh);
+    let views = space.views();
     let positions = fixture.mesh.positions();
     for view in &views {
         let sep = crate::scales::SEPARATION * view.eps;
@@ -898,7 +898,7 @@ fn the_nearest_neighbours_of_a_key_are_the_other_keys() {
     let keys = 8;
     let fixture = Fixture::generate(5, keys, 9, 40_000);
     let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-    let views = space.views(&fixture.mesh);
+    let views = space.views();
     let positions = fixture.mesh.positions();
     let query = fixture.centre_vertex(0);
     let level = crate::scales::choose(positions, &views, query).1.unwrap();
@@ -940,7 +940,7 @@ fn a_query_ranked_at_voxels_finds_the_regions_ranked_at_every_vertex() {
     use crate::scales::{Among, QUERY_CANDIDATE_SPACING, choose_among};
     let fixture = Fixture::generate(5, 8, 9, 40_000);
     let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
-    let views = space.views(&fixture.mesh);
+    let views = space.views();
     let positions = fixture.mesh.positions();
     let query = fixture.centre_vertex(0);
     let voxels: Vec<_> = views.iter().map(|v| v.query_candidates(positions)).collect();
@@ -981,4 +981,47 @@ fn a_query_ranked_at_voxels_finds_the_regions_ranked_at_every_vertex() {
         let cut = e.cut.map_or(0, |c| c.count);
         assert!(same >= cut, "level {}: {same} of the first {cut} agree", e.level);
     }
+}
+
+/// The BVH leaves out degenerate faces and repeats of an earlier face (the same corners in
+/// any order, at other vertex indices too), keeping the first of each; what it keeps does
+/// not depend on the thread count.
+#[test]
+fn a_bvh_drops_repeated_and_degenerate_faces_and_keeps_the_first() {
+    use glam::Vec3;
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    // A grid of 30 x 30 quads, then every face again in a rotated corner order, on copies
+    // of its vertices; the diagonal of each tenth quad's copy is collinear (degenerate).
+    let n = 30u32;
+    for j in 0..=n {
+        for i in 0..=n {
+            positions.push(Vec3::new(i as f32, j as f32, ((i * 7 + j * 3) % 5) as f32 * 0.1));
+        }
+    }
+    let at = |i: u32, j: u32| j * (n + 1) + i;
+    for j in 0..n {
+        for i in 0..n {
+            triangles.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+            triangles.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+        }
+    }
+    let originals = triangles.len();
+    let base = positions.len() as u32;
+    positions.extend_from_within(..);
+    for t in 0..originals {
+        let [a, b, c] = triangles[t];
+        triangles.push([b + base, c + base, a + base]);
+    }
+    triangles.push([0, 1, 2]); // collinear: 0, 1 and 2 lie on one row
+    let mesh = sample_mesh::Mesh::new(positions, triangles).unwrap();
+    let build = |threads| with_threads(threads, || TriangleBvh::build(&mesh));
+    let (one, two) = (build(1), build(2));
+    assert_eq!(one.dropped.duplicate, originals);
+    assert_eq!(one.dropped.degenerate, 1);
+    assert_eq!(one.len(), originals);
+    let mut kept: Vec<u32> = (0..one.len()).map(|i| one.mesh_face(i)).collect();
+    kept.sort_unstable();
+    assert_eq!(kept, (0..originals as u32).collect::<Vec<_>>());
+    assert_eq!(one.to_parts(), two.to_parts());
 }

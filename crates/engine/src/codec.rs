@@ -3,114 +3,235 @@
 //! floats: a text format would dominate a warm run). Every read is bounds-checked and
 //! returns an error on truncated or malformed input, never panics.
 
+use std::io::{self, Read, Write};
+
 use crate::error::CodecError;
 
-/// Appends values to a byte buffer.
+/// Appends values to a byte buffer, or streams them to a sink ([`ByteWriter::to`]) through a
+/// buffer of bounded size, so that a cache entry of gigabytes is written without a copy of
+/// it in memory.
 #[derive(Default)]
-pub struct ByteWriter {
+pub struct ByteWriter<'s> {
     bytes: Vec<u8>,
+    sink: Option<&'s mut dyn Write>,
+    /// The sink's first error; later writes are dropped and [`ByteWriter::flush`] returns it.
+    failed: Option<io::Error>,
 }
 
-impl ByteWriter {
+/// A streaming writer hands its buffer to the sink once it holds this many bytes.
+const SPILL: usize = 1 << 20;
+
+impl ByteWriter<'static> {
     /// An empty buffer.
     pub fn new() -> Self {
         Self::default()
     }
+}
 
-    /// The bytes written.
+impl<'s> ByteWriter<'s> {
+    /// A writer that streams to `sink` (call [`ByteWriter::flush`] at the end).
+    pub fn to(sink: &'s mut dyn Write) -> Self {
+        Self {
+            bytes: Vec::with_capacity(SPILL + SPILL / 2),
+            sink: Some(sink),
+            failed: None,
+        }
+    }
+
+    /// The bytes written (all of them for [`ByteWriter::new`]; for a streaming writer, those
+    /// not yet handed to its sink).
     pub fn finish(self) -> Vec<u8> {
         self.bytes
+    }
+
+    /// Hands everything still buffered to the sink; the sink's first error, if any.
+    pub fn flush(mut self) -> io::Result<()> {
+        self.hand_over();
+        match self.failed {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// A streaming writer's buffer goes to its sink once it is full.
+    fn spill(&mut self) {
+        if self.sink.is_some() && self.bytes.len() >= SPILL {
+            self.hand_over();
+        }
+    }
+
+    fn hand_over(&mut self) {
+        if let Some(sink) = &mut self.sink {
+            if self.failed.is_none()
+                && let Err(e) = sink.write_all(&self.bytes)
+            {
+                self.failed = Some(e);
+            }
+            self.bytes.clear();
+        }
     }
 
     /// One byte.
     pub fn u8(&mut self, v: u8) -> &mut Self {
         self.bytes.push(v);
+        self.spill();
         self
     }
 
-    /// A 32-bit integer.
+    /// A little-endian u32.
     pub fn u32(&mut self, v: u32) -> &mut Self {
         self.bytes.extend_from_slice(&v.to_le_bytes());
+        self.spill();
         self
     }
 
-    /// A 64-bit integer.
+    /// A little-endian u64.
     pub fn u64(&mut self, v: u64) -> &mut Self {
         self.bytes.extend_from_slice(&v.to_le_bytes());
+        self.spill();
         self
     }
 
-    /// A 128-bit integer.
+    /// A little-endian u128.
     pub fn u128(&mut self, v: u128) -> &mut Self {
         self.bytes.extend_from_slice(&v.to_le_bytes());
+        self.spill();
         self
     }
 
-    /// A float.
+    /// A little-endian f32.
     pub fn f32(&mut self, v: f32) -> &mut Self {
-        self.u32(v.to_bits())
+        self.bytes.extend_from_slice(&v.to_le_bytes());
+        self.spill();
+        self
     }
 
     /// A string, length first.
     pub fn str(&mut self, s: &str) -> &mut Self {
         self.u64(s.len() as u64);
-        self.bytes.extend_from_slice(s.as_bytes());
-        self
+        self.put(s.as_bytes())
     }
 
     /// A sequence of floats, length first.
     pub fn f32s(&mut self, values: &[f32]) -> &mut Self {
-        self.u64(values.len() as u64);
-        self.bytes.reserve(values.len() * 4);
-        for v in values {
-            self.bytes.extend_from_slice(&v.to_le_bytes());
-        }
-        self
+        self.words(values, |v| v.to_le_bytes())
     }
 
     /// A sequence of 32-bit integers, length first.
     pub fn u32s(&mut self, values: &[u32]) -> &mut Self {
+        self.words(values, |v| v.to_le_bytes())
+    }
+
+    /// Four-byte values, length first, a buffer's worth at a time.
+    fn words<T: Copy>(&mut self, values: &[T], le: impl Fn(T) -> [u8; 4]) -> &mut Self {
         self.u64(values.len() as u64);
-        self.bytes.reserve(values.len() * 4);
+        for chunk in values.chunks(SPILL / 4) {
+            self.bytes.reserve(chunk.len() * 4);
+            for &v in chunk {
+                self.bytes.extend_from_slice(&le(v));
+            }
+            self.spill();
+        }
+        self
+    }
+
+    /// `len` floats from an iterator, as [`ByteWriter::f32s`] writes them: for values not
+    /// laid out as one slice, without collecting them first.
+    pub fn f32s_of(&mut self, len: usize, values: impl IntoIterator<Item = f32>) -> &mut Self {
+        self.words_of(len, values.into_iter().map(f32::to_bits))
+    }
+
+    /// `len` 32-bit integers from an iterator, as [`ByteWriter::u32s`] writes them.
+    pub fn u32s_of(&mut self, len: usize, values: impl IntoIterator<Item = u32>) -> &mut Self {
+        self.words_of(len, values)
+    }
+
+    fn words_of(&mut self, len: usize, values: impl IntoIterator<Item = u32>) -> &mut Self {
+        self.u64(len as u64);
+        let mut n = 0;
         for v in values {
             self.bytes.extend_from_slice(&v.to_le_bytes());
+            n += 1;
+            if n % (SPILL / 4) == 0 {
+                self.spill();
+            }
         }
+        assert_eq!(n, len, "a sequence's length must be the count of its values");
+        self.spill();
         self
     }
 
     /// A sequence of bytes, length first.
     pub fn bytes(&mut self, values: &[u8]) -> &mut Self {
         self.u64(values.len() as u64);
-        self.bytes.extend_from_slice(values);
+        self.put(values)
+    }
+
+    fn put(&mut self, values: &[u8]) -> &mut Self {
+        for chunk in values.chunks(SPILL) {
+            self.bytes.extend_from_slice(chunk);
+            self.spill();
+        }
         self
     }
 }
 
-/// Reads values back from bytes written by a [`ByteWriter`].
+/// Reads values back from bytes written by a [`ByteWriter`]: from a slice, or streamed from a
+/// reader ([`ByteReader::stream`]) a bounded piece at a time, so that a cache entry of
+/// gigabytes decodes without a copy of its bytes in memory.
 pub struct ByteReader<'a> {
-    bytes: &'a [u8],
+    source: Source<'a>,
+    /// Bytes read so far.
     at: usize,
+    /// Bytes in all.
+    len: usize,
+}
+
+enum Source<'a> {
+    Slice(&'a [u8]),
+    /// A reader and the buffer the last piece read from it is in.
+    Stream(&'a mut dyn Read, Vec<u8>),
 }
 
 impl<'a> ByteReader<'a> {
     /// Reads from the start of `bytes`.
     pub fn new(bytes: &'a [u8]) -> Self {
-        Self { bytes, at: 0 }
+        Self {
+            source: Source::Slice(bytes),
+            at: 0,
+            len: bytes.len(),
+        }
     }
 
-    fn take(&mut self, n: usize) -> Result<&'a [u8], CodecError> {
+    /// Reads the `len` bytes `read` gives (an error of `read`'s is [`CodecError::Read`]).
+    pub fn stream(read: &'a mut dyn Read, len: usize) -> Self {
+        Self {
+            source: Source::Stream(read, Vec::new()),
+            at: 0,
+            len,
+        }
+    }
+
+    /// The next `n` bytes (for a stream, at most about [`SPILL`] at once).
+    fn take(&mut self, n: usize) -> Result<&[u8], CodecError> {
         let end = self
             .at
             .checked_add(n)
-            .filter(|&e| e <= self.bytes.len())
+            .filter(|&e| e <= self.len)
             .ok_or(CodecError::Truncated {
                 at: self.at,
                 wanted: n,
-                len: self.bytes.len(),
+                len: self.len,
             })?;
-        let s = &self.bytes[self.at..end];
-        self.at = end;
-        Ok(s)
+        let at = std::mem::replace(&mut self.at, end);
+        match &mut self.source {
+            Source::Slice(bytes) => Ok(&bytes[at..end]),
+            Source::Stream(read, buf) => {
+                buf.resize(n, 0);
+                read.read_exact(buf).map_err(|e| CodecError::Read(e.to_string()))?;
+                Ok(buf)
+            }
+        }
     }
 
     fn array<const N: usize>(&mut self) -> Result<[u8; N], CodecError> {
@@ -120,7 +241,7 @@ impl<'a> ByteReader<'a> {
     /// A length that must fit in what is left, `size` bytes per item.
     fn len(&mut self, size: usize) -> Result<usize, CodecError> {
         let n = self.u64()?;
-        let left = (self.bytes.len() - self.at) as u64;
+        let left = (self.len - self.at) as u64;
         if n.checked_mul(size as u64).is_none_or(|b| b > left) {
             return Err(CodecError::Length {
                 count: n,
@@ -132,11 +253,11 @@ impl<'a> ByteReader<'a> {
     }
 
     /// Fails unless every byte was read.
-    pub fn finish(self) -> Result<(), CodecError> {
-        if self.at == self.bytes.len() {
+    pub fn finish(&self) -> Result<(), CodecError> {
+        if self.at == self.len {
             Ok(())
         } else {
-            Err(CodecError::Trailing(self.bytes.len() - self.at))
+            Err(CodecError::Trailing(self.len - self.at))
         }
     }
 
@@ -168,39 +289,122 @@ impl<'a> ByteReader<'a> {
     /// A string.
     pub fn str(&mut self) -> Result<String, CodecError> {
         let n = self.len(1)?;
-        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CodecError::Utf8(self.at))
+        let bytes = self.take(n)?.to_vec();
+        String::from_utf8(bytes).map_err(|_| CodecError::Utf8(self.at))
     }
 
     /// A sequence of floats.
     pub fn f32s(&mut self) -> Result<Vec<f32>, CodecError> {
         let n = self.len(4)?;
-        Ok(self
-            .take(n * 4)?
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect())
+        let mut out = Vec::with_capacity(n);
+        self.words(n, |w| out.push(f32::from_bits(w)))?;
+        Ok(out)
+    }
+
+    /// A sequence of floats read as arrays of `N` ([`ByteWriter::f32s`] of their flattening):
+    /// `None` when the count is not a multiple of `N`.
+    pub fn f32_arrays<const N: usize>(&mut self) -> Result<Option<Vec<[f32; N]>>, CodecError> {
+        let n = self.len(4)?;
+        if N == 0 || n % N != 0 {
+            self.words(n, |_| ())?;
+            return Ok(None);
+        }
+        let mut out = Vec::with_capacity(n / N);
+        let mut item = [0f32; N];
+        let mut k = 0;
+        self.words(n, |w| {
+            item[k] = f32::from_bits(w);
+            k += 1;
+            if k == N {
+                out.push(item);
+                k = 0;
+            }
+        })?;
+        Ok(Some(out))
     }
 
     /// A sequence of 32-bit integers.
     pub fn u32s(&mut self) -> Result<Vec<u32>, CodecError> {
         let n = self.len(4)?;
-        Ok(self
-            .take(n * 4)?
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect())
+        let mut out = Vec::with_capacity(n);
+        self.words(n, |w| out.push(w))?;
+        Ok(out)
+    }
+
+    /// `n` four-byte words, a bounded piece at a time.
+    fn words(&mut self, n: usize, mut each: impl FnMut(u32)) -> Result<(), CodecError> {
+        let mut left = n;
+        while left > 0 {
+            let k = left.min(SPILL / 4);
+            for c in self.take(4 * k)?.chunks_exact(4) {
+                each(u32::from_le_bytes(c.try_into().expect("4 bytes")));
+            }
+            left -= k;
+        }
+        Ok(())
     }
 
     /// A sequence of bytes.
-    pub fn bytes(&mut self) -> Result<&'a [u8], CodecError> {
+    pub fn bytes(&mut self) -> Result<Vec<u8>, CodecError> {
         let n = self.len(1)?;
-        self.take(n)
+        let mut out = Vec::with_capacity(n);
+        let mut left = n;
+        while left > 0 {
+            let k = left.min(SPILL);
+            out.extend_from_slice(self.take(k)?);
+            left -= k;
+        }
+        Ok(out)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Streamed through its bounded buffer, a writer hands its sink the bytes an in-memory
+    /// one finishes with (values longer than the buffer included), and a failing sink's error
+    /// comes back from `flush`.
+    #[test]
+    fn a_streaming_writer_writes_what_an_in_memory_one_does() {
+        let floats: Vec<f32> = (0..700_000).map(|i| i as f32 * 0.5).collect();
+        let words: Vec<u32> = (0..300_001).collect();
+        let raw: Vec<u8> = (0..3_000_000u32).map(|i| (i % 251) as u8).collect();
+        let write = |w: &mut ByteWriter<'_>| {
+            w.u8(1)
+                .str("levels")
+                .f32s(&floats)
+                .u32(5)
+                .u32s(&words)
+                .bytes(&raw)
+                .f32(2.0);
+            w.f32s_of(floats.len(), floats.iter().map(|x| x + 1.0));
+            w.u32s_of(words.len(), words.iter().map(|x| x ^ 7));
+        };
+        let mut memory = ByteWriter::new();
+        write(&mut memory);
+        let memory = memory.finish();
+        let mut sink = Vec::new();
+        let mut streamed = ByteWriter::to(&mut sink);
+        write(&mut streamed);
+        streamed.flush().unwrap();
+        assert_eq!(sink.len(), memory.len());
+        assert!(sink == memory);
+
+        struct Full;
+        impl Write for Full {
+            fn write(&mut self, _: &[u8]) -> io::Result<usize> {
+                Err(io::Error::other("disk full"))
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let mut full = Full;
+        let mut w = ByteWriter::to(&mut full);
+        write(&mut w);
+        assert_eq!(w.flush().unwrap_err().to_string(), "disk full");
+    }
 
     #[test]
     fn round_trips_and_refuses_truncation_without_panicking() {
@@ -221,7 +425,7 @@ mod tests {
             [1.0f32, f32::NAN, -0.0].map(f32::to_bits)
         );
         assert_eq!(r.u32s(), Ok(vec![1, 2]));
-        assert_eq!(r.bytes(), Ok(&b"xyz"[..]));
+        assert_eq!(r.bytes(), Ok(b"xyz".to_vec()));
         assert_eq!(r.finish(), Ok(()));
         for cut in 0..bytes.len() {
             let mut r = ByteReader::new(&bytes[..cut]);

@@ -65,6 +65,9 @@ pub enum CodecError {
     /// The bytes read, but do not make a valid value (what the decoder says).
     #[error("{0}")]
     Invalid(String),
+    /// The stream the bytes come from failed (what the system said).
+    #[error("reading: {0}")]
+    Read(String),
 }
 
 impl From<String> for CodecError {

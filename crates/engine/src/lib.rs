@@ -24,7 +24,7 @@ pub use kind::{
     Kind, KindSpec, NodeKind, ParamError, ParamKind, ParamSpec, ParamValue, Params, PortSpec, Registry,
     UndeclaredParam, VertexParam, can_connect, output_index, suggest,
 };
-pub use store::{Store, StoredOutput};
+pub use store::{Payload, Store, StoredOutput};
 pub use value::{Decoder, Fingerprint, PortValue, Value, downcast, fingerprint_of, input};
 
 #[cfg(test)]

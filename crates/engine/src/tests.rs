@@ -5,6 +5,7 @@ use std::any::Any;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
+use crate::codec::ByteWriter;
 use crate::value::fingerprint_of;
 use crate::*;
 
@@ -18,14 +19,24 @@ impl PortValue for Num {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        Some(self.0.to_bits().to_le_bytes().to_vec())
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
+        w.u64(self.0.to_bits());
     }
 }
 
-fn decode_num(bytes: &[u8]) -> Result<Value, CodecError> {
-    let b: [u8; 8] = bytes.try_into().map_err(|_| format!("{} bytes, not 8", bytes.len()))?;
-    Ok(Arc::new(Num(f64::from_bits(u64::from_le_bytes(b)))))
+fn decode_num(r: &mut codec::ByteReader<'_>) -> Result<Value, CodecError> {
+    Ok(Arc::new(Num(f64::from_bits(r.u64()?))))
+}
+
+/// [`decode_num`] of a stored entry's bytes, all of them.
+fn decode_bytes(bytes: &[u8]) -> Result<Value, CodecError> {
+    let mut r = codec::ByteReader::new(bytes);
+    let v = decode_num(&mut r)?;
+    r.finish()?;
+    Ok(v)
 }
 
 #[derive(Debug)]
@@ -386,14 +397,21 @@ impl Store for MapStore {
         let e = self.entries.lock().unwrap();
         e.get(&key).map(|outs| outs.iter().map(|(o, _)| o.clone()).collect())
     }
-    fn load(&self, key: Fingerprint, output: usize) -> Result<Vec<u8>, StoreError> {
+    fn load(&self, key: Fingerprint, output: usize, decode: &mut store::Decode<'_>) -> Result<Value, StoreError> {
         self.loads.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        let e = self.entries.lock().unwrap();
-        e.get(&key).map(|outs| outs[output].1.clone()).ok_or("gone".into())
+        let bytes = {
+            let e = self.entries.lock().unwrap();
+            e.get(&key).map(|outs| outs[output].1.clone()).ok_or("gone")?
+        };
+        Ok(decode(&mut codec::ByteReader::new(&bytes))?)
     }
-    fn save(&self, key: Fingerprint, kind: &str, outputs: &[(StoredOutput, Vec<u8>)]) -> Result<(), StoreError> {
+    fn save(&self, key: Fingerprint, kind: &str, outputs: &[Payload<'_>]) -> Result<(), StoreError> {
+        let mut saved = Vec::new();
+        for p in outputs {
+            saved.push((p.output.clone(), p.bytes()?));
+        }
         self.kinds.lock().unwrap().insert(key, kind.to_owned());
-        self.entries.lock().unwrap().insert(key, outputs.to_vec());
+        self.entries.lock().unwrap().insert(key, saved);
         Ok(())
     }
     fn forget(&self, key: Fingerprint) {
@@ -469,7 +487,7 @@ fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
             let mut entries = store.entries.lock().unwrap();
             let (key, outs) = entries
                 .iter_mut()
-                .find(|(key, outs)| kinds[*key] == "add" && decode_num(&outs[0].1).is_ok_and(|v| num(&v) == 7.0))
+                .find(|(key, outs)| kinds[*key] == "add" && decode_bytes(&outs[0].1).is_ok_and(|v| num(&v) == 7.0))
                 .expect("s = 7 is stored");
             corrupt(&mut outs[0].1);
             *key
@@ -488,7 +506,7 @@ fn a_corrupt_entry_is_dropped_and_recomputed_correctly() {
         assert_eq!(s_line.status, Status::Computed, "{:?}", e.log);
         // The entry was rewritten with the right value.
         let entries = store.entries.lock().unwrap();
-        assert_eq!(num(&decode_num(&entries[&s_key][0].1).unwrap()), 7.0);
+        assert_eq!(num(&decode_bytes(&entries[&s_key][0].1).unwrap()), 7.0);
         drop(entries);
         // Start the next case from the first graph's entries again.
         Engine::with_store(store.clone()).run(&g);

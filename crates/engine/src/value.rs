@@ -7,6 +7,8 @@ use std::fmt::Debug;
 use std::hash::{Hash, Hasher};
 use std::sync::Arc;
 
+use crate::codec::ByteWriter;
+
 /// A 128-bit content fingerprint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Fingerprint(pub u128);
@@ -17,11 +19,23 @@ pub trait PortValue: Any + Send + Sync + Debug {
     fn fingerprint(&self) -> Fingerprint;
     /// For downcasting to the concrete type.
     fn as_any(&self) -> &dyn Any;
-    /// The value as bytes for a persistent cache, which a decoder registered for the port's
-    /// type (see [`crate::Registry::register_decoder`]) turns back into an equal value. `None`:
-    /// the value is not persisted (its node is recomputed in a new process).
+    /// Whether the value is persisted ([`PortValue::encode_to`]); `false`: its node is
+    /// recomputed in a new process.
+    fn persisted(&self) -> bool {
+        false
+    }
+    /// Writes the value for a persistent cache, which a decoder registered for the port's type
+    /// (see [`crate::Registry::register_decoder`]) turns back into an equal value; called only
+    /// when [`PortValue::persisted`]. The writer may stream to a file: encoders write their
+    /// arrays as they are, without a copy of the whole value.
+    fn encode_to(&self, _w: &mut ByteWriter<'_>) {}
+    /// The value as bytes ([`PortValue::encode_to`] into memory); `None` when not persisted.
     fn encode(&self) -> Option<Vec<u8>> {
-        None
+        self.persisted().then(|| {
+            let mut w = ByteWriter::new();
+            self.encode_to(&mut w);
+            w.finish()
+        })
     }
     /// For values that stand for something outside the process (a written file): whether it
     /// is still there as it was. A cached result whose value is no longer valid is recomputed.
@@ -30,8 +44,8 @@ pub trait PortValue: Any + Send + Sync + Debug {
     }
 }
 
-/// Turns bytes written by [`PortValue::encode`] back into a value.
-pub type Decoder = fn(&[u8]) -> Result<Value, crate::CodecError>;
+/// Turns bytes written by [`PortValue::encode_to`] back into a value, reading every one.
+pub type Decoder = fn(&mut crate::codec::ByteReader<'_>) -> Result<Value, crate::CodecError>;
 
 /// A value on a port.
 pub type Value = Arc<dyn PortValue>;

@@ -58,18 +58,17 @@ impl FramesValue {
     }
 
     /// The BVH is stored too: reading it is much faster than building it again.
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
-        let mesh = decode_mesh(&mut r)?;
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
+        let mesh = decode_mesh(r)?;
         let mesh_fp = Fingerprint(r.u128()?);
         let n = mesh.vertex_count();
         let count = r.u32()? as usize;
         let mut levels = Vec::with_capacity(count.min(64));
         for _ in 0..count {
             let eps = r.f32()?;
-            let normal = read_vec3s(&mut r)?;
-            let tangent = read_vec3s(&mut r)?;
-            let bitangent = read_vec3s(&mut r)?;
+            let normal = read_vec3s(r)?;
+            let tangent = read_vec3s(r)?;
+            let bitangent = read_vec3s(r)?;
             let kind = r
                 .bytes()?
                 .iter()
@@ -96,7 +95,7 @@ impl FramesValue {
             levels.push(Level::from_parts(eps, frames, sources));
         }
         let resolution = r.u32()? as usize;
-        let bvh = decode_bvh(&mut r)?;
+        let bvh = decode_bvh(r)?;
         r.finish()?;
         Ok(Arc::new(Self {
             mesh: Arc::new(mesh),
@@ -109,35 +108,33 @@ impl FramesValue {
 }
 
 fn encode_bvh(w: &mut ByteWriter, bvh: &TriangleBvh) {
-    let p = bvh.to_parts();
-    let boxes: Vec<f32> = p
-        .nodes
-        .iter()
-        .flat_map(|n| n.min.to_array().into_iter().chain(n.max.to_array()))
-        .collect();
-    let links: Vec<u32> = p.nodes.iter().flat_map(|n| [n.prim_count, n.first_index]).collect();
-    w.f32s(&boxes).u32s(&links);
-    w.f32s(
-        &p.corners
-            .iter()
-            .flatten()
-            .flat_map(|c| c.to_array())
-            .collect::<Vec<f32>>(),
+    let p = bvh.parts();
+    let boxes = p
+        .nodes()
+        .flat_map(|n| n.min.to_array().into_iter().chain(n.max.to_array()));
+    w.f32s_of(6 * p.node_count(), boxes);
+    w.u32s_of(
+        2 * p.node_count(),
+        p.nodes().flat_map(|n| [n.prim_count, n.first_index]),
     );
-    w.u32s(&p.face);
+    w.f32s_of(
+        9 * p.corners.len(),
+        p.corners.iter().flatten().flat_map(|c| c.to_array()),
+    );
+    w.u32s(p.face);
     for d in [p.dropped.degenerate, p.dropped.huge, p.dropped.duplicate, p.max_depth] {
         w.u64(d as u64);
     }
 }
 
 fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
-    let boxes = r.f32s()?;
+    let boxes = r.f32_arrays::<6>()?.ok_or("BVH boxes are not sets of six")?;
     let links = r.u32s()?;
-    if boxes.len() % 6 != 0 || boxes.len() / 6 * 2 != links.len() {
+    if boxes.len() * 2 != links.len() {
         return Err("BVH node arrays disagree".into());
     }
     let nodes = boxes
-        .chunks_exact(6)
+        .iter()
         .zip(links.chunks_exact(2))
         .map(|(b, l)| BvhNodeParts {
             min: Vec3::from_slice(&b[..3]),
@@ -146,12 +143,11 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
             first_index: l[1],
         })
         .collect();
-    let c = r.f32s()?;
-    if c.len() % 9 != 0 {
-        return Err("BVH corners are not triangles".into());
-    }
-    let corners = c
-        .chunks_exact(9)
+    drop((boxes, links));
+    let corners = r
+        .f32_arrays::<9>()?
+        .ok_or("BVH corners are not triangles")?
+        .into_iter()
         .map(|t| {
             [
                 Vec3::from_slice(&t[..3]),
@@ -195,16 +191,18 @@ impl PortValue for FramesValue {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
-        encode_mesh(&mut w, &self.mesh);
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
+        encode_mesh(w, &self.mesh);
         w.u128(self.mesh_fp.0);
         w.u32(self.levels.len() as u32);
         for l in &self.levels {
             w.f32(l.eps);
-            vec3s(&mut w, &l.frames.normal);
-            vec3s(&mut w, &l.frames.tangent);
-            vec3s(&mut w, &l.frames.bitangent);
+            vec3s(w, &l.frames.normal);
+            vec3s(w, &l.frames.tangent);
+            vec3s(w, &l.frames.bitangent);
             let kinds: Vec<u8> = l
                 .frames
                 .kind
@@ -218,7 +216,6 @@ impl PortValue for FramesValue {
             w.bytes(&kinds).u32s(&l.sources);
         }
         w.u32(self.resolution as u32);
-        encode_bvh(&mut w, &self.bvh);
-        Some(w.finish())
+        encode_bvh(w, &self.bvh);
     }
 }

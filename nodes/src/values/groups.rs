@@ -12,8 +12,7 @@ pub struct Groups {
 }
 
 impl Groups {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
         let n = r.u64()?;
         let mut groups = Vec::new();
         for _ in 0..n {
@@ -22,7 +21,7 @@ impl Groups {
             let count = r.u64()?;
             let mut members = Vec::new();
             for _ in 0..count {
-                members.push(decode_match(&mut r)?);
+                members.push(decode_match(r)?);
             }
             if members.is_empty() {
                 return Err("a group without members".into());
@@ -51,16 +50,17 @@ impl PortValue for Groups {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
         w.u64(self.groups.len() as u64);
         for g in &self.groups {
             w.f32(g.eps).u32(g.level).u64(g.members.len() as u64);
             for m in &g.members {
-                encode_match(&mut w, m);
+                encode_match(w, m);
             }
         }
-        Some(w.finish())
     }
 }
 
@@ -92,10 +92,13 @@ mod tests {
             ],
         };
         let bytes = value.encode().unwrap();
-        let back = Groups::decode(&bytes).unwrap();
+        let back = super::decode_all(Groups::decode, &bytes).unwrap();
         let back = back.as_any().downcast_ref::<Groups>().unwrap();
         assert_eq!(back.groups, value.groups);
         assert_eq!(back.fingerprint(), value.fingerprint());
-        assert!(Groups::decode(&bytes[..bytes.len() - 3]).is_err(), "a cut entry");
+        assert!(
+            super::decode_all(Groups::decode, &bytes[..bytes.len() - 3]).is_err(),
+            "a cut entry"
+        );
     }
 }

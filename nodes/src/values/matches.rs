@@ -23,8 +23,7 @@ pub struct Matches {
 }
 
 impl Matches {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
         let query = r.u32()?;
         let query_position = Vec3::new(r.f32()?, r.f32()?, r.f32()?);
         let query_point = match r.u8()? {
@@ -37,7 +36,7 @@ impl Matches {
         let n = r.u64()?;
         let mut matches = Vec::new();
         for _ in 0..n {
-            matches.push(decode_match(&mut r)?);
+            matches.push(decode_match(r)?);
         }
         r.finish()?;
         Ok(Arc::new(Self {
@@ -75,8 +74,10 @@ impl PortValue for Matches {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
         w.u32(self.query);
         for c in self.query_position.to_array() {
             w.f32(c);
@@ -95,8 +96,7 @@ impl PortValue for Matches {
         w.f32(self.eps).u32(self.level).f32(self.tau);
         w.u64(self.matches.len() as u64);
         for m in &self.matches {
-            encode_match(&mut w, m);
+            encode_match(w, m);
         }
-        Some(w.finish())
     }
 }

@@ -28,7 +28,7 @@ impl MeshValue {
         }
         for (name, f) in mesh.fields() {
             name.hash(&mut h);
-            floats(&mut h, f.iter().copied());
+            float_slice(&mut h, f);
         }
         Self {
             mesh: Arc::new(mesh),
@@ -36,9 +36,8 @@ impl MeshValue {
         }
     }
 
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
-        let mesh = decode_mesh(&mut r)?;
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
+        let mesh = decode_mesh(r)?;
         r.finish()?;
         Ok(Arc::new(Self::new(mesh)))
     }
@@ -51,9 +50,10 @@ impl PortValue for MeshValue {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
-        encode_mesh(&mut w, &self.mesh);
-        Some(w.finish())
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
+        encode_mesh(w, &self.mesh);
     }
 }

@@ -41,6 +41,16 @@ fn floats(h: &mut FingerprintHasher, values: impl Iterator<Item = f32>) {
     words(h, values.map(f32::to_bits));
 }
 
+/// [`floats`] of a slice, the same fingerprint: on a little-endian machine the slice's own
+/// bytes in one write (a 5M-vertex feature space's 3 GB of descriptors hash at the hasher's
+/// speed, not a float at a time).
+fn float_slice(h: &mut FingerprintHasher, values: &[f32]) {
+    #[cfg(target_endian = "little")]
+    h.write(bytemuck::cast_slice(values));
+    #[cfg(not(target_endian = "little"))]
+    floats(h, values.iter().copied());
+}
+
 /// Hashes 32-bit words as little-endian bytes, a block at a time.
 pub(crate) fn words(h: &mut FingerprintHasher, values: impl Iterator<Item = u32>) {
     let mut block = Vec::with_capacity(4096);
@@ -81,15 +91,12 @@ fn hash_match(h: &mut FingerprintHasher, m: &Match) {
 }
 
 fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
-    w.f32s(&v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+    w.f32s_of(3 * v.len(), v.iter().flat_map(|p| p.to_array()));
 }
 
 fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, CodecError> {
-    let f = r.f32s()?;
-    if f.len() % 3 != 0 {
-        return Err(format!("{} floats are not triples", f.len()).into());
-    }
-    Ok(f.chunks_exact(3).map(Vec3::from_slice).collect())
+    let triples = r.f32_arrays::<3>()?.ok_or("the floats are not triples")?;
+    Ok(triples.into_iter().map(Vec3::from).collect())
 }
 
 fn optional_vec3s(w: &mut ByteWriter, v: Option<&[Vec3]>) {
@@ -109,11 +116,11 @@ fn read_optional_vec3s(r: &mut ByteReader<'_>) -> Result<Option<Vec<Vec3>>, Code
 
 fn encode_mesh(w: &mut ByteWriter, mesh: &Mesh) {
     vec3s(w, mesh.positions());
-    w.u32s(&mesh.triangles().iter().flatten().copied().collect::<Vec<u32>>());
+    w.u32s(mesh.triangles().as_flattened());
     optional_vec3s(w, mesh.normals());
     w.u8(u8::from(mesh.uvs().is_some()));
     if let Some(uv) = mesh.uvs() {
-        w.f32s(&uv.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>());
+        w.f32s_of(2 * uv.len(), uv.iter().flat_map(|p| p.to_array()));
     }
     optional_vec3s(w, mesh.colors());
     w.u64(mesh.fields().len() as u64);
@@ -163,4 +170,32 @@ pub(crate) fn register_decoders(registry: &mut Registry) -> Result<(), RegistryE
     registry.register_decoder(port_type::NEIGHBOURS, NeighboursValue::decode)?;
     registry.register_decoder(port_type::WRITTEN, Written::decode)?;
     Ok(())
+}
+
+/// Decodes all of `bytes` with `decode` (the value tests' round trips).
+#[cfg(test)]
+fn decode_all(decode: fn(&mut ByteReader<'_>) -> Result<Value, CodecError>, bytes: &[u8]) -> Result<Value, CodecError> {
+    let mut r = ByteReader::new(bytes);
+    let value = decode(&mut r)?;
+    r.finish()?;
+    Ok(value)
+}
+
+#[cfg(test)]
+mod fingerprint_tests {
+    use super::*;
+
+    /// A slice hashed in one write has the fingerprint it had a float at a time (so cache
+    /// entries written before stay valid), over lengths around the block size.
+    #[test]
+    fn a_float_slice_hashes_as_its_floats_one_at_a_time() {
+        for n in [0, 1, 1023, 1024, 1025, 5000] {
+            let values: Vec<f32> = (0..n).map(|i| (i as f32).sin() * 1e3).collect();
+            let mut one = FingerprintHasher::default();
+            floats(&mut one, values.iter().copied());
+            let mut slice = FingerprintHasher::default();
+            float_slice(&mut slice, &values);
+            assert_eq!(one.finish128(), slice.finish128(), "{n} floats");
+        }
+    }
 }

@@ -21,20 +21,14 @@ pub struct MomentsValue {
 }
 
 impl MomentsValue {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
         let count = r.u32()? as usize;
         let mut levels = Vec::with_capacity(count.min(64));
         for _ in 0..count {
             let eps = r.f32()?;
-            let flat = r.f32s()?;
-            if flat.len() % MOMENTS != 0 {
-                return Err(format!("{} values are not sets of {MOMENTS}", flat.len()).into());
-            }
-            let values = flat
-                .chunks_exact(MOMENTS)
-                .map(|c| c.try_into().expect("MOMENTS floats"))
-                .collect();
+            let values = r
+                .f32_arrays::<MOMENTS>()?
+                .ok_or(format!("the values are not sets of {MOMENTS}"))?;
             levels.push(LevelMoments { eps, values });
         }
         r.finish()?;
@@ -48,20 +42,21 @@ impl PortValue for MomentsValue {
         for l in &self.levels {
             l.eps.to_bits().hash(&mut h);
             l.values.len().hash(&mut h);
-            floats(&mut h, l.values.iter().flatten().copied());
+            float_slice(&mut h, l.values.as_flattened());
         }
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
         w.u32(self.levels.len() as u32);
         for l in &self.levels {
             w.f32(l.eps);
-            w.f32s(&l.values.iter().flatten().copied().collect::<Vec<f32>>());
+            w.f32s(l.values.as_flattened());
         }
-        Some(w.finish())
     }
 }

@@ -13,8 +13,7 @@ pub struct NeighboursValue {
 }
 
 impl NeighboursValue {
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
         let count = r.u32()? as usize;
         let mut levels = Vec::with_capacity(count.min(64));
         for _ in 0..count {
@@ -62,8 +61,10 @@ impl PortValue for NeighboursValue {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
+    fn persisted(&self) -> bool {
+        true
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
         w.u32(self.levels.len() as u32);
         for l in &self.levels {
             let vertices: Vec<u32> = l.lists.iter().map(|&(v, _)| v).collect();
@@ -71,7 +72,6 @@ impl PortValue for NeighboursValue {
             w.f32(l.eps).u32(l.k as u32).f32(l.separation);
             w.u32s(&l.centres).u32s(&vertices).f32s(&distances);
         }
-        Some(w.finish())
     }
 }
 
@@ -99,14 +99,14 @@ mod tests {
         };
         let value = NeighboursValue { levels: vec![level] };
         let bytes = value.encode().unwrap();
-        let back = NeighboursValue::decode(&bytes).unwrap();
+        let back = super::decode_all(NeighboursValue::decode, &bytes).unwrap();
         let back = back.as_any().downcast_ref::<NeighboursValue>().unwrap();
         assert_eq!(back.levels, value.levels);
         assert_eq!(back.fingerprint(), value.fingerprint());
-        assert!(NeighboursValue::decode(&bytes[..bytes.len() - 4]).is_err());
+        assert!(super::decode_all(NeighboursValue::decode, &bytes[..bytes.len() - 4]).is_err());
         let mut wrong = value.levels.clone();
         wrong[0].k = 3;
         let bad = NeighboursValue { levels: wrong }.encode().unwrap();
-        assert!(NeighboursValue::decode(&bad).is_err());
+        assert!(super::decode_all(NeighboursValue::decode, &bad).is_err());
     }
 }

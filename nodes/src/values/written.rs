@@ -31,8 +31,7 @@ impl Written {
         }
     }
 
-    pub(super) fn decode(bytes: &[u8]) -> Result<Value, CodecError> {
-        let mut r = ByteReader::new(bytes);
+    pub(super) fn decode(r: &mut ByteReader<'_>) -> Result<Value, CodecError> {
         let path = PathBuf::from(r.str()?);
         let content = Fingerprint(r.u128()?);
         let file = Fingerprint(r.u128()?);
@@ -48,10 +47,13 @@ impl PortValue for Written {
     fn as_any(&self) -> &dyn Any {
         self
     }
-    fn encode(&self) -> Option<Vec<u8>> {
-        let mut w = ByteWriter::new();
-        w.str(self.path.to_str()?).u128(self.content.0).u128(self.file.0);
-        Some(w.finish())
+    fn persisted(&self) -> bool {
+        self.path.to_str().is_some()
+    }
+    fn encode_to(&self, w: &mut ByteWriter<'_>) {
+        w.str(self.path.to_str().unwrap_or_default())
+            .u128(self.content.0)
+            .u128(self.file.0);
     }
     /// The file is still there with the bytes written (someone may have deleted or edited it).
     fn still_valid(&self) -> bool {

@@ -236,6 +236,9 @@ impl Engine {
     pub fn run_with(&mut self, graph: &Graph, opts: &RunOptions) -> Evaluation {
         self.decode_secs = 0.0;
         self.recomputed.clear();
+        if let Some(store) = &self.store {
+            store.begin_evaluation();
+        }
         let shared = Shared::new(Scheduler {
             engine: &mut *self,
             plan: Plan::new(graph),

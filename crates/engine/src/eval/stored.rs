@@ -10,9 +10,10 @@ use rayon::prelude::*;
 
 use super::compute::{evaluate, input_values};
 use super::{Book, Engine, Entry, Run, RunOptions, Slot, Status, Task};
+use crate::codec::ByteWriter;
 use crate::error::NodeError;
 use crate::graph::Graph;
-use crate::store::{Store, StoredOutput};
+use crate::store::{Payload, Store, StoredOutput};
 use crate::value::Fingerprint;
 
 impl Engine {
@@ -39,12 +40,17 @@ impl Engine {
         let node = graph.node(i);
         let mut outputs = Vec::with_capacity(fps.len());
         for (port, (spec, &fp)) in node.kind.outputs().iter().zip(fps).enumerate() {
-            let bytes = store.load(key, port).map_err(|e| e.to_string())?;
             let decoder = graph
                 .registry()
                 .decoder(spec.ty)
                 .ok_or_else(|| format!("no decoder for `{}`", spec.ty))?;
-            let value = decoder(&bytes).map_err(|e| format!("output `{}`: {e}", spec.name))?;
+            let value = store
+                .load(key, port, &mut |r| {
+                    let value = decoder(r)?;
+                    r.finish()?;
+                    Ok(value)
+                })
+                .map_err(|e| format!("output `{}`: {e}", spec.name))?;
             if value.fingerprint() != fp {
                 return Err(format!("output `{}` decodes to a different value", spec.name));
             }
@@ -173,8 +179,8 @@ impl Engine {
     }
 }
 
-/// Writes a fresh entry to the store when every output can be encoded; the problem, if the
-/// write failed.
+/// Writes a fresh entry to the store when every output is persisted, each value streamed to
+/// the store as it is encoded; the problem, if the write failed.
 pub(super) fn persist(
     store: &dyn Store,
     graph: &Graph,
@@ -183,18 +189,37 @@ pub(super) fn persist(
     entry: &Entry,
 ) -> Option<String> {
     let node = graph.node(i);
-    let mut outs = Vec::with_capacity(entry.outputs.len());
-    for ((spec, v), &fp) in node.kind.outputs().iter().zip(&entry.outputs).zip(&entry.fingerprints) {
+    for (spec, v) in node.kind.outputs().iter().zip(&entry.outputs) {
         graph.registry().decoder(spec.ty)?;
-        let bytes = v.encode()?;
-        outs.push((
-            StoredOutput {
+        if !v.persisted() {
+            return None;
+        }
+    }
+    let writers: Vec<_> = entry
+        .outputs
+        .iter()
+        .map(|v| {
+            move |sink: &mut dyn std::io::Write| {
+                let mut w = ByteWriter::to(sink);
+                v.encode_to(&mut w);
+                w.flush()
+            }
+        })
+        .collect();
+    let outs: Vec<Payload<'_>> = node
+        .kind
+        .outputs()
+        .iter()
+        .zip(&entry.fingerprints)
+        .zip(&writers)
+        .map(|((spec, &fp), write)| Payload {
+            output: StoredOutput {
                 ty: spec.ty.to_owned(),
                 fingerprint: fp,
             },
-            bytes,
-        ));
-    }
+            write,
+        })
+        .collect();
     store
         .save(key, node.kind.id(), &outs)
         .err()
