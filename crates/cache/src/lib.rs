@@ -479,8 +479,10 @@ impl Store for DiskCache {
     }
 
     fn save(&self, key: Fingerprint, kind: &str, outputs: &[Payload<'_>]) -> Result<(), StoreError> {
-        let written = self.write_entry(key, kind, outputs)?;
-        self.in_use(&written);
+        // In the working set before it is renamed into place: another thread's eviction may
+        // run in between, and would take a finished entry outside the set for an old one.
+        self.in_use(&self.entry_path(key));
+        self.write_entry(key, kind, outputs)?;
         self.evict();
         Ok(())
     }
