@@ -274,10 +274,7 @@ fn run(args: &BenchArgs) -> Result<()> {
     for view in &views {
         view.query_candidates(mesh.positions());
     }
-    time(
-        "vertex grids and query candidates (once per level)",
-        t.elapsed().as_secs_f64(),
-    );
+    time("query voxels (once per level)", t.elapsed().as_secs_f64());
     // The scale choice alone (distances, ranking and jump at every level): median of 21.
     let mut runs = Vec::new();
     for _ in 0..21 {
