@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use sample_descriptor::Radius;
-use sample_descriptor::scales::{LADDER, Level, Sampling};
+use sample_descriptor::scales::{LADDER, Level, Receivers, Sampling};
 use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, input};
 
 use crate::port_type;
@@ -37,6 +37,11 @@ impl NodeKind for Heightmap {
                 ),
                 ParamSpec::bool("absolute", false, "read `radius` as a length in mesh units"),
                 ParamSpec::int("resolution", 16, 4..=128, "heightmap cells per side"),
+                ParamSpec::bool(
+                    "exact",
+                    false,
+                    "estimate the frames at every vertex (false: where the mesh is dense, at one vertex per voxel of eps/16, each other vertex taking its voxel's frame; every source keeps its own; docs/large-meshes.md)",
+                ),
             ],
         }
     }
@@ -61,10 +66,17 @@ impl NodeKind for Heightmap {
             )
         };
         let resolution = params.int("resolution")? as usize;
+        let receivers = if params.bool("exact")? {
+            Receivers::Every
+        } else {
+            Receivers::Thinned
+        };
         let adjacency = m.mesh.vertex_faces();
         let mut levels = Vec::with_capacity(ladder.len());
         for (i, eps) in ladder.iter().enumerate() {
-            levels.push(Level::new(&m.mesh, &adjacency, *eps, sampling).map_err(|e| e.to_string())?);
+            levels.push(
+                Level::with_receivers(&m.mesh, &adjacency, *eps, sampling, receivers).map_err(|e| e.to_string())?,
+            );
             ctx.progress((i + 1) as f32 / ladder.len() as f32);
             ctx.check()?;
         }

@@ -195,4 +195,85 @@ mod tests {
         let loaded = reported_between(&load, &r, "load");
         assert!(loaded.len() >= 2, "{loaded:?}");
     }
+
+    /// `heightmap.exact` and `region_blur.exact` give the exact path (frames and equation (5)
+    /// at every vertex, `Receivers::Every`), which differs from the default on a mesh dense
+    /// enough for the receivers to be thinned.
+    #[test]
+    fn the_exact_flags_evaluate_frames_and_blur_at_every_vertex() {
+        use sample_descriptor::scales::{LADDER, Level, Receivers, Sampling};
+        use sample_engine::{Engine, Graph, GraphSpec, NodeSpec, ParamValue, PortRef};
+        let mut r = Registry::new();
+        register_all(&mut r).unwrap();
+        let spec = |exact: bool| GraphSpec {
+            nodes: vec![
+                NodeSpec {
+                    id: "mesh".into(),
+                    kind: "fixture".into(),
+                    params: [("vertices".to_owned(), ParamValue::Int(150_000))].into(),
+                    inputs: Default::default(),
+                },
+                NodeSpec {
+                    id: "heightmap".into(),
+                    kind: "heightmap".into(),
+                    params: [("exact".to_owned(), ParamValue::Bool(exact))].into(),
+                    inputs: [("mesh".to_owned(), PortRef::parse("mesh"))].into(),
+                },
+                NodeSpec {
+                    id: "zernike".into(),
+                    kind: "zernike".into(),
+                    params: Default::default(),
+                    inputs: [("heightmaps".to_owned(), PortRef::parse("heightmap"))].into(),
+                },
+                NodeSpec {
+                    id: "blur".into(),
+                    kind: "region_blur".into(),
+                    params: [("exact".to_owned(), ParamValue::Bool(exact))].into(),
+                    inputs: [
+                        ("heightmaps".to_owned(), PortRef::parse("heightmap")),
+                        ("moments".to_owned(), PortRef::parse("zernike")),
+                    ]
+                    .into(),
+                },
+            ],
+        };
+        let run = |exact| {
+            let graph = Graph::build(&spec(exact), &r).unwrap();
+            let e = Engine::new().run(&graph);
+            assert!(e.ok(), "{:?}", e.log);
+            let out = |id: &str| e.outputs(graph.find(id).unwrap()).unwrap()[0].clone();
+            (out("heightmap"), out("zernike"), out("blur"))
+        };
+        let (frames, moments, blurred) = run(true);
+        let (thinned, _, thinned_blur) = run(false);
+        let frames = sample_engine::downcast::<FramesValue>(&frames).unwrap();
+        let thinned = sample_engine::downcast::<FramesValue>(&thinned).unwrap();
+        let moments = sample_engine::downcast::<MomentsValue>(&moments).unwrap();
+        let blurred = sample_engine::downcast::<MomentsValue>(&blurred).unwrap();
+        let thinned_blur = sample_engine::downcast::<MomentsValue>(&thinned_blur).unwrap();
+        let mesh = &frames.mesh;
+        let adjacency = mesh.vertex_faces();
+        let coarsest = LADDER.len() - 1;
+        let eps = LADDER[coarsest] * mesh.diagonal();
+        let every = Level::with_receivers(mesh, &adjacency, eps, Sampling::Thinned, Receivers::Every).unwrap();
+        assert!(frames.levels[coarsest].frames == every.frames, "exact frames differ");
+        assert!(
+            thinned.levels[coarsest].frames != every.frames,
+            "the fixture is too coarse to thin"
+        );
+        let exact_blur = frames.levels[coarsest]
+            .blur_with(mesh, &moments.levels[coarsest].values, Receivers::Every, &mut |_| true)
+            .unwrap();
+        let bits = |d: &[sample_descriptor::zernike::Moments]| -> Vec<u32> {
+            d.iter().flatten().map(|x| x.to_bits()).collect()
+        };
+        assert!(
+            bits(&blurred.levels[coarsest].values) == bits(&exact_blur),
+            "exact blur differs"
+        );
+        assert!(
+            bits(&thinned_blur.levels[coarsest].values) != bits(&exact_blur),
+            "too coarse to thin"
+        );
+    }
 }

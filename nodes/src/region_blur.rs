@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use sample_descriptor::DescriptorError;
 use sample_descriptor::blur::standardize;
+use sample_descriptor::scales::Receivers;
 use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, input};
 
 use crate::port_type;
@@ -27,11 +28,18 @@ impl NodeKind for RegionBlur {
                 port_type::MOMENTS,
                 "the feature space, R^25 per vertex and scale",
             )],
-            params: vec![ParamSpec::bool(
-                "standardize",
-                false,
-                "scale each dimension by its standard deviation over the mesh",
-            )],
+            params: vec![
+                ParamSpec::bool(
+                    "standardize",
+                    false,
+                    "scale each dimension by its standard deviation over the mesh",
+                ),
+                ParamSpec::bool(
+                    "exact",
+                    false,
+                    "evaluate equation (5) at every vertex (false: where the mesh is dense, at one vertex per voxel of eps/16 and spread to the others by a linear fit; docs/large-meshes.md)",
+                ),
+            ],
         }
     }
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
@@ -45,6 +53,11 @@ impl NodeKind for RegionBlur {
             )
             .into());
         }
+        let receivers = if params.bool("exact")? {
+            Receivers::Every
+        } else {
+            Receivers::Thinned
+        };
         let count = h.levels.len().max(1) as f32;
         let mut levels = Vec::with_capacity(h.levels.len());
         for (i, (level, moments)) in h.levels.iter().zip(&m.levels).enumerate() {
@@ -62,7 +75,7 @@ impl NodeKind for RegionBlur {
                 !ctx.is_cancelled()
             };
             let mut d = level
-                .blur(&h.mesh, &moments.values, &mut progress)
+                .blur_with(&h.mesh, &moments.values, receivers, &mut progress)
                 .map_err(|e| match e {
                     DescriptorError::Cancelled => NodeError::Cancelled,
                     e => NodeError::Failed(e.to_string()),

@@ -34,7 +34,7 @@ impl NodeKind for Zernike {
                 ParamSpec::bool(
                     "exact",
                     false,
-                    "cast through the whole mesh at every scale (false: through a level of detail where the mesh is much finer than a heightmap cell, within about 0.5% of the exact descriptors)",
+                    "cast through the whole mesh at every scale (false: through a level of detail where the mesh is much finer than a heightmap cell; docs/large-meshes.md gives its error)",
                 ),
             ],
         }

@@ -27,7 +27,7 @@ pub enum FrameKind {
 }
 
 /// An orthonormal, right-handed local frame per vertex: `tangent × bitangent = normal`.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Frames {
     /// Unit normals (zero where invalid).
     pub normal: Vec<Vec3>,
