@@ -8,6 +8,7 @@
 use std::sync::Arc;
 
 use sample_descriptor::Radius;
+use sample_descriptor::bvh::TriangleBvh;
 use sample_descriptor::scales::{LADDER, Level, Receivers, Sampling};
 use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, input};
 
@@ -72,17 +73,23 @@ impl NodeKind for Heightmap {
             Receivers::Thinned
         };
         let adjacency = m.mesh.vertex_faces();
+        // The BVH first (about a quarter of the time at 5M vertices), reporting its phases,
+        // then a scale at a time.
+        const BVH_SHARE: f32 = 0.25;
+        let bvh = TriangleBvh::build_reporting(&m.mesh, &mut |f| ctx.progress(BVH_SHARE * f));
+        ctx.check()?;
         let mut levels = Vec::with_capacity(ladder.len());
         for (i, eps) in ladder.iter().enumerate() {
             levels.push(
                 Level::with_receivers(&m.mesh, &adjacency, *eps, sampling, receivers).map_err(|e| e.to_string())?,
             );
-            ctx.progress((i + 1) as f32 / ladder.len() as f32);
+            ctx.progress(BVH_SHARE + (1.0 - BVH_SHARE) * (i + 1) as f32 / ladder.len() as f32);
             ctx.check()?;
         }
-        Ok(vec![Arc::new(FramesValue::new(
+        Ok(vec![Arc::new(FramesValue::with_bvh(
             m.mesh.clone(),
             m.fingerprint(),
+            bvh,
             levels,
             resolution,
         ))])

@@ -196,6 +196,34 @@ mod tests {
         assert!(loaded.len() >= 2, "{loaded:?}");
     }
 
+    /// `heightmap` moves its bar while it builds the BVH (its phases) and then at each scale.
+    #[test]
+    fn heightmap_reports_progress_through_the_bvh_and_each_scale() {
+        use sample_engine::{GraphSpec, NodeSpec, ParamValue, PortRef};
+        let mut r = Registry::new();
+        register_all(&mut r).unwrap();
+        let spec = GraphSpec {
+            nodes: vec![
+                NodeSpec {
+                    id: "mesh".into(),
+                    kind: "fixture".into(),
+                    params: [("vertices".to_owned(), ParamValue::Int(20_000))].into(),
+                    inputs: Default::default(),
+                },
+                NodeSpec {
+                    id: "heightmap".into(),
+                    kind: "heightmap".into(),
+                    params: Default::default(),
+                    inputs: [("mesh".to_owned(), PortRef::parse("mesh"))].into(),
+                },
+            ],
+        };
+        let seen = reported_between(&spec, &r, "heightmap");
+        assert!(seen.iter().filter(|&&f| f <= 0.25).count() >= 2, "{seen:?}");
+        assert!(seen.iter().filter(|&&f| f > 0.25).count() >= 5, "{seen:?}");
+        assert!(seen.windows(2).all(|w| w[0] <= w[1]), "{seen:?}");
+    }
+
     /// `heightmap.exact` and `region_blur.exact` give the exact path (frames and equation (5)
     /// at every vertex, `Receivers::Every`), which differs from the default on a mesh dense
     /// enough for the receivers to be thinned.

@@ -147,6 +147,12 @@ pub enum InvalidBvh {
 impl TriangleBvh {
     /// Builds the BVH over a mesh's triangles, dropping what cannot or need not be hit.
     pub fn build(mesh: &Mesh) -> Self {
+        Self::build_reporting(mesh, &mut |_| {})
+    }
+
+    /// [`TriangleBvh::build`], telling `progress` the share done (0 to 1) after each of its
+    /// phases: the faces kept, the tree built, its triangles laid out.
+    pub fn build_reporting(mesh: &Mesh, progress: &mut dyn FnMut(f32)) -> Self {
         let tris = mesh.triangles();
         let keep: Vec<u8> = (0..tris.len())
             .into_par_iter()
@@ -198,12 +204,14 @@ impl TriangleBvh {
             }
         }
         let triangles = simd_triangles(&corners);
+        progress(0.3);
         let mut bvh = if triangles.is_empty() {
             Bvh2::default()
         } else {
             let mut build_time = Duration::ZERO;
             obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
         };
+        progress(0.85);
         // Lay the triangles out in the BVH's leaf order, so that a leaf's triangles are
         // contiguous in memory, and make the BVH index them directly.
         let order = std::mem::take(&mut bvh.primitive_indices);
@@ -211,7 +219,9 @@ impl TriangleBvh {
         let face: Vec<u32> = order.iter().map(|&i| face[i as usize]).collect();
         let simd: Vec<Triangle> = order.iter().map(|&i| triangles[i as usize]).collect();
         bvh.primitive_indices = (0..order.len() as u32).collect();
-        Self::assemble(bvh, corners, face, simd, dropped)
+        let built = Self::assemble(bvh, corners, face, simd, dropped);
+        progress(1.0);
+        built
     }
 
     /// The BVH with its triangles in leaf order, as the builder and the cache both end.

@@ -34,9 +34,14 @@ impl std::fmt::Debug for FramesValue {
 }
 
 impl FramesValue {
-    /// The BVH of a mesh with its levels and the grid.
-    pub fn new(mesh: Arc<Mesh>, mesh_fp: Fingerprint, levels: Vec<Level>, resolution: usize) -> Self {
-        let bvh = TriangleBvh::build(&mesh);
+    /// A mesh's frames: its BVH, levels and grid.
+    pub fn with_bvh(
+        mesh: Arc<Mesh>,
+        mesh_fp: Fingerprint,
+        bvh: TriangleBvh,
+        levels: Vec<Level>,
+        resolution: usize,
+    ) -> Self {
         Self {
             mesh,
             mesh_fp,
