@@ -13,7 +13,8 @@
 //!
 //! A query ([`choose`]) looks at every level: the distances from the query to every vertex,
 //! the best non-overlapping regions in order (separation [`SEPARATION`] eps: a match's centre
-//! never inside another's disc), and where their distances jump ([`crate::query::gap_cut`]).
+//! never inside another's disc; ranked at voxels of [`QUERY_CANDIDATE_SPACING`] eps, each at
+//! its best vertex, [`Voxels`]), and where their distances jump ([`crate::query::gap_cut`]).
 //! The level whose jump stands out most is the query's scale: there the copies are far from
 //! everything else. The jump gives the number of matches and tau.
 
