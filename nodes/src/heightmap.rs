@@ -67,11 +67,7 @@ impl NodeKind for Heightmap {
             )
         };
         let resolution = params.int("resolution")? as usize;
-        let receivers = if params.bool("exact")? {
-            Receivers::Every
-        } else {
-            Receivers::Thinned
-        };
+        let receivers = Receivers::exact(params.bool("exact")?);
         let adjacency = m.mesh.vertex_faces();
         // The BVH first (about a quarter of the time at 5M vertices), reporting its phases,
         // then a scale at a time.

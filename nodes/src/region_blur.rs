@@ -53,11 +53,7 @@ impl NodeKind for RegionBlur {
             )
             .into());
         }
-        let receivers = if params.bool("exact")? {
-            Receivers::Every
-        } else {
-            Receivers::Thinned
-        };
+        let receivers = Receivers::exact(params.bool("exact")?);
         let count = h.levels.len().max(1) as f32;
         let mut levels = Vec::with_capacity(h.levels.len());
         for (i, (level, moments)) in h.levels.iter().zip(&m.levels).enumerate() {

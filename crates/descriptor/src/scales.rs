@@ -95,6 +95,13 @@ pub enum Receivers {
     Every,
 }
 
+impl Receivers {
+    /// [`Receivers::Every`] for the exact path (a node's `exact` parameter), else thinned.
+    pub fn exact(exact: bool) -> Self {
+        if exact { Self::Every } else { Self::Thinned }
+    }
+}
+
 /// Which vertices a level casts heightmaps at.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sampling {
