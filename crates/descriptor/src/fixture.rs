@@ -4,6 +4,7 @@
 //! vertex count. Deterministic for a seed.
 
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 use sample_mesh::Mesh;
 
 /// A small deterministic generator (SplitMix64), so fixtures need no dependency.
@@ -217,16 +218,21 @@ impl Fixture {
             });
             centres.push(v);
         }
-        let height = |p: Vec2| {
-            features
+        let near = FeatureGrid::new(&features, side);
+        let height = |buffer: &mut Vec<usize>, p: Vec2| {
+            near.near(p, buffer);
+            buffer
                 .iter()
-                .map(|f| {
-                    let local = Vec2::from_angle(-f.angle).rotate(p - f.centre);
-                    f.shape.height(local)
+                .map(|&k| {
+                    let f = &features[k];
+                    f.shape.height(Vec2::from_angle(-f.angle).rotate(p - f.centre))
                 })
-                .sum::<f32>()
+                .fold(0.0f32, |a, b| a + b)
         };
-        let mut positions: Vec<Vec3> = plane.iter().map(|&p| Vec3::new(p.x, p.y, height(p))).collect();
+        let mut positions: Vec<Vec3> = plane
+            .par_iter()
+            .map_init(Vec::new, |buffer, &p| Vec3::new(p.x, p.y, height(buffer, p)))
+            .collect();
         let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
         for j in 0..n - 1 {
             for i in 0..n - 1 {
@@ -274,6 +280,48 @@ impl Fixture {
         self.features
             .iter()
             .position(|f| f.centre.distance(p.truncate()) <= radius)
+    }
+}
+
+/// The features bucketed in square cells of [`FeatureGrid::CELL`] feature radii over the
+/// plane, so that a vertex's height sums only the features whose support (1.2 radii) can
+/// reach it, not all of them: at 5M vertices and 120 features the sum over every feature was
+/// most of the fixture's 36 s.
+struct FeatureGrid {
+    cells: usize,
+    buckets: Vec<Vec<usize>>,
+}
+
+impl FeatureGrid {
+    /// Side of a cell, in feature radii: more than a shape's support, with slack for the
+    /// rounding of the rotation (a shape is zero beyond 1.2 radii of its own frame).
+    const CELL: f32 = 1.25;
+
+    fn new(features: &[Feature], side: f32) -> Self {
+        let cells = ((side / (Self::CELL * FEATURE_RADIUS)).ceil() as usize).max(1);
+        let mut buckets = vec![Vec::new(); cells * cells];
+        for (k, f) in features.iter().enumerate() {
+            let (i, j) = Self::cell_of(f.centre, cells);
+            buckets[j * cells + i].push(k);
+        }
+        Self { cells, buckets }
+    }
+
+    fn cell_of(p: Vec2, cells: usize) -> (usize, usize) {
+        let q = (p / (Self::CELL * FEATURE_RADIUS)).max(Vec2::ZERO);
+        ((q.x as usize).min(cells - 1), (q.y as usize).min(cells - 1))
+    }
+
+    /// The features in the 3 x 3 cells around `p`, in increasing index, into `out`.
+    fn near(&self, p: Vec2, out: &mut Vec<usize>) {
+        let (i, j) = Self::cell_of(p, self.cells);
+        out.clear();
+        for y in j.saturating_sub(1)..=(j + 1).min(self.cells - 1) {
+            for x in i.saturating_sub(1)..=(i + 1).min(self.cells - 1) {
+                out.extend_from_slice(&self.buckets[y * self.cells + x]);
+            }
+        }
+        out.sort_unstable();
     }
 }
 
@@ -339,4 +387,41 @@ fn add_box(positions: &mut Vec<Vec3>, triangles: &mut Vec<[u32; 3]>, n: usize, s
     }
     triangles.push([base, base + 3, base + 2]);
     triangles.push([base, base + 2, base + 1]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A vertex's height sums only the features near it ([`FeatureGrid`]); it must equal the
+    /// sum over every feature, packed as closely as the retrieval family packs them.
+    #[test]
+    fn heights_from_the_features_near_a_vertex_equal_the_sum_over_every_feature() {
+        for layout in [
+            Layout::plain(3, 12, 12, 20_000),
+            Layout {
+                spacing: 2.6,
+                ..Layout::plain(5, 20, 20, 30_000)
+            },
+        ] {
+            let f = Fixture::from_layout(&layout);
+            let mut lifted = 0;
+            for p in f.mesh.positions() {
+                let all = f
+                    .features
+                    .iter()
+                    .map(|g| {
+                        g.shape
+                            .height(Vec2::from_angle(-g.angle).rotate(p.truncate() - g.centre))
+                    })
+                    .fold(0.0f32, |a, b| a + b);
+                assert_eq!(p.z, all, "at {p}");
+                lifted += usize::from(all != 0.0);
+            }
+            assert!(
+                lifted * 10 > f.mesh.vertex_count(),
+                "the features lift {lifted} vertices"
+            );
+        }
+    }
 }
