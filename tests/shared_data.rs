@@ -197,3 +197,28 @@ fn the_real_parts_are_retrieved_without_tuning() {
         }
     }
 }
+
+/// `repeats` on KiCad's BGA-256 (60 balls, separate patches), nothing picked or tuned: the
+/// largest group holds one member on each of at least 59 of the balls and nothing else. The
+/// 60th ball (next to where the package's long fan triangles meet) is past the jump; before
+/// groups were queried again from their medoid the group held 53.
+#[test]
+fn repeats_group_the_bga_balls_without_a_pick() {
+    use sample_descriptor::retrieval::{Config, FeatureSpace, PartTruth};
+    let Some(data) = shared_data("repeats_group_the_bga_balls_without_a_pick") else {
+        return;
+    };
+    let path = data.join("repeated/kicad_BGA-256_17.0x17.0mm_Layout16x16_P1.0mm_Ball0.5mm_Pad0.4mm_NSMD.obj");
+    let mesh = sample_mesh_io::load(&path).unwrap().mesh;
+    let space = FeatureSpace::build(&mesh, &Config::default()).unwrap();
+    let groups =
+        sample_descriptor::repeats::find(&mesh, &space.bvh, &space.views(), 16, 1f32.to_radians(), &|_| true).unwrap();
+    let largest = &groups[0];
+    let truth = PartTruth::new(&mesh, largest.members[0].vertex as usize);
+    let others: Vec<(u32, glam::Vec3)> = largest.members[1..].iter().map(|m| (m.vertex, m.position)).collect();
+    let s = truth.score(&others);
+    assert_eq!(s.copies, 59, "the other balls: {s:?}");
+    assert_eq!(s.on_copy, s.matches, "every member on a ball: {s:?}");
+    assert_eq!(s.copies_found, s.matches, "one member a ball: {s:?}");
+    assert!(s.copies_found >= 58, "at least 59 of the 60 balls: {s:?}");
+}

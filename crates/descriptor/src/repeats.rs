@@ -12,8 +12,10 @@
 //! flat areas and long edges never form a giant group. Candidate groups are then taken
 //! tightest first (see [`select`]): one that shares more than half of its members with groups
 //! already taken is the same group seen from another seed and is dropped, and members already
-//! in a taken group are removed from the others. The groups kept are re-centred and aligned
-//! as a query's matches are, and listed largest first.
+//! in a taken group are removed from the others. Each group taken is then queried again from
+//! its medoid, the member most like the others ([`reseed`]), which can reach copies past the
+//! seed's own jump, and the groups are selected once more. The groups kept are re-centred and
+//! aligned as a query's matches are, and listed largest first.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -123,11 +125,82 @@ pub fn find(
     if cancelled.into_inner() {
         return Err(DescriptorError::Cancelled);
     }
-    select(positions, candidates.into_iter().flatten().collect())
+    let first = select(positions, candidates.into_iter().flatten().collect());
+    let reseeded: Vec<Group> = first
+        .into_par_iter()
+        .map(|g| reseed(positions, views, &centres, &bounds, g))
+        .collect();
+    select(positions, reseeded)
         .into_iter()
         .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
 }
+
+/// Members a medoid is looked for among (the seed and the best after it): the medoid's cost
+/// is this times the group's size.
+const MEDOID_CANDIDATES: usize = 256;
+
+/// The member whose region descriptor is nearest the others' (least sum of feature-space
+/// distances to every member, at the group's level), among the first [`MEDOID_CANDIDATES`];
+/// ties: the earlier member.
+fn medoid(view: &View<'_>, group: &Group) -> u32 {
+    let d = |a: u32, b: u32| {
+        let (x, y) = (&view.descriptors[a as usize], &view.descriptors[b as usize]);
+        x.iter().zip(y).map(|(p, q)| (p - q) * (p - q)).sum::<f32>().sqrt()
+    };
+    let mut best = (f32::INFINITY, group.members[0].vertex);
+    for c in group.members.iter().take(MEDOID_CANDIDATES) {
+        let sum: f32 = group.members.iter().map(|m| d(c.vertex, m.vertex)).sum();
+        if sum < best.0 {
+            best = (sum, c.vertex);
+        }
+    }
+    best.1
+}
+
+/// A group queried again from its [`medoid`]: a seed is wherever the spread of seeds put it
+/// (the side of a ball, near where the package's long triangles meet), and from there the
+/// jump in its sorted distances can come before copies it sees less alike. The medoid is the
+/// member most like the others, so their distances from it are the smallest. The new group
+/// replaces the old one when it is [`discrete`], larger, and holds nearly all of it (each of
+/// at least [`RESEED_KEPT`] of the old members within the old eps of a new member): a larger
+/// group of the same copies, not another kind.
+fn reseed(
+    positions: &[Vec3],
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    group: Group,
+) -> Group {
+    let centre = medoid(&views[group.level as usize], &group);
+    if centre == group.members[0].vertex {
+        return group;
+    }
+    let Some(again) = seed_group(positions, views, centres, bounds, centre as usize).and_then(discrete) else {
+        return group;
+    };
+    if again.members.len() <= group.members.len() {
+        return group;
+    }
+    let r2 = group.eps * group.eps;
+    let kept = group
+        .members
+        .iter()
+        .filter(|m| {
+            again
+                .members
+                .iter()
+                .any(|n| n.position.distance_squared(m.position) < r2)
+        })
+        .count();
+    if (kept as f32) < RESEED_KEPT * group.members.len() as f32 {
+        return group;
+    }
+    again
+}
+
+/// See [`reseed`].
+pub const RESEED_KEPT: f32 = 0.9;
 
 /// The group a seed's automatic choice makes ([`crate::scales::choose`]: its scale and the
 /// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
