@@ -338,6 +338,16 @@ impl DiskCache {
         }
     }
 
+    /// The bytes of the current evaluation's entries on disk.
+    pub fn working_bytes(&self) -> u64 {
+        let working = self.working.lock().unwrap_or_else(|p| p.into_inner());
+        working
+            .iter()
+            .filter_map(|p| fs::metadata(p).ok())
+            .map(|m| m.len())
+            .sum()
+    }
+
     /// Counts an entry in the current evaluation's working set.
     fn in_use(&self, path: &Path) {
         self.working
@@ -493,6 +503,21 @@ impl Store for DiskCache {
 
     fn begin_evaluation(&self) {
         self.working.lock().unwrap_or_else(|p| p.into_inner()).clear();
+    }
+
+    fn end_evaluation(&self) -> Option<String> {
+        let bytes = self.working_bytes();
+        (bytes > self.limit).then(|| {
+            let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+            format!(
+                "cache {}: this run's entries take {:.1} MiB, more than the cache limit of {:.1} MiB; \
+                 they are all kept (a run never evicts its own), so the directory stays above its limit \
+                 until a later run evicts them; raise the limit with --cache-limit <MiB>",
+                self.root.display(),
+                mib(bytes),
+                mib(self.limit),
+            )
+        })
     }
 }
 

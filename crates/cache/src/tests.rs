@@ -210,11 +210,21 @@ fn an_evaluation_never_evicts_its_own_entries() {
     };
     assert_eq!(present(1..=3), [1, 2, 3]);
     assert!(cache.stats().bytes > cache.stats().limit);
+    // The run is told that its own entries are over the limit, and how to raise it.
+    let note = cache.end_evaluation().expect("a note: 30 kB of entries, a 15 kB limit");
+    assert!(
+        note.contains("--cache-limit") && note.contains("more than the cache limit"),
+        "{note}"
+    );
     // The next evaluation reads 3 and writes 4: the others go.
     cache.begin_evaluation();
     assert!(cache.lookup(Fingerprint(3)).is_some());
     cache.save_bytes(Fingerprint(4), "k", &[out("T", 4, &payload)]).unwrap();
     assert_eq!(present(1..=4), [3, 4]);
+    // One entry read: within the limit, nothing to say.
+    cache.begin_evaluation();
+    assert!(cache.lookup(Fingerprint(4)).is_some());
+    assert_eq!(cache.end_evaluation(), None);
 }
 
 #[test]

@@ -77,4 +77,10 @@ pub trait Store: Send + Sync {
     /// An evaluation starts: the entries it looks up and saves from now on are its working
     /// set, which a bounded store keeps while it evicts older ones.
     fn begin_evaluation(&self) {}
+
+    /// The evaluation has finished: what the user should know about the store after it (a
+    /// bounded store whose working set alone is larger than its bound says so).
+    fn end_evaluation(&self) -> Option<String> {
+        None
+    }
 }

@@ -256,7 +256,11 @@ impl Engine {
         rayon::in_place_scope(|scope| advance(&shared, scope, None));
         let (Scheduler { mut run, plan, .. }, failed_writes) = shared.into_inner();
         run.notes.extend(failed_writes);
-        self.finish(run, &plan)
+        let mut evaluation = self.finish(run, &plan);
+        if let Some(note) = self.store.as_ref().and_then(|s| s.end_evaluation()) {
+            evaluation.warnings.push(note);
+        }
+        evaluation
     }
 
     /// The evaluation: recomputed hits relabelled, fingerprints remembered for early cutoff,
