@@ -850,10 +850,23 @@ fn repeats_report() {
         let groups = crate::repeats::find(&fixture.mesh, &space.bvh, &views, 16, 1f32.to_radians(), &|_| true).unwrap();
         let secs = t.elapsed().as_secs_f64();
         let s = crate::retrieval::score_groups(&fixture, &groups);
+        // Each group's size, and how many of its members lie on no planted feature.
+        let sizes: Vec<String> = groups
+            .iter()
+            .map(|g| {
+                let off = g
+                    .members
+                    .iter()
+                    .filter(|m| fixture.feature_at(m.position, 1.0).is_none())
+                    .count();
+                format!("{}({off} off)", g.members.len())
+            })
+            .collect();
         println!(
-            "{}: {s:?}, {} vertices, repeats {secs:.2} s",
+            "{}: {s:?}, {} vertices, repeats {secs:.2} s, groups {}",
             case.name,
-            fixture.mesh.vertex_count()
+            fixture.mesh.vertex_count(),
+            sizes.join(" ")
         );
     }
 }
