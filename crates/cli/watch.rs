@@ -52,7 +52,7 @@ enum Message {
 type Content = Option<Fingerprint>;
 
 fn content(path: &Path) -> Content {
-    std::fs::read(path).ok().map(|b| fingerprint_of(&b[..]))
+    sample_nodes::file_fingerprint(path).ok()
 }
 
 struct Watch {

@@ -8,7 +8,7 @@ use std::io::Cursor;
 use crate::port_type;
 
 use image::RgbImage;
-use sample_engine::{Fingerprint, NodeError, ParamSpec, Params, PortSpec, fingerprint_of};
+use sample_engine::{Fingerprint, NodeError, ParamSpec, Params, PortSpec};
 use sample_render::checker;
 
 /// The output both save kinds have: the file they wrote.
@@ -75,8 +75,12 @@ pub(crate) fn texture_fingerprint(params: &Params) -> Result<Option<Fingerprint>
     match Some(params.text("texture")?).filter(|t| !t.is_empty()) {
         None => Ok(None),
         Some(p) => {
-            let bytes = sample_mesh_io::read_regular_file(std::path::Path::new(p)).map_err(|e| e.to_string())?;
-            Ok(Some(fingerprint_of(&bytes[..])))
+            let (fp, _) = crate::file_fingerprints::file_fingerprint_with(
+                std::path::Path::new(p),
+                sample_mesh_io::read_regular_file,
+            )
+            .map_err(|e| e.to_string())?;
+            Ok(Some(fp))
         }
     }
 }

@@ -12,6 +12,7 @@ mod colorize;
 mod displace;
 mod exemplar;
 mod exemplar_field;
+mod file_fingerprints;
 mod files;
 mod fixture;
 mod group_matches;
@@ -34,6 +35,7 @@ use std::sync::Arc;
 
 use sample_engine::{Registry, RegistryError};
 
+pub use file_fingerprints::{file_fingerprint, file_fingerprint_with};
 pub use propagation_values::{ExemplarValue, FieldKind, FieldValue};
 pub use sample_engine::PortValue;
 pub use similar::names as similar_names;

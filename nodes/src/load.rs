@@ -6,9 +6,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use sample_engine::{
-    Context, Fingerprint, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, fingerprint_of,
-};
+use sample_engine::{Context, Fingerprint, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value};
 
 use crate::MeshValue;
 use crate::port_type;
@@ -45,11 +43,15 @@ impl NodeKind for Load {
     }
     fn external_fingerprint(&self, params: &Params) -> Result<Option<Fingerprint>, NodeError> {
         let p = path(params)?;
-        let bytes = sample_mesh_io::read_regular_file(std::path::Path::new(p)).map_err(|e| e.to_string())?;
-        let fp = fingerprint_of(&bytes[..]);
-        // Kept (one file per path, replaced on the next read) for `eval` to parse.
-        let mut read = self.read.lock().unwrap_or_else(|e| e.into_inner());
-        read.insert(p.to_owned(), bytes);
+        let (fp, bytes) =
+            crate::file_fingerprints::file_fingerprint_with(std::path::Path::new(p), sample_mesh_io::read_regular_file)
+                .map_err(|e| e.to_string())?;
+        // Kept (one file per path, replaced on the next read) for `eval` to parse; a file not
+        // read (unchanged since it was last hashed) is read by `eval` if it runs.
+        if let Some(bytes) = bytes {
+            let mut read = self.read.lock().unwrap_or_else(|e| e.into_inner());
+            read.insert(p.to_owned(), bytes);
+        }
         Ok(Some(fp))
     }
     fn eval(&self, _inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {

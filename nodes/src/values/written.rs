@@ -57,6 +57,6 @@ impl PortValue for Written {
     }
     /// The file is still there with the bytes written (someone may have deleted or edited it).
     fn still_valid(&self) -> bool {
-        std::fs::read(&self.path).is_ok_and(|b| sample_engine::fingerprint_of(&b[..]) == self.file)
+        crate::file_fingerprints::file_fingerprint(&self.path).is_ok_and(|f| f == self.file)
     }
 }
