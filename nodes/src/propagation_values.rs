@@ -115,7 +115,7 @@ impl PortValue for FieldValue {
         let mut h = FingerprintHasher::default();
         self.kind.hash(&mut h);
         self.exemplar.hash(&mut h);
-        crate::values::words(&mut h, self.values.iter().map(|v| v.to_bits()));
+        crate::values::float_slice(&mut h, &self.values);
         h.finish128()
     }
     fn as_any(&self) -> &dyn Any {

@@ -15,16 +15,16 @@ impl MeshValue {
     /// Wraps a mesh, fingerprinting its content once.
     pub fn new(mesh: Mesh) -> Self {
         let mut h = FingerprintHasher::default();
-        floats(&mut h, mesh.positions().iter().flat_map(|p| p.to_array()));
-        words(&mut h, mesh.triangles().iter().flatten().copied());
+        vector_slice(&mut h, mesh.positions());
+        word_slice(&mut h, mesh.triangles().as_flattened());
         if let Some(n) = mesh.normals() {
-            floats(&mut h, n.iter().flat_map(|p| p.to_array()));
+            vector_slice(&mut h, n);
         }
         if let Some(uv) = mesh.uvs() {
-            floats(&mut h, uv.iter().flat_map(|p| p.to_array()));
+            vector_slice(&mut h, uv);
         }
         if let Some(c) = mesh.colors() {
-            floats(&mut h, c.iter().flat_map(|p| p.to_array()));
+            vector_slice(&mut h, c);
         }
         for (name, f) in mesh.fields() {
             name.hash(&mut h);

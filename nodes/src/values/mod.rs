@@ -44,11 +44,24 @@ fn floats(h: &mut FingerprintHasher, values: impl Iterator<Item = f32>) {
 /// [`floats`] of a slice, the same fingerprint: on a little-endian machine the slice's own
 /// bytes in one write (a 5M-vertex feature space's 3 GB of descriptors hash at the hasher's
 /// speed, not a float at a time).
-fn float_slice(h: &mut FingerprintHasher, values: &[f32]) {
+pub(crate) fn float_slice(h: &mut FingerprintHasher, values: &[f32]) {
     #[cfg(target_endian = "little")]
     h.write(bytemuck::cast_slice(values));
     #[cfg(not(target_endian = "little"))]
     floats(h, values.iter().copied());
+}
+
+/// [`words`] of a slice, the same fingerprint, in one write on a little-endian machine.
+pub(crate) fn word_slice(h: &mut FingerprintHasher, values: &[u32]) {
+    #[cfg(target_endian = "little")]
+    h.write(bytemuck::cast_slice(values));
+    #[cfg(not(target_endian = "little"))]
+    words(h, values.iter().copied());
+}
+
+/// [`float_slice`] of the coordinates of vectors (`Vec2`, `Vec3`: plain floats).
+pub(crate) fn vector_slice<T: bytemuck::Pod>(h: &mut FingerprintHasher, values: &[T]) {
+    float_slice(h, bytemuck::cast_slice(values));
 }
 
 /// Hashes 32-bit words as little-endian bytes, a block at a time.
@@ -197,5 +210,28 @@ mod fingerprint_tests {
             float_slice(&mut slice, &values);
             assert_eq!(one.finish128(), slice.finish128(), "{n} floats");
         }
+    }
+
+    /// A mesh's fingerprint written a slice at a time is the one it had a value at a time.
+    #[test]
+    fn a_mesh_hashes_as_its_values_one_at_a_time() {
+        let f = sample_descriptor::fixture::Fixture::generate(3, 2, 2, 3000);
+        let mut mesh = f.mesh;
+        let n = mesh.vertex_count();
+        mesh.set_uvs(Some((0..n).map(|i| glam::Vec2::new(i as f32, 0.5))).map(|u| u.collect()))
+            .unwrap();
+        mesh.set_colors(Some(vec![glam::Vec3::new(0.1, 0.2, 0.3); n])).unwrap();
+        mesh.set_field("weight", (0..n).map(|i| i as f32 * 0.25).collect())
+            .unwrap();
+        let mut h = FingerprintHasher::default();
+        floats(&mut h, mesh.positions().iter().flat_map(|p| p.to_array()));
+        words(&mut h, mesh.triangles().iter().flatten().copied());
+        floats(&mut h, mesh.uvs().unwrap().iter().flat_map(|p| p.to_array()));
+        floats(&mut h, mesh.colors().unwrap().iter().flat_map(|p| p.to_array()));
+        for (name, f) in mesh.fields() {
+            name.hash(&mut h);
+            floats(&mut h, f.iter().copied());
+        }
+        assert_eq!(MeshValue::new(mesh).fingerprint(), h.finish128());
     }
 }
