@@ -145,8 +145,7 @@ const MEDOID_CANDIDATES: usize = 256;
 /// ties: the earlier member.
 fn medoid(view: &View<'_>, group: &Group) -> u32 {
     let d = |a: u32, b: u32| {
-        let (x, y) = (&view.descriptors[a as usize], &view.descriptors[b as usize]);
-        x.iter().zip(y).map(|(p, q)| (p - q) * (p - q)).sum::<f32>().sqrt()
+        crate::query::squared_distance(&view.descriptors[a as usize], &view.descriptors[b as usize]).sqrt()
     };
     let mut best = (f32::INFINITY, group.members[0].vertex);
     for c in group.members.iter().take(MEDOID_CANDIDATES) {
