@@ -186,8 +186,10 @@ mod tests {
         assert_eq!(reads.get(), 1, "another file: read");
     }
 
+    /// The reader's error comes back as it is (not a fingerprint of nothing), and a file
+    /// created at the path afterwards is read.
     #[test]
-    fn a_missing_file_is_the_readers_error_and_nothing_is_remembered() {
+    fn a_missing_file_is_the_readers_error_and_one_created_after_is_read() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("gone.ply");
         assert!(file_fingerprint(&path).is_err());
