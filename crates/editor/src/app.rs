@@ -3,7 +3,7 @@
 //! The document is evaluated whenever its text (or a value being dragged) changes; the
 //! worker and the render thread do the heavy work, so a frame only draws.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -55,6 +55,8 @@ pub struct Editor {
     transform: TSTransform,
     /// Where each pin was drawn in the last frame (canvas coordinates).
     pub pins: PinRects,
+    /// Where each node was drawn in the last frame, in canvas coordinates.
+    pub node_rects: HashMap<String, egui::Rect>,
     view: ViewPanel,
     /// Whether the 3D view had no mesh to show at its last frame.
     view_empty: bool,
@@ -101,6 +103,7 @@ impl Editor {
             clipboard: None,
             transform: TSTransform::IDENTITY,
             pins: Arc::new(Mutex::new(Default::default())),
+            node_rects: HashMap::new(),
             view: ViewPanel::default(),
             view_empty: true,
             fit_view: true,
@@ -117,9 +120,14 @@ impl Editor {
         self.transform
     }
 
-    /// Whether the latest edit has been evaluated.
+    /// Whether the latest edit has been evaluated and its outcome taken into the statuses.
     pub fn is_idle(&self) -> bool {
-        self.submitted.is_some() && self.worker.is_idle()
+        self.submitted.is_some()
+            && self.worker.is_idle()
+            && self
+                .outcome
+                .as_ref()
+                .is_some_and(|o| o.generation == self.worker.generation())
     }
 
     /// The latest finished evaluation.
@@ -461,7 +469,8 @@ impl Editor {
                         .collapsible(false)
                         .show(ui.ctx(), |ui| {
                             if let Some(kind) = canvas::add_menu(ui, &self.doc, &mut self.search) {
-                                let at = self.transform.inverse() * Pos2::new(120.0, 120.0);
+                                let near = self.transform.inverse() * Pos2::new(120.0, 120.0);
+                                let at = canvas::free_spot(&self.node_rects, near);
                                 match self.add(kind, at) {
                                     Ok(id) => self.message = Some(format!("added `{id}`")),
                                     Err(e) => self.message = Some(e.to_string()),
@@ -526,6 +535,7 @@ impl Editor {
         let mut transform = self.transform;
         let status = std::mem::take(&mut self.status);
         let reset_view = self.fit_view.then(|| canvas::fit(&self.doc, ui.max_rect()));
+        self.node_rects.clear();
         let mut viewer = Viewer {
             doc: &mut self.doc,
             status: &status,
@@ -537,6 +547,7 @@ impl Editor {
             view_request: None,
             reset_view,
             clicked: None,
+            node_rects: &mut self.node_rects,
         };
         self.fit_view = false;
         // Node frames without the window shadow: a blurred shadow per node is most of the

@@ -169,6 +169,8 @@ pub struct Viewer<'a> {
     pub reset_view: Option<TSTransform>,
     /// The node clicked this frame (what copy acts on when nothing is selected).
     pub clicked: Option<String>,
+    /// Where each node was drawn this frame, in canvas coordinates (new nodes go where none is).
+    pub node_rects: &'a mut HashMap<String, Rect>,
 }
 
 impl Viewer<'_> {
@@ -509,6 +511,7 @@ impl SnarlViewer<NodeView> for Viewer<'_> {
     }
 
     fn final_node_rect(&mut self, node: NodeId, rect: Rect, ui: &mut Ui, snarl: &mut Snarl<NodeView>) {
+        self.node_rects.insert(snarl[node].id.clone(), rect);
         let on_screen = *self.transform * rect;
         let clicked = ui
             .input(|i| i.pointer.primary_released() && i.pointer.interact_pos().is_some_and(|p| on_screen.contains(p)));
@@ -532,6 +535,33 @@ fn short(s: &str, n: usize) -> String {
     } else {
         format!("{}…", line.chars().take(n).collect::<String>())
     }
+}
+
+/// Where a new node goes: the free spot nearest `near` (canvas coordinates) on a grid, so
+/// that it covers no node drawn and every pin stays reachable; below everything when the
+/// neighbourhood is full.
+pub fn free_spot(drawn: &HashMap<String, Rect>, near: Pos2) -> Pos2 {
+    const SIZE: egui::Vec2 = egui::vec2(240.0, 160.0);
+    const GAP: f32 = 20.0;
+    const STEP: f32 = 40.0;
+    const REACH: i32 = 24;
+    let free = |at: Pos2| {
+        let r = Rect::from_min_size(at, SIZE).expand(GAP);
+        drawn.values().all(|d| !d.intersects(r))
+    };
+    let mut candidates: Vec<(i32, i32)> = (0..=REACH)
+        .flat_map(|row| (0..=REACH).map(move |col| (col, row)))
+        .collect();
+    // Nearest first; ties broken by row, then column, so the choice is the same every time.
+    candidates.sort_by_key(|&(col, row)| (col * col + row * row, row, col));
+    candidates
+        .into_iter()
+        .map(|(col, row)| near + egui::vec2(col as f32, row as f32) * STEP)
+        .find(|&at| free(at))
+        .unwrap_or_else(|| {
+            let bottom = drawn.values().map(|r| r.max.y).fold(near.y, f32::max);
+            Pos2::new(near.x, bottom + 2.0 * GAP)
+        })
 }
 
 /// The transform that shows every node (positions plus a typical node's size) inside `view`,

@@ -59,6 +59,9 @@ fn settle(h: &mut Harness<'_, Editor>) {
     while start.elapsed() < Duration::from_secs(120) {
         h.step();
         if h.state().is_idle() && h.state().view_settled() {
+            // egui-snarl lays a node out from its size in the frame before: a status that
+            // changed in the last frame moves the pins once more.
+            h.step();
             h.step();
             return;
         }
@@ -145,6 +148,12 @@ fn a_node_is_added_from_the_searchable_menu_wired_and_a_wrong_wire_is_refused() 
         .collect();
     assert_eq!(added, ["colorize"], "the search found the kind and the click added it");
     settle(&mut h);
+    // The new node covers no other one, so every pin stays where a drag reaches it.
+    let drawn = &h.state().node_rects;
+    let placed = drawn["colorize"];
+    for (id, r) in drawn.iter().filter(|(id, _)| *id != "colorize") {
+        assert!(!r.intersects(placed), "colorize at {placed:?} covers {id} at {r:?}");
+    }
 
     // A wire the engine accepts: similar's distance mesh into colorize's mesh.
     let from = pin(&h, "similar", "distances", Side::Output);
