@@ -3,12 +3,14 @@
 //! separation and the number of matches are chosen from the query unless set
 //! (`sample_descriptor::scales::choose`).
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, Weak};
 
 use glam::Vec3;
 use sample_descriptor::scales::View;
-use sample_descriptor::{Overrides, run_auto_query};
-use sample_engine::{Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, Value, VertexParam, input};
+use sample_descriptor::{Overrides, ScaleChoice, choose_matches, choose_scale};
+use sample_engine::{
+    Context, KindSpec, NodeError, NodeKind, ParamSpec, Params, PortSpec, PortValue, Value, VertexParam, input,
+};
 
 use crate::port_type;
 use crate::{FramesValue, Matches, MeshValue, MomentsValue};
@@ -27,6 +29,66 @@ pub mod names {
 }
 
 pub(crate) struct Similar;
+
+/// A recent query's scale choice and distance field, with the very input values they came
+/// from. A re-run that changes only `threshold`, `k` or `separation` (a save under `sample
+/// watch`, the editor's tau preview) finds its inputs here and skips the distances at every
+/// level and the copy of the mesh: at 1M vertices most of the query's time. The weak
+/// references keep the inputs' allocations, so an input value dropped and another allocated
+/// never passes for it.
+struct Recent {
+    node: String,
+    heightmaps: Weak<dyn PortValue>,
+    descriptors: Weak<dyn PortValue>,
+    vertex: usize,
+    choice: Arc<ScaleChoice>,
+    field: Value,
+}
+
+/// How many `similar` nodes' latest queries are remembered (one each, the latest first).
+const RECENT_NODES: usize = 8;
+
+/// The remembered queries.
+static RECENT: Mutex<Vec<Recent>> = Mutex::new(Vec::new());
+
+impl Recent {
+    fn alive(&self) -> bool {
+        self.heightmaps.strong_count() > 0 && self.descriptors.strong_count() > 0
+    }
+
+    fn of(node: &str, inputs: &[Value], vertex: usize) -> Option<(Arc<ScaleChoice>, Value)> {
+        let recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+        let same = |w: &Weak<dyn PortValue>, v: &Value| w.upgrade().is_some_and(|a| Arc::ptr_eq(&a, v));
+        recent
+            .iter()
+            .find(|r| {
+                r.node == node
+                    && r.vertex == vertex
+                    && same(&r.heightmaps, &inputs[0])
+                    && same(&r.descriptors, &inputs[1])
+            })
+            .map(|r| (r.choice.clone(), r.field.clone()))
+    }
+
+    /// Remembers a node's latest query in place of its previous one; queries whose inputs
+    /// are gone are dropped with their fields.
+    fn remember(node: &str, inputs: &[Value], vertex: usize, choice: Arc<ScaleChoice>, field: Value) {
+        let mut recent = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+        recent.retain(|r| r.node != node && r.alive());
+        recent.insert(
+            0,
+            Recent {
+                node: node.to_owned(),
+                heightmaps: Arc::downgrade(&inputs[0]),
+                descriptors: Arc::downgrade(&inputs[1]),
+                vertex,
+                choice,
+                field,
+            },
+        );
+        recent.truncate(RECENT_NODES);
+    }
+}
 
 /// The rotation step of the alpha search, for every kind that aligns regions.
 pub(crate) fn angle_step_param() -> ParamSpec {
@@ -98,7 +160,7 @@ impl NodeKind for Similar {
             ],
         }
     }
-    fn eval(&self, inputs: &[Value], params: &Params, _ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
+    fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
         let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
         let views = views(h, d)?;
@@ -120,22 +182,111 @@ impl NodeKind for Similar {
             }
         };
         let angle_step = crate::similar::angle_step(params)?;
-        let r = run_auto_query(&h.mesh, &h.bvh, &views, h.resolution, query, &overrides, angle_step)
-            .map_err(|e| e.to_string())?;
-        let mut mesh = (*h.mesh).clone();
-        mesh.set_field("distance", r.result.distances)
-            .map_err(|e| e.to_string())?;
+        let (choice, field) = match Recent::of(ctx.node(), inputs, query) {
+            Some(hit) => hit,
+            None => {
+                let choice = Arc::new(choose_scale(&h.mesh, &views, query).map_err(|e| e.to_string())?);
+                let mut mesh = (*h.mesh).clone();
+                mesh.set_field("distance", choice.chosen.distances.clone())
+                    .map_err(|e| e.to_string())?;
+                let field: Value = Arc::new(MeshValue::new(mesh));
+                Recent::remember(ctx.node(), inputs, query, choice.clone(), field.clone());
+                (choice, field)
+            }
+        };
+        let (matches, tau) = choose_matches(
+            &h.mesh,
+            &h.bvh,
+            &views,
+            h.resolution,
+            query,
+            &choice,
+            &overrides,
+            angle_step,
+        )
+        .map_err(|e| e.to_string())?;
         Ok(vec![
             Arc::new(Matches {
                 query: query as u32,
                 query_position: h.mesh.positions()[query],
                 query_point,
-                eps: r.eps,
-                level: r.level as u32,
-                tau: r.tau,
-                matches: r.result.matches,
+                eps: choice.chosen.eps,
+                level: choice.chosen.level as u32,
+                tau,
+                matches,
             }),
-            Arc::new(MeshValue::new(mesh)),
+            field,
         ])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use sample_engine::{Engine, Evaluation, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, Registry};
+
+    use super::*;
+
+    fn spec(query: i64, threshold: f64) -> GraphSpec {
+        let node = |id: &str, kind: &str, params: Vec<(&str, ParamValue)>, inputs: &[(&str, &str)]| NodeSpec {
+            id: id.into(),
+            kind: kind.into(),
+            params: params.into_iter().map(|(k, v)| (k.to_owned(), v)).collect(),
+            inputs: inputs.iter().map(|&(k, v)| (k.to_owned(), PortRef::parse(v))).collect(),
+        };
+        GraphSpec {
+            nodes: vec![
+                node("mesh", "fixture", vec![("vertices", ParamValue::Int(6000))], &[]),
+                node("heightmap", "heightmap", vec![], &[("mesh", "mesh")]),
+                node("zernike", "zernike", vec![], &[("heightmaps", "heightmap")]),
+                node(
+                    "blur",
+                    "region_blur",
+                    vec![],
+                    &[("heightmaps", "heightmap"), ("moments", "zernike")],
+                ),
+                node(
+                    "similar",
+                    names::KIND,
+                    vec![
+                        (names::QUERY, ParamValue::Int(query)),
+                        (names::THRESHOLD, ParamValue::Float(threshold)),
+                    ],
+                    &[("heightmaps", "heightmap"), ("descriptors", "blur")],
+                ),
+            ],
+        }
+    }
+
+    fn similar(engine: &mut Engine, query: i64, threshold: f64) -> (Vec<Value>, Evaluation) {
+        let mut r = Registry::new();
+        crate::register_all(&mut r).unwrap();
+        let graph = Graph::build(&spec(query, threshold), &r).unwrap();
+        let e = engine.run(&graph);
+        assert!(e.ok(), "{:?}", e.log);
+        (e.outputs(graph.find("similar").unwrap()).unwrap().to_vec(), e)
+    }
+
+    fn matches(v: &[Value]) -> &Matches {
+        sample_engine::downcast::<Matches>(&v[0]).unwrap()
+    }
+
+    /// A re-run that changes only the threshold takes the scale choice and the distance field
+    /// from the run before (the same field value), and gives what a fresh evaluation gives; a
+    /// new query computes its own.
+    #[test]
+    fn a_new_threshold_reuses_the_query_and_matches_a_fresh_run() {
+        let mut engine = Engine::new();
+        let (first, _) = similar(&mut engine, 10, 1e30);
+        let (second, _) = similar(&mut engine, 10, 0.0);
+        let (other, _) = similar(&mut engine, 11, 0.0);
+        assert!(Arc::ptr_eq(&first[1], &second[1]), "the distance field is reused");
+        assert!(!Arc::ptr_eq(&second[1], &other[1]), "another query has its own");
+        assert_ne!(matches(&first).matches.len(), matches(&second).matches.len());
+        let (fresh, _) = similar(&mut Engine::new(), 10, 0.0);
+        assert_eq!(second[0].fingerprint(), fresh[0].fingerprint());
+        assert_eq!(second[1].fingerprint(), fresh[1].fingerprint());
+        let (other_fresh, _) = similar(&mut Engine::new(), 11, 0.0);
+        assert_eq!(other[0].fingerprint(), other_fresh[0].fingerprint());
+        assert_eq!(other[1].fingerprint(), other_fresh[1].fingerprint());
     }
 }

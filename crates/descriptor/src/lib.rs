@@ -396,17 +396,19 @@ pub struct AutoResult {
     pub result: QueryResult,
 }
 
-/// A query over the levels of a feature space with its scale, separation and number of
-/// matches chosen ([`scales::choose`]), then re-centred and aligned as in [`run_query`].
-pub fn run_auto_query(
-    mesh: &Mesh,
-    bvh: &TriangleBvh,
-    views: &[scales::View<'_>],
-    resolution: usize,
-    vertex: usize,
-    overrides: &Overrides,
-    angle_step: f32,
-) -> Result<AutoResult, DescriptorError> {
+/// A query's scale chosen ([`scales::choose`]): everything [`run_auto_query`] computes
+/// before the overrides, a function of the feature space and the query vertex alone (so a
+/// re-run that changes only the overrides may reuse it).
+#[derive(Clone, Debug)]
+pub struct ScaleChoice {
+    /// The level chosen, with its distance field and ranking.
+    pub chosen: scales::LevelChoice,
+    /// The jump's score at every level looked at: (eps, score), NaN where there was no jump.
+    pub scores: Vec<(f32, f32)>,
+}
+
+/// The first step of [`run_auto_query`]: the query's scale.
+pub fn choose_scale(mesh: &Mesh, views: &[scales::View<'_>], vertex: usize) -> Result<ScaleChoice, DescriptorError> {
     let n = mesh.vertex_count();
     if vertex >= n {
         return Err(DescriptorError::NoSuchVertex { vertex, count: n });
@@ -420,17 +422,29 @@ pub fn run_auto_query(
         .map(|l| (l.eps, l.cut.map_or(f32::NAN, |c| c.score)))
         .collect();
     let chosen = levels.into_iter().nth(pick).expect("an index into levels");
+    Ok(ScaleChoice { chosen, scores })
+}
+
+/// The second step of [`run_auto_query`]: the matches at the chosen scale, cut by the jump
+/// or by the overrides, re-centred and aligned; with the tau they were cut at.
+#[allow(clippy::too_many_arguments)]
+pub fn choose_matches(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[scales::View<'_>],
+    resolution: usize,
+    vertex: usize,
+    choice: &ScaleChoice,
+    overrides: &Overrides,
+    angle_step: f32,
+) -> Result<(Vec<Match>, f32), DescriptorError> {
+    let chosen = &choice.chosen;
     let view = views[chosen.level];
     let (selected, tau) = if *overrides == Overrides::default() {
         let tau = chosen.cut.map_or(f32::INFINITY, |c| c.tau);
         let count = chosen.cut.map_or(chosen.ranked.len(), |c| c.count);
         (chosen.ranked[..count].to_vec(), tau)
     } else {
-        let selection = query::Selection {
-            threshold: overrides.threshold,
-            k: overrides.k,
-            separation: overrides.separation.unwrap_or(scales::SEPARATION) * view.eps,
-        };
         let tau = match (overrides.threshold, overrides.k) {
             (Some(t), _) => t,
             (None, Some(_)) => f32::INFINITY,
@@ -438,7 +452,8 @@ pub fn run_auto_query(
         };
         let selection = query::Selection {
             threshold: Some(tau),
-            ..selection
+            k: overrides.k,
+            separation: overrides.separation.unwrap_or(scales::SEPARATION) * view.eps,
         };
         (
             query::select(
@@ -462,9 +477,27 @@ pub fn run_auto_query(
         &selected,
         angle_step,
     )?;
+    Ok((matches, tau))
+}
+
+/// A query over the levels of a feature space with its scale, separation and number of
+/// matches chosen ([`choose_scale`], then [`choose_matches`]), re-centred and aligned as in
+/// [`run_query`].
+pub fn run_auto_query(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[scales::View<'_>],
+    resolution: usize,
+    vertex: usize,
+    overrides: &Overrides,
+    angle_step: f32,
+) -> Result<AutoResult, DescriptorError> {
+    let choice = choose_scale(mesh, views, vertex)?;
+    let (matches, tau) = choose_matches(mesh, bvh, views, resolution, vertex, &choice, overrides, angle_step)?;
+    let ScaleChoice { chosen, scores } = choice;
     Ok(AutoResult {
         level: chosen.level,
-        eps: view.eps,
+        eps: chosen.eps,
         tau,
         scores,
         result: QueryResult {

@@ -51,6 +51,11 @@ impl<'a> Context<'a> {
         }
     }
 
+    /// The id of the node evaluated.
+    pub fn node(&self) -> &str {
+        self.node
+    }
+
     /// Leaves a note for the user: the run reports it as a warning naming the node when the
     /// node is computed (not when its result comes from the cache).
     pub fn note(&self, text: impl Into<String>) {
