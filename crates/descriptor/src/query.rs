@@ -73,20 +73,21 @@ pub fn distances(descriptors: &[Moments], q: usize) -> Vec<f32> {
     out
 }
 
-/// [`distances`] at the vertices `at` alone; every other vertex is at +infinity.
+/// [`distances`] at the vertices `at` alone, in the order of `at`.
 pub fn distances_at(descriptors: &[Moments], q: usize, at: &[u32]) -> Vec<f32> {
     let zq = descriptors[q];
-    let mut out = vec![f32::INFINITY; descriptors.len()];
+    let mut out = Vec::with_capacity(at.len());
     let mut blocks = at.chunks_exact(LANES);
     for vs in &mut blocks {
         let s = squared_distances(&zq, std::array::from_fn(|j| &descriptors[vs[j] as usize]));
-        for j in 0..LANES {
-            out[vs[j] as usize] = finish(s[j]);
-        }
+        out.extend(s.map(finish));
     }
-    for &v in blocks.remainder() {
-        out[v as usize] = finish(squared_distance(&descriptors[v as usize], &zq));
-    }
+    out.extend(
+        blocks
+            .remainder()
+            .iter()
+            .map(|&v| finish(squared_distance(&descriptors[v as usize], &zq))),
+    );
     out
 }
 

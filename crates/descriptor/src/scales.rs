@@ -368,7 +368,8 @@ pub struct LevelChoice {
     pub level: usize,
     /// Its eps.
     pub eps: f32,
-    /// Distances from the query to every vertex.
+    /// Distances from the query to every vertex (empty when ranked among
+    /// [`Among::Candidates`], which looks at the candidates' alone).
     pub distances: Vec<f32>,
     /// The best non-overlapping regions, best first (at most [`MAX_RANKED`]).
     pub ranked: Vec<(u32, f32)>,
@@ -520,9 +521,12 @@ pub fn choose_among(
                     (distances, ranked)
                 }
                 Among::Candidates(c) => {
+                    // Only the candidates' distances: a seed's ranking looks at nothing else,
+                    // and a vector over every vertex per seed and level was most of its time.
                     let distances = query::distances_at(view.descriptors, vertex, &c[i].vertices);
-                    let ranked = query::select(positions, &distances, vertex, &selection, Some(&c[i].grid));
-                    (distances, ranked)
+                    let at = distances.iter().zip(&c[i].vertices).map(|(&d, &v)| (d, v));
+                    let ranked = query::select_from(positions, at, vertex, &selection, Some(&c[i].grid));
+                    (Vec::new(), ranked)
                 }
                 Among::Voxels(voxels) => {
                     // Each voxel stands at its own vertex for the non-overlap test and is
