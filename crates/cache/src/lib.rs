@@ -380,11 +380,16 @@ impl DiskCache {
 
         let dest = self.entry_path(key);
         let dir = dest.parent().expect("entries have a shard directory");
-        fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        // Both made again if the cache folder was removed while this process had it open
+        // (`rm -rf`, another process's `sample cache clear`).
+        let tmp_dir = self.root.join("tmp");
+        for d in [dir, &tmp_dir] {
+            fs::create_dir_all(d).map_err(|e| io_err(d, e))?;
+        }
         let nanos = SystemTime::now()
             .duration_since(SystemTime::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
-        let tmp = self.root.join("tmp").join(format!(
+        let tmp = tmp_dir.join(format!(
             "{:032x}.{}.{}.{nanos}.tmp",
             key.0,
             std::process::id(),

@@ -71,6 +71,18 @@ fn an_entry_round_trips_and_a_missing_one_is_a_miss() {
     assert!(dir.path().join("CACHEDIR.TAG").exists());
 }
 
+/// The cache folder removed under an open cache (`rm -rf`, another process's `sample cache
+/// clear`): the next entry is written all the same, and read back.
+#[test]
+fn an_entry_is_written_after_the_folder_was_removed() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = DiskCache::open(&dir.path().join("cache"), DEFAULT_LIMIT).unwrap();
+    std::fs::remove_dir_all(dir.path().join("cache")).unwrap();
+    let key = Fingerprint(0xdef);
+    cache.save_bytes(key, "kind", &sample_entry()).unwrap();
+    assert_eq!(read_all(&cache, key), Some(sample_entry()));
+}
+
 #[test]
 fn every_truncation_and_every_flipped_byte_is_a_miss_never_a_wrong_value() {
     let dir = tempfile::tempdir().unwrap();
