@@ -227,6 +227,37 @@ fn saves_of_every_kind_reevaluate_only_what_changed() {
     assert!(no_temporary_files(&graphs.join("out")).is_empty());
 }
 
+/// A watcher started on a warm cache reads the values other nodes take into memory in its
+/// first evaluation, so the first edit after it recomputes only what the edit touches and
+/// reads nothing from disk: with the cache folder removed after the start, `similar` still
+/// recomputes from the heightmaps and descriptors in memory.
+#[test]
+fn a_watcher_on_a_warm_cache_holds_the_values_an_edit_needs() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("similar.ron");
+    let text = std::fs::read_to_string(&graph).unwrap();
+    let cold = crate::support::run_sample(&["run".as_ref(), graph.as_os_str()], PATIENCE);
+    assert!(cold.status.success(), "{}", String::from_utf8_lossy(&cold.stderr));
+    let w = Watcher::start(&graph);
+    w.wait_blocks(0, 1, "the first evaluation");
+    assert!(!w.text().contains("computed  heightmap"), "{}", w.text());
+    std::fs::remove_dir_all(graphs.join(".sample-cache")).unwrap();
+    let n = w.ended();
+    atomic_save(&graph, &with_k(&text, 5));
+    w.wait_blocks(n, 1, "the edit");
+    assert_eq!(matches_count(&graphs), Some(5));
+    let last_block = w.text().rsplit("evaluation ").next().unwrap().to_owned();
+    assert!(last_block.contains("computed  similar"), "{last_block}");
+    // Re-run, they would show as `computed` or `cutoff` (recomputed, the same value).
+    for upstream in ["mesh", "heightmap", "zernike", "blur"] {
+        for status in ["computed  ", "cutoff    "] {
+            assert!(!last_block.contains(&format!("{status}{upstream} ")), "{last_block}");
+        }
+    }
+    assert!(!last_block.contains("could not write"), "{last_block}");
+    w.interrupt();
+}
+
 /// A copy of `graphs/` whose `similar.ron` computes the heightmaps of the mesh subdivided twice
 /// (16 times the vertices) on the finest grid, which makes `zernike` take many seconds (about 16
 /// on this project's 2-core machine; the grid alone, 1.6 s, was too fast once the heightmaps got

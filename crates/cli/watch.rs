@@ -14,6 +14,8 @@
 //! - An invalid graph or an unreadable input is reported with `file:line:col` and the last good
 //!   outputs stay untouched (outputs are only ever replaced by atomic renames).
 //! - Ctrl-C (or SIGTERM) cancels a running evaluation, waits for it to stop, and exits 0.
+//! - Every value another node takes is read from the cache on a hit and kept in memory, so
+//!   the first edit after a start on a warm cache reads nothing from disk.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write as _;
@@ -247,6 +249,7 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
                     let mut engine = engine_slot.take().expect("no evaluation is running");
                     let opts = RunOptions {
                         verify: w.args.run.cache.verify(),
+                        want: intermediates(&graph),
                         ..RunOptions::default()
                     };
                     running = Some((opts.cancel.clone(), trigger));
@@ -329,5 +332,17 @@ fn reads(graph: &Graph) -> Vec<PathBuf> {
             let n = graph.node(i);
             n.kind.reads(&n.params)
         })
+        .collect()
+}
+
+/// The nodes whose values another node takes: read from the cache on a hit, so that they stay
+/// in memory for the next evaluation. Without them a watcher started on a warm cache holds no
+/// values, and the first edit after it starts reads the feature space from disk.
+fn intermediates(graph: &Graph) -> Vec<String> {
+    graph
+        .order()
+        .iter()
+        .filter(|&&i| graph.dependants(i).next().is_some())
+        .map(|&i| graph.node(i).id.clone())
         .collect()
 }
