@@ -521,8 +521,8 @@ pub fn choose_among(
                     (distances, ranked)
                 }
                 Among::Candidates(c) => {
-                    // Only the candidates' distances: a seed's ranking looks at nothing else,
-                    // and a vector over every vertex per seed and level was most of its time.
+                    // Only the candidates' distances: a seed's ranking looks at nothing else
+                    // (no vector over every vertex per seed and level).
                     let distances = query::distances_at(view.descriptors, vertex, &c[i].vertices);
                     let at = distances.iter().zip(&c[i].vertices).map(|(&d, &v)| (d, v));
                     let ranked = query::select_from(positions, at, vertex, &selection, Some(&c[i].grid));
