@@ -241,6 +241,7 @@ fn a_watcher_on_a_warm_cache_holds_the_values_an_edit_needs() {
     let w = Watcher::start(&graph);
     w.wait_blocks(0, 1, "the first evaluation");
     assert!(!w.text().contains("computed  heightmap"), "{}", w.text());
+    assert!(w.text().contains("prepared  1 cached nodes"), "{}", w.text());
     std::fs::remove_dir_all(graphs.join(".sample-cache")).unwrap();
     let n = w.ended();
     atomic_save(&graph, &with_k(&text, 5));

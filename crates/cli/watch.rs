@@ -46,8 +46,17 @@ pub(crate) struct WatchArgs {
 
 enum Message {
     Files(DebounceEventResult),
-    Finished(Box<(Engine, Evaluation, f64)>),
+    Finished(Box<Finished>),
     Interrupt,
+}
+
+/// An evaluation's end: the engine back, what it gave, its seconds, and the nodes prepared
+/// for the next one after it with their seconds.
+struct Finished {
+    engine: Engine,
+    evaluation: Evaluation,
+    secs: f64,
+    prepared: (usize, f64),
 }
 
 /// What the last look at a watched file found.
@@ -120,7 +129,7 @@ impl Watch {
         out
     }
 
-    fn report(&mut self, trigger: &str, evaluation: &Evaluation, secs: f64) {
+    fn report(&mut self, trigger: &str, evaluation: &Evaluation, secs: f64, (prepared, prepare_secs): (usize, f64)) {
         let mut block = format!("evaluation {} ({trigger})", self.evaluation);
         let mut cached = 0;
         for e in &evaluation.log {
@@ -137,6 +146,11 @@ impl Watch {
         }
         if cached > 0 {
             block.push_str(&format!("\n  cached    {cached} nodes"));
+        }
+        if prepared > 0 {
+            block.push_str(&format!(
+                "\n  prepared  {prepared} cached nodes for the next edit, {prepare_secs:.3} s"
+            ));
         }
         let cancelled = evaluation.log.iter().any(|e| e.status == Status::Cancelled);
         let verdict = if cancelled {
@@ -258,7 +272,19 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
                         let t = Instant::now();
                         let evaluation = engine.run_with(&graph, &opts);
                         let secs = t.elapsed().as_secs_f64();
-                        let _ = done.send(Message::Finished(Box::new((engine, evaluation, secs))));
+                        // What the next edit would build first is built now, before the
+                        // watcher takes another change (never beside an evaluation: a node's
+                        // preparation may use the pool and wait on an index being built).
+                        let t = Instant::now();
+                        let count = evaluation.prepare(&graph, &opts.cancel);
+                        let prepared = (count, t.elapsed().as_secs_f64());
+                        let finished = Finished {
+                            engine,
+                            evaluation,
+                            secs,
+                            prepared,
+                        };
+                        let _ = done.send(Message::Finished(Box::new(finished)));
                     });
                 }
             }
@@ -277,11 +303,16 @@ pub(crate) fn watch(args: WatchArgs) -> ExitCode {
                 }
             }
             Message::Finished(done) => {
-                let (engine, evaluation, secs) = *done;
+                let Finished {
+                    engine,
+                    evaluation,
+                    secs,
+                    prepared,
+                } = *done;
                 engine_slot = Some(engine);
                 let (_, trigger) = running.take().expect("an evaluation was running");
                 if !stopping {
-                    w.report(&trigger, &evaluation, secs);
+                    w.report(&trigger, &evaluation, secs, prepared);
                 }
             }
             Message::Files(Err(errors)) => {

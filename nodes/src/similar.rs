@@ -170,30 +170,9 @@ impl NodeKind for Similar {
             k: Some(params.int(names::K)?).filter(|&k| k > 0).map(|k| k as usize),
             separation: positive(params.float("separation")?).map(|s| s as f32),
         };
-        let (query, query_point) = match params.vertex(names::QUERY)? {
-            VertexParam::Index(v) => (v as usize, None),
-            VertexParam::Point(p) => {
-                let point = Vec3::from_array(p.map(|c| c as f32));
-                let pick = h
-                    .mesh
-                    .pick(point)
-                    .ok_or_else(|| format!("parameter `{}`: no surface to pick from", names::QUERY))?;
-                (pick.vertex as usize, Some(point))
-            }
-        };
+        let (query, query_point) = query_of(h, params)?;
         let angle_step = crate::similar::angle_step(params)?;
-        let (choice, field) = match Recent::of(ctx.node(), inputs, query) {
-            Some(hit) => hit,
-            None => {
-                let choice = Arc::new(choose_scale(&h.mesh, &views, query).map_err(|e| e.to_string())?);
-                let mut mesh = (*h.mesh).clone();
-                mesh.set_field("distance", choice.chosen.distances.clone())
-                    .map_err(|e| e.to_string())?;
-                let field: Value = Arc::new(MeshValue::new(mesh));
-                Recent::remember(ctx.node(), inputs, query, choice.clone(), field.clone());
-                (choice, field)
-            }
-        };
+        let (choice, field) = choice_of(h, &views, inputs, ctx.node(), query)?;
         let (matches, tau) = choose_matches(
             &h.mesh,
             &h.bvh,
@@ -218,15 +197,70 @@ impl NodeKind for Similar {
             field,
         ])
     }
+
+    /// The scale choice and the distance field of the query, remembered as an evaluation
+    /// remembers them: the next evaluation with another `threshold`, `k` or `separation`
+    /// (the first save under a watcher started on a warm cache) only cuts and aligns.
+    fn prepare(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<bool, NodeError> {
+        let h = input::<FramesValue>(inputs, 0, "heightmaps")?;
+        let d = input::<MomentsValue>(inputs, 1, "descriptors")?;
+        let (query, _) = query_of(h, params)?;
+        if Recent::of(ctx.node(), inputs, query).is_some() {
+            return Ok(false);
+        }
+        choice_of(h, &views(h, d)?, inputs, ctx.node(), query).map(|_| true)
+    }
+}
+
+/// The query vertex of the `query` parameter, and the point it was picked at when given as one.
+fn query_of(h: &FramesValue, params: &Params) -> Result<(usize, Option<Vec3>), NodeError> {
+    Ok(match params.vertex(names::QUERY)? {
+        VertexParam::Index(v) => (v as usize, None),
+        VertexParam::Point(p) => {
+            let point = Vec3::from_array(p.map(|c| c as f32));
+            let pick = h
+                .mesh
+                .pick(point)
+                .ok_or_else(|| format!("parameter `{}`: no surface to pick from", names::QUERY))?;
+            (pick.vertex as usize, Some(point))
+        }
+    })
+}
+
+/// The query's scale choice and its distance field (the mesh with a `distance` field): the
+/// node's remembered ones when they came from these very inputs, else computed and remembered.
+fn choice_of(
+    h: &FramesValue,
+    views: &[View<'_>],
+    inputs: &[Value],
+    node: &str,
+    query: usize,
+) -> Result<(Arc<ScaleChoice>, Value), NodeError> {
+    if let Some(hit) = Recent::of(node, inputs, query) {
+        return Ok(hit);
+    }
+    let choice = Arc::new(choose_scale(&h.mesh, views, query).map_err(|e| e.to_string())?);
+    let mut mesh = (*h.mesh).clone();
+    mesh.set_field("distance", choice.chosen.distances.clone())
+        .map_err(|e| e.to_string())?;
+    let field: Value = Arc::new(MeshValue::new(mesh));
+    Recent::remember(node, inputs, query, choice.clone(), field.clone());
+    Ok((choice, field))
 }
 
 #[cfg(test)]
 mod tests {
-    use sample_engine::{Engine, Evaluation, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, Registry};
+    use sample_engine::{CancelToken, Engine, Evaluation, Graph, GraphSpec, NodeSpec, ParamValue, PortRef, Registry};
 
     use super::*;
 
     fn spec(query: i64, threshold: f64) -> GraphSpec {
+        spec_named(names::KIND, query, threshold)
+    }
+
+    /// The graph with the `similar` node named `id` (the remembered queries are kept per node
+    /// id, and tests run at once).
+    fn spec_named(id: &str, query: i64, threshold: f64) -> GraphSpec {
         let node = |id: &str, kind: &str, params: Vec<(&str, ParamValue)>, inputs: &[(&str, &str)]| NodeSpec {
             id: id.into(),
             kind: kind.into(),
@@ -245,7 +279,7 @@ mod tests {
                     &[("heightmaps", "heightmap"), ("moments", "zernike")],
                 ),
                 node(
-                    "similar",
+                    id,
                     names::KIND,
                     vec![
                         (names::QUERY, ParamValue::Int(query)),
@@ -288,5 +322,39 @@ mod tests {
         let (other_fresh, _) = similar(&mut Engine::new(), 11, 0.0);
         assert_eq!(other[0].fingerprint(), other_fresh[0].fingerprint());
         assert_eq!(other[1].fingerprint(), other_fresh[1].fingerprint());
+    }
+
+    /// A `similar` node found in the cache, whose query is not remembered (a new process on a
+    /// warm cache), has it remembered by [`Evaluation::prepare`] from the values the
+    /// evaluation holds: the next run with a new threshold takes its distance field from there.
+    #[test]
+    fn a_cached_query_is_prepared_for_the_next_threshold() {
+        const ID: &str = "prepared_similar";
+        let mut r = Registry::new();
+        crate::register_all(&mut r).unwrap();
+        let graph_of = |threshold| Graph::build(&spec_named(ID, 12, threshold), &r).unwrap();
+        let mut engine = Engine::new();
+        let graph = graph_of(1e30);
+        assert!(engine.run(&graph).ok());
+        RECENT.lock().unwrap().retain(|r| r.node != ID);
+        let cached = engine.run(&graph);
+        assert_eq!(
+            cached.with_status(sample_engine::Status::Cached).len(),
+            5,
+            "{:?}",
+            cached.log
+        );
+        let input = |id: &str| cached.outputs(graph.find(id).unwrap()).unwrap()[0].clone();
+        let inputs = [input("heightmap"), input("blur")];
+        assert!(Recent::of(ID, &inputs, 12).is_none());
+        assert_eq!(cached.prepare(&graph, &CancelToken::default()), 1);
+        let (_, field) = Recent::of(ID, &inputs, 12).expect("the query is remembered");
+        assert_eq!(cached.prepare(&graph, &CancelToken::default()), 0, "prepared once");
+        let next = engine.run(&graph_of(0.0));
+        let outputs = next.outputs(graph.find(ID).unwrap()).unwrap();
+        assert!(
+            Arc::ptr_eq(&outputs[1], &field),
+            "the next run takes the prepared field"
+        );
     }
 }

@@ -169,6 +169,7 @@ fn serve(
         }
         repaint();
         let r = &job.request;
+        let mut next = None;
         let outcome = match sample_graph_file::prepare(&r.path, r.text.clone().into_bytes(), &r.sets, &registry) {
             Err(errors) => Outcome {
                 generation: job.generation,
@@ -205,14 +206,16 @@ fn serve(
                     .collect();
                 let mut warnings = std::mem::take(&mut first_warnings);
                 warnings.extend(evaluation.warnings.iter().cloned());
-                Outcome {
+                let outcome = Outcome {
                     generation: job.generation,
                     log: evaluation.log.clone(),
                     errors: Vec::new(),
                     warnings,
                     values,
                     secs: start.elapsed().as_secs_f64(),
-                }
+                };
+                next = Some((graph, evaluation));
+                outcome
             }
         };
         {
@@ -226,6 +229,11 @@ fn serve(
             }
         }
         repaint();
+        // Shown, then what the next edit would build first (a query's scale choice, for the
+        // tau preview) is built here, between evaluations; a new request cancels it.
+        if let Some((graph, evaluation)) = next {
+            evaluation.prepare(&graph, &job.cancel);
+        }
     }
 }
 

@@ -407,6 +407,15 @@ pub trait NodeKind: Send + Sync {
     fn has_effects(&self) -> bool {
         false
     }
+
+    /// Builds ahead, from the node's input values, what its next evaluation would build first
+    /// (an index, a memo of work a parameter change does not redo), so that an edit is answered
+    /// at once: called by long-lived callers between evaluations ([`crate::Evaluation::prepare`])
+    /// on nodes whose result came from the cache. Never changes a result. True when it
+    /// built something; the default does nothing.
+    fn prepare(&self, _inputs: &[Value], _params: &Params, _ctx: &Context<'_>) -> Result<bool, NodeError> {
+        Ok(false)
+    }
 }
 
 /// A registered kind: its declaration, read once when it is registered, beside its behaviour.
@@ -483,6 +492,10 @@ impl Kind {
     /// See [`NodeKind::has_effects`].
     pub fn has_effects(&self) -> bool {
         self.behaviour.has_effects()
+    }
+    /// See [`NodeKind::prepare`].
+    pub fn prepare(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<bool, NodeError> {
+        self.behaviour.prepare(inputs, params, ctx)
     }
 }
 

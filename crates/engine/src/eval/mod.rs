@@ -18,6 +18,7 @@
 
 mod compute;
 mod lookup;
+mod prepare;
 mod schedule;
 mod stored;
 
