@@ -72,14 +72,19 @@ impl NodeKind for Heightmap {
         // The BVH first (about a quarter of the time at 5M vertices), reporting its phases,
         // then a scale at a time.
         const BVH_SHARE: f32 = 0.25;
-        let bvh = TriangleBvh::build_reporting(&m.mesh, &mut |f| ctx.progress(BVH_SHARE * f));
+        let bvh = TriangleBvh::build_reporting(&m.mesh, &|f| ctx.progress(BVH_SHARE * f));
         ctx.check()?;
         let mut levels = Vec::with_capacity(ladder.len());
         for (i, eps) in ladder.iter().enumerate() {
-            levels.push(
-                Level::with_receivers(&m.mesh, &adjacency, *eps, sampling, receivers).map_err(|e| e.to_string())?,
-            );
-            ctx.progress(BVH_SHARE + (1.0 - BVH_SHARE) * (i + 1) as f32 / ladder.len() as f32);
+            let mut progress = |f: f32| {
+                ctx.progress(BVH_SHARE + (1.0 - BVH_SHARE) * (i as f32 + f) / ladder.len() as f32);
+                !ctx.is_cancelled()
+            };
+            let level = Level::with_progress(&m.mesh, &adjacency, *eps, sampling, receivers, &mut progress);
+            match level {
+                Err(sample_descriptor::DescriptorError::Cancelled) => return Err(NodeError::Cancelled),
+                level => levels.push(level.map_err(|e| e.to_string())?),
+            }
             ctx.check()?;
         }
         Ok(vec![Arc::new(FramesValue::with_bvh(

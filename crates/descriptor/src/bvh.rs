@@ -144,15 +144,24 @@ pub enum InvalidBvh {
     TwoParents(usize),
 }
 
+/// How often [`TriangleBvh::build_reporting`] reports while the tree is built.
+pub const TICK: Duration = Duration::from_millis(250);
+
+/// Triangles from which [`TriangleBvh::build_reporting`] reports while the tree is built (a
+/// smaller tree takes less than a tick).
+const TICKING_TRIANGLES: usize = 200_000;
+
 impl TriangleBvh {
     /// Builds the BVH over a mesh's triangles, dropping what cannot or need not be hit.
     pub fn build(mesh: &Mesh) -> Self {
-        Self::build_reporting(mesh, &mut |_| {})
+        Self::build_reporting(mesh, &|_| {})
     }
 
     /// [`TriangleBvh::build`], telling `progress` the share done (0 to 1) after each of its
-    /// phases: the faces kept, the tree built, its triangles laid out.
-    pub fn build_reporting(mesh: &Mesh, progress: &mut dyn FnMut(f32)) -> Self {
+    /// phases (the faces kept, the tree built, its triangles laid out) and, while the tree is
+    /// built (obvhs's one call: seconds at 5M vertices), every [`TICK`] from a thread beside it,
+    /// with a share estimated from the time the build has taken so far.
+    pub fn build_reporting(mesh: &Mesh, progress: &(dyn Fn(f32) + Sync)) -> Self {
         let tris = mesh.triangles();
         let keep: Vec<u8> = (0..tris.len())
             .into_par_iter()
@@ -181,6 +190,7 @@ impl TriangleBvh {
                 (flat, f as u32)
             })
             .collect();
+        progress(0.1);
         keyed.par_sort_unstable();
         let mut duplicate = vec![false; tris.len()];
         for pair in keyed.windows(2) {
@@ -208,8 +218,32 @@ impl TriangleBvh {
         let mut bvh = if triangles.is_empty() {
             Bvh2::default()
         } else {
-            let mut build_time = Duration::ZERO;
-            obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
+            let build = || {
+                let mut build_time = Duration::ZERO;
+                obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
+            };
+            if triangles.len() < TICKING_TRIANGLES {
+                build()
+            } else {
+                let (finished, ticks) = std::sync::mpsc::channel::<()>();
+                // About the seconds the tree takes on this project's 2-core machine: it only
+                // shapes the bar, which stays below the next phase's 0.85 until the tree is done.
+                let expected = 5e-7 * triangles.len() as f64;
+                std::thread::scope(|scope| {
+                    // The build runs here, on the caller's thread (inside rayon's pool it uses
+                    // every thread); the ticker beside it only waits and reports.
+                    scope.spawn(move || {
+                        let start = std::time::Instant::now();
+                        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = ticks.recv_timeout(TICK) {
+                            let share = 1.0 - (-start.elapsed().as_secs_f64() / expected).exp();
+                            progress(0.3 + 0.55 * share as f32);
+                        }
+                    });
+                    let bvh = build();
+                    drop(finished);
+                    bvh
+                })
+            }
         };
         progress(0.85);
         // Lay the triangles out in the BVH's leaf order, so that a leaf's triangles are

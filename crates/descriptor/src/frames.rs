@@ -136,9 +136,22 @@ const SAME_SIDE_COS: f32 = 0.5;
 /// invalid; where the normals do not vary (flat, or isotropic) the deterministic basis of
 /// [`fallback_basis`] is used, as in [`compute_frames`].
 pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32, sources: &[u32]) -> Frames {
+    compute_frames_at_scale_reporting(mesh, adjacency, radius, sources, &mut |_| true)
+        .expect("the progress callback never stops the work")
+}
+
+/// [`compute_frames_at_scale`], telling `progress` the share done as it goes and stopping
+/// (`None`) when it returns false.
+pub fn compute_frames_at_scale_reporting(
+    mesh: &Mesh,
+    adjacency: &VertexFaces,
+    radius: f32,
+    sources: &[u32],
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Frames> {
     let ring_normals = mesh.area_weighted_normals(adjacency);
     let all: Vec<u32> = (0..mesh.vertex_count() as u32).collect();
-    Frames::from_rows(frames_at(mesh, &ring_normals, radius, sources, &all))
+    frames_at(mesh, &ring_normals, radius, sources, &all, progress).map(Frames::from_rows)
 }
 
 /// [`compute_frames_at_scale`] where the mesh is dense: the frames are estimated at one
@@ -150,7 +163,9 @@ pub fn compute_frames_at_scale(mesh: &Mesh, adjacency: &VertexFaces, radius: f32
 /// least `min_reduction` vertices each on average; else every vertex is estimated. The
 /// frames' normals are averages over sigma = radius / 2, so a neighbour's frame a fraction of
 /// `spacing` away differs from the vertex's own by a fraction of that: the error is measured
-/// in the tests and in `docs/large-meshes.md`.
+/// in the tests and in `docs/large-meshes.md`. `progress` is told the share done as it goes
+/// and stops the work (`None`) when it returns false.
+#[allow(clippy::too_many_arguments)]
 pub fn compute_frames_at_scale_thinned(
     mesh: &Mesh,
     adjacency: &VertexFaces,
@@ -159,18 +174,31 @@ pub fn compute_frames_at_scale_thinned(
     spacing: f32,
     min_reduction: f32,
     exact: impl FnOnce(&[bool]) -> Vec<u32>,
-) -> Frames {
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Frames> {
+    // The shares of the work, as measured at 5M vertices: the normals and the two thinnings
+    // (seconds), the kept vertices' frames, then those estimated themselves (few).
     let ring_normals = mesh.area_weighted_normals(adjacency);
-    let has_normal: Vec<bool> = ring_normals.iter().map(|&n| n != Vec3::ZERO).collect();
+    let has_normal: Vec<bool> = ring_normals.par_iter().map(|&n| n != Vec3::ZERO).collect();
     let valid = has_normal.iter().filter(|&&v| v).count();
     let exact = exact(&has_normal);
+    if !progress(0.15) {
+        return None;
+    }
     let (kept, owner) = crate::sampling::thin_with_owners(mesh.positions(), &has_normal, spacing);
+    if !progress(0.3) {
+        return None;
+    }
     if (kept.len() as f32) * min_reduction > valid as f32 {
         let all: Vec<u32> = (0..mesh.vertex_count() as u32).collect();
-        return Frames::from_rows(frames_at(mesh, &ring_normals, radius, sources, &all));
+        return frames_at(mesh, &ring_normals, radius, sources, &all, &mut |f| {
+            progress(0.3 + 0.7 * f)
+        })
+        .map(Frames::from_rows);
     }
-
-    let at_kept = frames_at(mesh, &ring_normals, radius, sources, &kept);
+    let at_kept = frames_at(mesh, &ring_normals, radius, sources, &kept, &mut |f| {
+        progress(0.3 + 0.6 * f)
+    })?;
     let mut rows: Vec<(Vec3, Vec3, Vec3, FrameKind)> = (0..mesh.vertex_count())
         .into_par_iter()
         .map(|v| match owner[v] {
@@ -189,21 +217,26 @@ pub fn compute_frames_at_scale_thinned(
     own.extend(exact);
     own.par_sort_unstable();
     own.dedup();
-    for (&v, row) in own.iter().zip(frames_at(mesh, &ring_normals, radius, sources, &own)) {
+    let at_own = frames_at(mesh, &ring_normals, radius, sources, &own, &mut |f| {
+        progress(0.9 + 0.1 * f)
+    })?;
+    for (&v, row) in own.iter().zip(at_own) {
         rows[v as usize] = row;
     }
-    Frames::from_rows(rows)
+    Some(Frames::from_rows(rows))
 }
 
 /// One (normal, tangent, bitangent, kind) row per vertex of `targets`, in their order: the
-/// estimate of [`compute_frames_at_scale`] from the one-ring normals of `sources`.
+/// estimate of [`compute_frames_at_scale`] from the one-ring normals of `sources`; `progress`
+/// as in [`crate::sampling::PointGrid::map_receivers_reporting`].
 fn frames_at(
     mesh: &Mesh,
     ring_normals: &[Vec3],
     radius: f32,
     sources: &[u32],
     targets: &[u32],
-) -> Vec<(Vec3, Vec3, Vec3, FrameKind)> {
+    progress: &mut dyn FnMut(f32) -> bool,
+) -> Option<Vec<(Vec3, Vec3, Vec3, FrameKind)>> {
     let positions = mesh.positions();
     let points: Vec<Vec3> = sources.iter().map(|&i| positions[i as usize]).collect();
     let normals: Vec<Vec3> = sources.iter().map(|&i| ring_normals[i as usize]).collect();
@@ -211,7 +244,7 @@ fn frames_at(
     let minus_inv_two_sigma2 = -2.0 / (radius * radius);
     let r2 = radius * radius;
     let receivers: Vec<Vec3> = targets.iter().map(|&v| positions[v as usize]).collect();
-    grid.map_receivers(&receivers, |near: &mut SourceScratch, i, candidates| {
+    let row = |near: &mut SourceScratch, i: usize, candidates: &[u32]| {
         let v = targets[i] as usize;
         let own = ring_normals[v];
         if own == Vec3::ZERO {
@@ -284,7 +317,8 @@ fn frames_at(
         // Re-orthogonalise in f32 so that the frame is orthonormal to rounding.
         let t1 = (t1 - n * n.dot(t1)).normalize();
         (n, t1, n.cross(t1), FrameKind::Principal)
-    })
+    };
+    grid.map_receivers_reporting(&receivers, row, progress)
 }
 
 /// Relative spread `|l1 - l2| / (l1 + l2 + ...)` of the normals' tangent components below which

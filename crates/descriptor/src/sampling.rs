@@ -217,30 +217,64 @@ impl PointGrid {
         receivers: &[Vec3],
         f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
     ) -> Vec<T> {
+        self.map_receivers_reporting(receivers, f, &mut |_| true)
+            .expect("the progress callback never stops the work")
+    }
+
+    /// [`PointGrid::map_receivers`] in pieces of about [`RECEIVERS_PER_REPORT`] receivers
+    /// (whole cells), telling `progress` the share done after each and stopping (`None`) when
+    /// it returns false. The results are the same whatever the pieces.
+    pub fn map_receivers_reporting<S: Default, T: Send>(
+        &self,
+        receivers: &[Vec3],
+        f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Option<Vec<T>> {
         let keyed = by_cell(receivers, self.cell);
         let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
-        let mut out: Vec<(u32, T)> = runs
-            .par_iter()
-            .flat_map_iter(|run| {
-                let c = run[0].0;
-                let mut candidates = Vec::new();
-                for z in -1..=1 {
-                    for y in -1..=1 {
-                        for (a, b) in self.row(c.y + y, c.z + z, c.x - 1, c.x + 1) {
-                            candidates.extend_from_slice(&self.order[a as usize..b as usize]);
+        let mut out: Vec<(u32, T)> = Vec::with_capacity(receivers.len());
+        let mut start = 0;
+        while start < runs.len() {
+            // Whole cells up to the piece's size.
+            let mut end = start;
+            let mut count = 0;
+            while end < runs.len() && (count == 0 || count + runs[end].len() <= RECEIVERS_PER_REPORT) {
+                count += runs[end].len();
+                end += 1;
+            }
+            let piece: Vec<(u32, T)> = runs[start..end]
+                .par_iter()
+                .flat_map_iter(|run| {
+                    let c = run[0].0;
+                    let mut candidates = Vec::new();
+                    for z in -1..=1 {
+                        for y in -1..=1 {
+                            for (a, b) in self.row(c.y + y, c.z + z, c.x - 1, c.x + 1) {
+                                candidates.extend_from_slice(&self.order[a as usize..b as usize]);
+                            }
                         }
                     }
-                }
-                let mut scratch = S::default();
-                run.iter()
-                    .map(|&(_, i)| (i, f(&mut scratch, i as usize, &candidates)))
-                    .collect::<Vec<_>>()
-            })
-            .collect();
+                    let mut scratch = S::default();
+                    run.iter()
+                        .map(|&(_, i)| (i, f(&mut scratch, i as usize, &candidates)))
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            out.extend(piece);
+            start = end;
+            if !progress(out.len() as f32 / receivers.len().max(1) as f32) {
+                return None;
+            }
+        }
         out.par_sort_unstable_by_key(|&(i, _)| i);
-        out.into_iter().map(|(_, t)| t).collect()
+        Some(out.into_iter().map(|(_, t)| t).collect())
     }
 }
+
+/// Receivers per piece of [`PointGrid::map_receivers_reporting`]: at the finest scale of a
+/// 5M-vertex mesh about a tenth of a second of frames on two threads, and enough cells for
+/// every thread.
+pub const RECEIVERS_PER_REPORT: usize = 1 << 16;
 
 /// A grid that grows point by point: the kept matches of a greedy non-overlap selection.
 /// Cells are twice the radius asked about, so the points within the radius of any point lie

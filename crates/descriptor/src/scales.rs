@@ -24,7 +24,7 @@ use rayon::prelude::*;
 use sample_mesh::{Mesh, VertexFaces};
 
 use crate::bvh::TriangleBvh;
-use crate::frames::{Frames, compute_frames_at_scale, compute_frames_at_scale_thinned};
+use crate::frames::{Frames, compute_frames_at_scale_reporting, compute_frames_at_scale_thinned};
 use crate::heightmap::{self, Grid};
 use crate::query::{self, Cut, Selection};
 use crate::sampling::PointGrid;
@@ -181,21 +181,47 @@ impl Level {
         sampling: Sampling,
         receivers: Receivers,
     ) -> Result<Self, DescriptorError> {
+        Self::with_progress(mesh, adjacency, eps, sampling, receivers, &mut |_| true)
+    }
+
+    /// [`Level::with_receivers`], telling `progress` the share of the frames' work done as it
+    /// goes (the frames are nearly all of a level's cost before its moments) and stopping with
+    /// [`DescriptorError::Cancelled`] when it returns false.
+    pub fn with_progress(
+        mesh: &Mesh,
+        adjacency: &VertexFaces,
+        eps: f32,
+        sampling: Sampling,
+        receivers: Receivers,
+        progress: &mut dyn FnMut(f32) -> bool,
+    ) -> Result<Self, DescriptorError> {
         if !(eps.is_finite() && eps > 0.0) {
             return Err(DescriptorError::BadRadius(eps));
         }
         let positions = mesh.positions();
-        let has_faces: Vec<bool> = (0..positions.len()).map(|v| !adjacency.faces(v).is_empty()).collect();
+        let has_faces: Vec<bool> = (0..positions.len())
+            .into_par_iter()
+            .map(|v| !adjacency.faces(v).is_empty())
+            .collect();
         let frame_points = crate::sampling::thin(positions, &has_faces, FRAME_SPACING * eps);
+        if !progress(0.1) {
+            return Err(DescriptorError::Cancelled);
+        }
+        let mut progress = |f: f32| progress(0.1 + 0.9 * f);
+        let progress = &mut progress;
+        let radius = FRAME_RADIUS * eps;
+        let cancelled = || DescriptorError::Cancelled;
         let (frames, sources) = match (sampling, receivers) {
             (Sampling::Thinned, Receivers::Every) => {
-                let frames = compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points);
+                let frames = compute_frames_at_scale_reporting(mesh, adjacency, radius, &frame_points, progress)
+                    .ok_or_else(cancelled)?;
                 let valid: Vec<bool> = (0..positions.len()).map(|v| frames.is_valid(v)).collect();
                 let sources = crate::sampling::thin(positions, &valid, SOURCE_SPACING * eps);
                 (frames, sources)
             }
             (Sampling::Every, _) => (
-                compute_frames_at_scale(mesh, adjacency, FRAME_RADIUS * eps, &frame_points),
+                compute_frames_at_scale_reporting(mesh, adjacency, radius, &frame_points, progress)
+                    .ok_or_else(cancelled)?,
                 Vec::new(),
             ),
             (Sampling::Thinned, Receivers::Thinned) => {
@@ -204,7 +230,7 @@ impl Level {
                 let frames = compute_frames_at_scale_thinned(
                     mesh,
                     adjacency,
-                    FRAME_RADIUS * eps,
+                    radius,
                     &frame_points,
                     RECEIVER_SPACING * eps,
                     MIN_RECEIVER_REDUCTION,
@@ -212,7 +238,9 @@ impl Level {
                         sources = crate::sampling::thin(positions, valid, SOURCE_SPACING * eps);
                         sources.clone()
                     },
-                );
+                    progress,
+                )
+                .ok_or_else(cancelled)?;
                 (frames, sources)
             }
         };

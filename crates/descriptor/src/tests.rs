@@ -1039,3 +1039,45 @@ fn a_bvh_drops_repeated_and_degenerate_faces_and_keeps_the_first() {
     assert_eq!(kept, (0..originals as u32).collect::<Vec<_>>());
     assert_eq!(one.to_parts(), two.to_parts());
 }
+
+/// A level's frames report their progress piece by piece (a piece per
+/// [`crate::sampling::RECEIVERS_PER_REPORT`] vertices), end at 1, give the same level as
+/// without a report, and stop with `Cancelled` when the report says so.
+#[test]
+fn a_levels_frames_report_progress_and_can_be_cancelled() {
+    use crate::scales::{Level, Receivers, Sampling};
+    let fixture = Fixture::generate(4, 2, 2, 150_000);
+    let mesh = &fixture.mesh;
+    let adjacency = mesh.vertex_faces();
+    let eps = 0.03 * mesh.diagonal();
+    let cases = [
+        (Sampling::Thinned, Receivers::Thinned),
+        (Sampling::Thinned, Receivers::Every),
+        (Sampling::Every, Receivers::Every),
+    ];
+    for (sampling, receivers) in cases {
+        let mut shares = Vec::new();
+        let level = Level::with_progress(mesh, &adjacency, eps, sampling, receivers, &mut |f| {
+            shares.push(f);
+            true
+        })
+        .unwrap();
+        let pieces = mesh.vertex_count().div_ceil(crate::sampling::RECEIVERS_PER_REPORT);
+        assert!(shares.len() >= pieces, "{sampling:?} {receivers:?}: {shares:?}");
+        assert!(shares.windows(2).all(|w| w[0] < w[1]), "{shares:?}");
+        assert_eq!(shares.last(), Some(&1.0));
+        let quiet = Level::with_receivers(mesh, &adjacency, eps, sampling, receivers).unwrap();
+        assert_eq!(level.frames, quiet.frames);
+        assert_eq!(level.sources, quiet.sources);
+        let mut calls = 0;
+        let stopped = Level::with_progress(mesh, &adjacency, eps, sampling, receivers, &mut |_| {
+            calls += 1;
+            false
+        });
+        assert!(
+            matches!(stopped, Err(crate::DescriptorError::Cancelled)),
+            "{sampling:?}"
+        );
+        assert_eq!(calls, 1, "stopped at the first piece");
+    }
+}
