@@ -172,7 +172,7 @@ impl NodeKind for Similar {
         };
         let (query, query_point) = query_of(h, params)?;
         let angle_step = crate::similar::angle_step(params)?;
-        let (choice, field) = choice_of(h, &views, inputs, ctx.node(), query)?;
+        let (choice, field) = choice_of(h, &views, inputs, ctx, query)?;
         let (matches, tau) = choose_matches(
             &h.mesh,
             &h.bvh,
@@ -208,7 +208,7 @@ impl NodeKind for Similar {
         if Recent::of(ctx.node(), inputs, query).is_some() {
             return Ok(false);
         }
-        choice_of(h, &views(h, d)?, inputs, ctx.node(), query).map(|_| true)
+        choice_of(h, &views(h, d)?, inputs, ctx, query).map(|_| true)
     }
 }
 
@@ -228,15 +228,19 @@ fn query_of(h: &FramesValue, params: &Params) -> Result<(usize, Option<Vec3>), N
 }
 
 /// The query's scale choice and its distance field (the mesh with a `distance` field): the
-/// node's remembered ones when they came from these very inputs, else computed and remembered.
+/// node's remembered ones when they came from these very inputs (and the evaluation is not
+/// verifying), else computed and remembered.
 fn choice_of(
     h: &FramesValue,
     views: &[View<'_>],
     inputs: &[Value],
-    node: &str,
+    ctx: &Context<'_>,
     query: usize,
 ) -> Result<(Arc<ScaleChoice>, Value), NodeError> {
-    if let Some(hit) = Recent::of(node, inputs, query) {
+    let node = ctx.node();
+    if !ctx.is_verifying()
+        && let Some(hit) = Recent::of(node, inputs, query)
+    {
         return Ok(hit);
     }
     let choice = Arc::new(choose_scale(&h.mesh, views, query).map_err(|e| e.to_string())?);
@@ -356,5 +360,44 @@ mod tests {
             Arc::ptr_eq(&outputs[1], &field),
             "the next run takes the prepared field"
         );
+    }
+
+    /// A verifying evaluation computes the query afresh: its distance field is a new value
+    /// (equal to the remembered one), not the one the process remembered.
+    #[test]
+    fn a_verifying_run_does_not_take_the_remembered_query() {
+        const ID: &str = "verified_similar";
+        let mut r = Registry::new();
+        crate::register_all(&mut r).unwrap();
+        let graph = Graph::build(&spec_named(ID, 14, 0.0), &r).unwrap();
+        let mut engine = Engine::new();
+        let first = engine.run(&graph);
+        assert!(first.ok());
+        let field = first.outputs(graph.find(ID).unwrap()).unwrap()[1].clone();
+        let opts = sample_engine::RunOptions {
+            verify: true,
+            ..Default::default()
+        };
+        let verified = engine.run_with(&graph, &opts);
+        assert!(verified.ok(), "{:?}", verified.log);
+        let again = verified.outputs(graph.find(ID).unwrap()).unwrap()[1].clone();
+        assert_eq!(again.fingerprint(), field.fingerprint());
+        let (_, remembered) = Recent::of(
+            ID,
+            &[
+                first_input(&verified, &graph, "heightmap"),
+                first_input(&verified, &graph, "blur"),
+            ],
+            14,
+        )
+        .unwrap();
+        assert!(
+            !Arc::ptr_eq(&remembered, &field),
+            "the verifying run computed its own field"
+        );
+    }
+
+    fn first_input(e: &Evaluation, graph: &Graph, id: &str) -> Value {
+        e.outputs(graph.find(id).unwrap()).unwrap()[0].clone()
     }
 }

@@ -38,6 +38,7 @@ pub struct Context<'a> {
     cancel: &'a CancelToken,
     progress: Option<&'a ProgressSink>,
     notes: Mutex<Vec<String>>,
+    verifying: bool,
 }
 
 impl<'a> Context<'a> {
@@ -48,7 +49,21 @@ impl<'a> Context<'a> {
             cancel,
             progress,
             notes: Mutex::new(Vec::new()),
+            verifying: false,
         }
+    }
+
+    /// The context of a verifying evaluation ([`crate::RunOptions::verify`]).
+    pub fn verifying(mut self, verifying: bool) -> Self {
+        self.verifying = verifying;
+        self
+    }
+
+    /// True in a verifying evaluation: the node must compute its result afresh, without the
+    /// memos a kind keeps between evaluations (else a cache hit would be checked against
+    /// what the same process remembered, not against a new computation).
+    pub fn is_verifying(&self) -> bool {
+        self.verifying
     }
 
     /// The id of the node evaluated.

@@ -40,7 +40,7 @@ pub(super) fn evaluate(graph: &Graph, i: NodeIndex, inputs: Vec<Value>, opts: &R
     if opts.cancel.is_cancelled() {
         return Err(NodeError::Cancelled);
     }
-    let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref());
+    let ctx = Context::new(&node.id, &opts.cancel, opts.progress.as_ref()).verifying(opts.verify);
     let declared = node.kind.outputs().len();
     // 0 when a node starts and 1 when it ends, whether or not the kind reports more.
     ctx.progress(0.0);
