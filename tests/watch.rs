@@ -20,9 +20,22 @@ struct Watcher {
 
 impl Watcher {
     fn start(graph: &Path) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_sample"))
-            .arg("watch")
-            .arg(graph)
+        Self::spawn(Command::new(env!("CARGO_BIN_EXE_sample")).arg("watch").arg(graph))
+    }
+
+    /// A watcher that does not verify its cache hits, whatever the environment says (`.ci/run`
+    /// verifies every hit, and a verified hit computes its node's memos as it goes).
+    fn start_unverified(graph: &Path) -> Self {
+        Self::spawn(
+            Command::new(env!("CARGO_BIN_EXE_sample"))
+                .arg("watch")
+                .arg(graph)
+                .env_remove("SAMPLE_VERIFY_CACHE"),
+        )
+    }
+
+    fn spawn(command: &mut Command) -> Self {
+        let mut child = command
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -238,7 +251,7 @@ fn a_watcher_on_a_warm_cache_holds_the_values_an_edit_needs() {
     let text = std::fs::read_to_string(&graph).unwrap();
     let cold = crate::support::run_sample(&["run".as_ref(), graph.as_os_str()], PATIENCE);
     assert!(cold.status.success(), "{}", String::from_utf8_lossy(&cold.stderr));
-    let w = Watcher::start(&graph);
+    let w = Watcher::start_unverified(&graph);
     w.wait_blocks(0, 1, "the first evaluation");
     assert!(!w.text().contains("computed  heightmap"), "{}", w.text());
     assert!(w.text().contains("prepared  1 cached nodes"), "{}", w.text());
