@@ -14,8 +14,10 @@
 //! already taken is the same group seen from another seed and is dropped, and members already
 //! in a taken group are removed from the others. Each group taken is then queried again from
 //! its medoid, the member most like the others ([`reseed`]), which can reach copies past the
-//! seed's own jump, and the groups are selected once more. The groups kept are re-centred and
-//! aligned as a query's matches are, and listed largest first.
+//! seed's own jump, and the groups are selected once more. Each is then completed with the
+//! regions as like its members as they are like each other ([`complete`]: a few copies the
+//! seed's jump left out, never a continuum), and selected again. The groups kept are
+//! re-centred and aligned as a query's matches are, and listed largest first.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -130,11 +132,98 @@ pub fn find(
         .into_par_iter()
         .map(|g| reseed(positions, views, &centres, &bounds, g))
         .collect();
-    select(positions, reseeded)
+    let completed: Vec<Group> = select(positions, reseeded)
+        .into_par_iter()
+        .map(|g| complete(positions, views, &centres, &bounds, g))
+        .collect();
+    select(positions, completed)
         .into_iter()
         .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
 }
+
+/// Members a group's completion compares candidates with (the seed and the best after it).
+const COMPLETE_MEMBERS: usize = 64;
+
+/// The group with the candidates of its level that are as like its members as they are like
+/// each other: a candidate joins when its mean feature-space distance to the members (the
+/// first [`COMPLETE_MEMBERS`]) is no more than the largest mean distance of a member to the
+/// others, it is not [`plain`], and it lies farther than [`CHAIN`] eps from every member
+/// (taken nearest first). A seed's jump cuts its own sorted distances, and a copy the seed
+/// sees a little less alike than the jump's edge is left out although the group as a whole
+/// holds it well inside its spread. Groups of fewer than three members have no spread to
+/// compare with and stay as they are.
+fn complete(
+    positions: &[Vec3],
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    mut group: Group,
+) -> Group {
+    let level = group.level as usize;
+    let view = &views[level];
+    let d = |a: u32, b: u32| {
+        crate::query::squared_distance(&view.descriptors[a as usize], &view.descriptors[b as usize]).sqrt()
+    };
+    let members: Vec<u32> = group.members.iter().take(COMPLETE_MEMBERS).map(|m| m.vertex).collect();
+    if members.len() < 3 {
+        return group;
+    }
+    let n = members.len() as f32;
+    let mean_to_members = |c: u32| members.iter().map(|&m| d(c, m)).sum::<f32>() / n;
+    let spread = members
+        .iter()
+        .map(|&a| members.iter().map(|&b| d(a, b)).sum::<f32>() / (n - 1.0))
+        .fold(0f32, f32::max);
+    // By the triangle inequality a candidate's mean distance to the members is at least its
+    // distance to the medoid less the medoid's mean distance to them: most candidates are
+    // ruled out by that one distance.
+    let medoid = medoid(view, &group);
+    let medoid_mean = mean_to_members(medoid);
+    let mut joining: Vec<(f32, u32)> = centres[level]
+        .vertices
+        .par_iter()
+        .filter_map(|&c| {
+            if d(c, medoid) - medoid_mean > spread {
+                return None;
+            }
+            let mean = mean_to_members(c);
+            (mean <= spread && !bounds[level].plain(view.descriptors, c as usize)).then_some((mean, c))
+        })
+        .collect();
+    joining.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let apart = CHAIN * group.eps;
+    let mut taken = crate::sampling::GrowingGrid::new(apart);
+    for m in &group.members {
+        taken.insert(m.position);
+    }
+    let seed = group.members[0].vertex;
+    let mut added = Vec::new();
+    for (_, c) in joining {
+        let p = positions[c as usize];
+        if taken.any_closer(p) {
+            continue;
+        }
+        taken.insert(p);
+        added.push(Match {
+            vertex: c,
+            distance: d(c, seed),
+            position: p,
+            angle: 0.0,
+            mirrored: false,
+        });
+    }
+    // A few copies left out complete a group; many more regions as alike as its members are
+    // not copies but a continuum its members were spots of (a plane, a long face): then the
+    // group stays as its seed's jump made it.
+    if added.len() <= group.members.len().div_ceil(COMPLETE_SHARE) {
+        group.members.extend(added);
+    }
+    group
+}
+
+/// A completion adds at most one member per this many the group has ([`complete`]).
+const COMPLETE_SHARE: usize = 2;
 
 /// Members a medoid is looked for among (the seed and the best after it): the medoid's cost
 /// is this times the group's size.
