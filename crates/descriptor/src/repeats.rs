@@ -7,9 +7,10 @@
 //! chosen as in the zero-parameter retrieval. A seed makes a candidate group when its chosen
 //! level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one match before it
 //! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
-//! its noise). Members on one extended feature (within [`CHAIN`] eps of another member: an
-//! edge matching itself along its length) are removed, and a seed on one makes no group; so
-//! flat areas and long edges never form a giant group. Candidate groups are then taken
+//! its noise). Members on one extended feature (within [`CHAIN`] eps of another member, or
+//! whose regions one eps along the feature both ways would be members too,
+//! [`EXTENDED_STEP`]: an edge matching itself along its length) are removed, and a seed on
+//! one makes no group; so flat areas and long edges do not form a giant group. Candidate groups are then taken
 //! tightest first (see [`select`]): one that shares more than half of its members with groups
 //! already taken is the same group seen from another seed and is dropped, and members already
 //! in a taken group are removed from the others. Each group taken is then queried again from
@@ -315,8 +316,39 @@ fn seed_group(
         angle: 0.0,
         mirrored: false,
     };
+    // A region whose neighbours EXTENDED_STEP along its frame's bitangent, both ways, would
+    // be members too (closer to the seed than the cut's tau) lies on a continuum (an edge, a
+    // rim, a ridge: the bitangent runs along it), not on a copy.
+    let view = &views[level];
+    let candidates = &centres[level];
+    let like_seed_at = |p: Vec3| {
+        let mut nearest = (f32::INFINITY, u32::MAX);
+        candidates
+            .grid
+            .for_each_within(positions, p, EXTENDED_REACH * chosen.eps, |j, d2| {
+                if (d2, j) < nearest {
+                    nearest = (d2, j);
+                }
+            });
+        nearest.1 != u32::MAX
+            && crate::query::squared_distance(&view.descriptors[nearest.1 as usize], &view.descriptors[seed])
+                < cut.tau * cut.tau
+    };
+    let extended = |v: u32| {
+        let (p, b) = (positions[v as usize], view.frames.bitangent[v as usize]);
+        let step = EXTENDED_STEP * chosen.eps * b;
+        b != Vec3::ZERO && like_seed_at(p + step) && like_seed_at(p - step)
+    };
+    if extended(seed as u32) {
+        return None;
+    }
     let mut members = vec![member(seed as u32, 0.0)];
-    members.extend(chosen.ranked[..cut.count].iter().map(|&(v, d)| member(v, d)));
+    members.extend(
+        chosen.ranked[..cut.count]
+            .iter()
+            .filter(|&&(v, _)| !extended(v))
+            .map(|&(v, d)| member(v, d)),
+    );
     Some(Group {
         eps: chosen.eps,
         level: chosen.level as u32,
@@ -440,6 +472,16 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
 /// Members within this many eps of another member lie on one extended feature (an edge, a
 /// ridge, a cylinder), which matches itself all along its length one disc apart.
 pub const CHAIN: f32 = 1.5;
+
+/// How far along its frame's bitangent (the direction along an edge or a ridge, across which
+/// the normals vary most) a seed's region and its members look for themselves, in eps: a
+/// region whose neighbours this far on both sides would be members too lies on a continuum.
+/// On the planted family the rim of the fixture's top face made groups of 153 and 194
+/// members 1.5-2.5 eps apart (past the [`CHAIN`] rule), which this removes (docs/repeats.md).
+pub const EXTENDED_STEP: f32 = 1.0;
+
+/// The region looked at is the candidate nearest the point within this many eps.
+pub const EXTENDED_REACH: f32 = 0.5;
 
 /// The group without its members on an extended feature (within [`CHAIN`] eps of another
 /// member); none when its seed is on one, or fewer than two members are left. Repeated

@@ -832,6 +832,39 @@ fn repeats_group_the_planted_keys_without_a_pick() {
     assert!(failed.is_empty(), "below target:\n{}", failed.join("\n"));
 }
 
+/// The rim of the planted fixture's top face matches itself all along: on the r2.0 case at
+/// 200 vertices per feature it made a group of 153 members on no feature, spots 1.5-2.5 eps
+/// apart, before the members that would also be members one eps along their bitangent were
+/// removed. The keys' group is still whole.
+#[test]
+fn an_edge_around_the_part_makes_no_large_group() {
+    let case = crate::retrieval::family(200.0)
+        .into_iter()
+        .find(|c| c.name == "r2.0")
+        .expect("the family has r2.0");
+    let fixture = crate::fixture::Fixture::from_layout(&case.layout());
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let groups = crate::repeats::find(
+        &fixture.mesh,
+        &space.bvh,
+        &space.views(),
+        16,
+        1f32.to_radians(),
+        &|_| true,
+    )
+    .unwrap();
+    let off = |g: &crate::repeats::Group| {
+        g.members
+            .iter()
+            .filter(|m| fixture.feature_at(m.position, 1.0).is_none())
+            .count()
+    };
+    let largest_off = groups.iter().map(off).max().unwrap_or(0);
+    assert!(largest_off <= 20, "a group of {largest_off} members on no feature");
+    let s = crate::retrieval::score_groups(&fixture, &groups);
+    assert!(s.precision >= 0.9 && s.recall >= 0.9 && !s.mixed, "{s:?}");
+}
+
 /// `repeats` on the generated family at another sampling (`SAMPLE_PER_FEATURE`, default
 /// 400 vertices per feature disc), printed: the held-out counterpart of
 /// `repeats_group_the_planted_keys_without_a_pick`.
