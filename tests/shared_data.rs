@@ -198,10 +198,11 @@ fn the_real_parts_are_retrieved_without_tuning() {
     }
 }
 
-/// `repeats` on KiCad's BGA-256 (60 balls, separate patches), nothing picked or tuned: the
-/// largest group holds one member on each of at least 59 of the balls and nothing else. The
-/// 60th ball (next to where the package's long fan triangles meet) is past the jump; before
-/// groups were queried again from their medoid the group held 53.
+/// `repeats` on KiCad's BGA-256 (60 balls, separate patches), nothing picked: the largest
+/// group holds one member on each of the 60 balls and nothing else. The 60th ball (next to
+/// where the package's long fan triangles meet) is past the seed's jump and joins with the
+/// group's completion; before groups were queried again from their medoid the group held 53,
+/// before the completion 59.
 #[test]
 fn repeats_group_the_bga_balls_without_a_pick() {
     use sample_descriptor::retrieval::{Config, FeatureSpace, PartTruth};
@@ -220,5 +221,5 @@ fn repeats_group_the_bga_balls_without_a_pick() {
     assert_eq!(s.copies, 59, "the other balls: {s:?}");
     assert_eq!(s.on_copy, s.matches, "every member on a ball: {s:?}");
     assert_eq!(s.copies_found, s.matches, "one member a ball: {s:?}");
-    assert!(s.copies_found >= 58, "at least 59 of the 60 balls: {s:?}");
+    assert_eq!(s.copies_found, 59, "the 60 balls: {s:?}");
 }

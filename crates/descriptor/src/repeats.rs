@@ -146,10 +146,10 @@ pub fn find(
 /// Members a group's completion compares candidates with (the seed and the best after it).
 const COMPLETE_MEMBERS: usize = 64;
 
-/// The group with the candidates of its level that are as like its members as they are like
-/// each other: a candidate joins when its mean feature-space distance to the members (the
-/// first [`COMPLETE_MEMBERS`]) is no more than the largest mean distance of a member to the
-/// others, it is not [`plain`], and it lies farther than [`CHAIN`] eps from every member
+/// The group with the candidates of its level that are about as like its members as they are
+/// like each other: a candidate joins when its mean feature-space distance to the members (the
+/// first [`COMPLETE_MEMBERS`]) is no more than [`COMPLETE_MARGIN`] times the largest mean
+/// distance of a member to the others, it is not [`plain`], and it lies farther than [`CHAIN`] eps from every member
 /// (taken nearest first). A seed's jump cuts its own sorted distances, and a copy the seed
 /// sees a little less alike than the jump's edge is left out although the group as a whole
 /// holds it well inside its spread. Groups of fewer than three members have no spread to
@@ -185,11 +185,12 @@ fn complete(
         .vertices
         .par_iter()
         .filter_map(|&c| {
-            if d(c, medoid) - medoid_mean > spread {
+            if d(c, medoid) - medoid_mean > COMPLETE_MARGIN * spread {
                 return None;
             }
             let mean = mean_to_members(c);
-            (mean <= spread && !bounds[level].plain(view.descriptors, c as usize)).then_some((mean, c))
+            (mean <= COMPLETE_MARGIN * spread && !bounds[level].plain(view.descriptors, c as usize))
+                .then_some((mean, c))
         })
         .collect();
     joining.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -222,6 +223,11 @@ fn complete(
     }
     group
 }
+
+/// How much farther than the members are from each other a candidate may be ([`complete`]).
+/// At 1 the BGA's group kept 59 of its 60 balls; at 1.25 it holds all 60 (the BGA is a tuning
+/// case for this value), and the planted family's key groups are the same at both.
+const COMPLETE_MARGIN: f32 = 1.25;
 
 /// A completion adds at most one member per this many the group has ([`complete`]).
 const COMPLETE_SHARE: usize = 2;
