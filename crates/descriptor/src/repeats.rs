@@ -10,12 +10,13 @@
 //! its noise). Members on one extended feature (within [`CHAIN`] eps of another member, or
 //! whose regions one eps along the feature both ways would be members too,
 //! [`EXTENDED_STEP`]: an edge matching itself along its length) are removed, and a seed on
-//! one makes no group; so flat areas and long edges do not form a giant group. Candidate groups are then taken
-//! tightest first (see [`select`]): one that shares more than half of its members with groups
-//! already taken is the same group seen from another seed and is dropped, and members already
-//! in a taken group are removed from the others. Each group taken is then queried again from
-//! its medoid, the member most like the others ([`reseed`]), which can reach copies past the
-//! seed's own jump, and the groups are selected once more. Each is then completed with the
+//! one makes no group; so flat areas and long edges do not form a giant group. Candidate
+//! groups are then taken tightest first (see [`select`]): one that shares more than half of
+//! its members with groups already taken is the same group seen from another seed and is
+//! dropped, and members already in a taken group are removed from the others. Each group
+//! taken is then queried again from its medoid, the member most like the others
+//! ([`reseed`]), which can reach copies past the seed's own jump, and the groups are selected
+//! once more. Each is then completed with the
 //! regions as like its members as they are like each other ([`complete`]: a few copies the
 //! seed's jump left out, never a continuum), and selected again. The groups kept are
 //! re-centred and aligned as a query's matches are, and listed largest first.
@@ -149,8 +150,8 @@ const COMPLETE_MEMBERS: usize = 64;
 /// The group with the candidates of its level that are about as like its members as they are
 /// like each other: a candidate joins when its mean feature-space distance to the members (the
 /// first [`COMPLETE_MEMBERS`]) is no more than [`COMPLETE_MARGIN`] times the largest mean
-/// distance of a member to the others, it is not [`plain`], and it lies farther than [`CHAIN`] eps from every member
-/// (taken nearest first). A seed's jump cuts its own sorted distances, and a copy the seed
+/// distance of a member to the others, it is not [`plain`], and it lies farther than
+/// [`CHAIN`] eps from every member (taken nearest first). A seed's jump cuts its own sorted distances, and a copy the seed
 /// sees a little less alike than the jump's edge is left out although the group as a whole
 /// holds it well inside its spread. Groups of fewer than three members have no spread to
 /// compare with and stay as they are.
@@ -479,8 +480,8 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
 /// ridge, a cylinder), which matches itself all along its length one disc apart.
 pub const CHAIN: f32 = 1.5;
 
-/// How far along its frame's bitangent (the direction along an edge or a ridge, across which
-/// the normals vary most) a seed's region and its members look for themselves, in eps: a
+/// How far along its frame's bitangent (the direction along an edge or a ridge; the normals
+/// vary most across it) a seed's region and its members look for themselves, in eps: a
 /// region whose neighbours this far on both sides would be members too lies on a continuum.
 /// On the planted family the rim of the fixture's top face made groups of 153 and 194
 /// members 1.5-2.5 eps apart (past the [`CHAIN`] rule), which this removes (docs/repeats.md).
