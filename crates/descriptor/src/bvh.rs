@@ -34,7 +34,7 @@ pub struct Dropped {
 /// Triangles in obvhs's aligned layout.
 fn simd_triangles(corners: &[[Vec3; 3]]) -> Vec<Triangle> {
     corners
-        .iter()
+        .par_iter()
         .map(|c| Triangle {
             v0: Vec3A::from(c[0]),
             v1: Vec3A::from(c[1]),
@@ -260,7 +260,7 @@ impl TriangleBvh {
 
     /// The BVH with its triangles in leaf order, as the builder and the cache both end.
     fn assemble(bvh: Bvh2, corners: Vec<[Vec3; 3]>, face: Vec<u32>, simd: Vec<Triangle>, dropped: Dropped) -> Self {
-        let bounds = simd.iter().map(|t| t.aabb()).collect();
+        let bounds = simd.par_iter().map(|t| t.aabb()).collect();
         Self {
             bvh,
             corners,
@@ -351,7 +351,7 @@ impl TriangleBvh {
         let max_depth = max_depth.max(depth + 1);
         let mut bvh = Bvh2 {
             nodes: nodes
-                .iter()
+                .par_iter()
                 .map(|n| {
                     obvhs::bvh2::node::Bvh2Node::new(
                         Aabb::new(Vec3A::from(n.min), Vec3A::from(n.max)),
@@ -360,7 +360,7 @@ impl TriangleBvh {
                     )
                 })
                 .collect(),
-            primitive_indices: (0..corners.len() as u32).collect(),
+            primitive_indices: (0..corners.len() as u32).into_par_iter().collect(),
             max_depth,
             ..Bvh2::default()
         };

@@ -296,39 +296,73 @@ impl<'a> ByteReader<'a> {
     /// A sequence of floats.
     pub fn f32s(&mut self) -> Result<Vec<f32>, CodecError> {
         let n = self.len(4)?;
-        let mut out = Vec::with_capacity(n);
-        self.words(n, |w| out.push(f32::from_bits(w)))?;
-        Ok(out)
+        self.words_as(n)
     }
 
     /// A sequence of floats read as arrays of `N` ([`ByteWriter::f32s`] of their flattening):
     /// `None` when the count is not a multiple of `N`.
     pub fn f32_arrays<const N: usize>(&mut self) -> Result<Option<Vec<[f32; N]>>, CodecError> {
+        self.words_in::<[f32; N]>()
+    }
+
+    /// A sequence of four-byte words ([`ByteWriter::f32s`] or [`ByteWriter::u32s`]) read as
+    /// items of `T`, each `size_of::<T>() / 4` of them (floats or integers: `T` is made of
+    /// four-byte fields, as `[f32; 3]`, `glam::Vec3` or `[u32; 3]` are): `None` when the count
+    /// is not a multiple of that.
+    pub fn words_in<T: bytemuck::Pod>(&mut self) -> Result<Option<Vec<T>>, CodecError> {
         let n = self.len(4)?;
-        if N == 0 || n % N != 0 {
+        let per = size_of::<T>() / 4;
+        if per == 0 || !size_of::<T>().is_multiple_of(4) || align_of::<T>() < 4 || !n.is_multiple_of(per) {
             self.words(n, |_| ())?;
             return Ok(None);
         }
-        let mut out = Vec::with_capacity(n / N);
-        let mut item = [0f32; N];
-        let mut k = 0;
-        self.words(n, |w| {
-            item[k] = f32::from_bits(w);
-            k += 1;
-            if k == N {
-                out.push(item);
-                k = 0;
-            }
-        })?;
-        Ok(Some(out))
+        self.words_as(n / per).map(Some)
     }
 
     /// A sequence of 32-bit integers.
     pub fn u32s(&mut self) -> Result<Vec<u32>, CodecError> {
         let n = self.len(4)?;
-        let mut out = Vec::with_capacity(n);
-        self.words(n, |w| out.push(w))?;
+        self.words_as(n)
+    }
+
+    /// `n` items of `T` (four-byte fields, checked by the callers), their little-endian bytes
+    /// read straight into the vector: no copy, and no pass per word. The vector starts as
+    /// fresh zeroed pages (nothing written to them before the read does).
+    fn words_as<T: bytemuck::Pod>(&mut self, n: usize) -> Result<Vec<T>, CodecError> {
+        let mut out: Vec<T> = bytemuck::zeroed_vec(n);
+        self.fill(bytemuck::cast_slice_mut(&mut out))?;
+        if cfg!(target_endian = "big") {
+            for w in bytemuck::cast_slice_mut::<T, u32>(&mut out) {
+                *w = u32::from_le(*w);
+            }
+        }
         Ok(out)
+    }
+
+    /// Fills `dst` with the next `dst.len()` bytes: from a stream, read into it directly, a
+    /// bounded piece at a time (so a reader that hashes what passes hashes it while it is in
+    /// the processor's cache).
+    fn fill(&mut self, dst: &mut [u8]) -> Result<(), CodecError> {
+        let n = dst.len();
+        let end = self
+            .at
+            .checked_add(n)
+            .filter(|&e| e <= self.len)
+            .ok_or(CodecError::Truncated {
+                at: self.at,
+                wanted: n,
+                len: self.len,
+            })?;
+        let at = std::mem::replace(&mut self.at, end);
+        match &mut self.source {
+            Source::Slice(bytes) => dst.copy_from_slice(&bytes[at..end]),
+            Source::Stream(read, _) => {
+                for piece in dst.chunks_mut(SPILL) {
+                    read.read_exact(piece).map_err(|e| CodecError::Read(e.to_string()))?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// `n` four-byte words, a bounded piece at a time.
@@ -447,5 +481,50 @@ mod tests {
         let mut w = ByteWriter::new();
         w.u64(u64::MAX);
         assert!(ByteReader::new(&w.finish()).f32s().is_err());
+    }
+
+    /// Arrays read as typed items, from a slice and streamed (a reader that hands out a few
+    /// bytes at a time, and values longer than the stream's pieces), are the words written, in
+    /// order; a count that is not whole items reads as `None` and still consumes its words; a
+    /// stream cut short is an error.
+    #[test]
+    fn words_read_as_items_are_the_words_written_from_a_slice_or_a_stream() {
+        let floats: Vec<f32> = (0..3 * 400_001).map(|i| (i as f32).sin() * 1e3).collect();
+        let ints: Vec<u32> = (0..3 * 100_003).map(|i| i * 2_654_435_761).collect();
+        let mut w = ByteWriter::new();
+        w.f32s(&floats).u32s(&ints).f32s(&floats[..7]).u32(9);
+        let bytes = w.finish();
+        struct Dribble<'a>(&'a [u8]);
+        impl Read for Dribble<'_> {
+            fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+                let n = buf.len().min(self.0.len()).min(4093);
+                buf[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        let check = |r: &mut ByteReader<'_>| {
+            let triples = r.words_in::<[f32; 3]>().unwrap().unwrap();
+            assert_eq!(triples.as_flattened().len(), floats.len());
+            assert!(
+                triples
+                    .as_flattened()
+                    .iter()
+                    .zip(&floats)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            let faces = r.words_in::<[u32; 3]>().unwrap().unwrap();
+            assert_eq!(faces.as_flattened(), &ints[..]);
+            assert_eq!(r.words_in::<[f32; 3]>(), Ok(None), "7 floats are not triples");
+            assert_eq!(r.u32(), Ok(9));
+            assert_eq!(r.finish(), Ok(()));
+        };
+        check(&mut ByteReader::new(&bytes));
+        let mut stream = Dribble(&bytes);
+        check(&mut ByteReader::stream(&mut stream, bytes.len()));
+        let mut short = Dribble(&bytes[..bytes.len() - 200]);
+        let mut r = ByteReader::stream(&mut short, bytes.len());
+        assert!(r.words_in::<[f32; 3]>().is_ok());
+        assert!(matches!(r.words_in::<[u32; 3]>(), Err(CodecError::Read(_))));
     }
 }

@@ -2,6 +2,7 @@
 //! scale), with the BVH's cache codec.
 
 use super::*;
+use rayon::prelude::*;
 use sample_engine::{CodecError, NodeError};
 
 /// What heightmaps are cast from: the mesh, its BVH, the grid, and one [`Level`] per scale
@@ -139,8 +140,8 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
         return Err("BVH node arrays disagree".into());
     }
     let nodes = boxes
-        .iter()
-        .zip(links.chunks_exact(2))
+        .par_iter()
+        .zip(links.par_chunks_exact(2))
         .map(|(b, l)| BvhNodeParts {
             min: Vec3::from_slice(&b[..3]),
             max: Vec3::from_slice(&b[3..]),
@@ -149,18 +150,7 @@ fn decode_bvh(r: &mut ByteReader<'_>) -> Result<TriangleBvh, CodecError> {
         })
         .collect();
     drop((boxes, links));
-    let corners = r
-        .f32_arrays::<9>()?
-        .ok_or("BVH corners are not triangles")?
-        .into_iter()
-        .map(|t| {
-            [
-                Vec3::from_slice(&t[..3]),
-                Vec3::from_slice(&t[3..6]),
-                Vec3::from_slice(&t[6..]),
-            ]
-        })
-        .collect();
+    let corners = r.words_in::<[Vec3; 3]>()?.ok_or("BVH corners are not triangles")?;
     let face = r.u32s()?;
     let mut counts = [0usize; 4];
     for x in &mut counts {

@@ -108,8 +108,7 @@ fn vec3s(w: &mut ByteWriter, v: &[Vec3]) {
 }
 
 fn read_vec3s(r: &mut ByteReader<'_>) -> Result<Vec<Vec3>, CodecError> {
-    let triples = r.f32_arrays::<3>()?.ok_or("the floats are not triples")?;
-    Ok(triples.into_iter().map(Vec3::from).collect())
+    Ok(r.words_in::<Vec3>()?.ok_or("the floats are not triples")?)
 }
 
 fn optional_vec3s(w: &mut ByteWriter, v: Option<&[Vec3]>) {
@@ -144,11 +143,7 @@ fn encode_mesh(w: &mut ByteWriter, mesh: &Mesh) {
 
 fn decode_mesh(r: &mut ByteReader<'_>) -> Result<Mesh, CodecError> {
     let positions = read_vec3s(r)?;
-    let t = r.u32s()?;
-    if t.len() % 3 != 0 {
-        return Err(format!("{} indices are not triangles", t.len()).into());
-    }
-    let triangles = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let triangles = r.words_in::<[u32; 3]>()?.ok_or("the indices are not triangles")?;
     let mut mesh = Mesh::new(positions, triangles).map_err(|e| e.to_string())?;
     mesh.set_normals(read_optional_vec3s(r)?).map_err(|e| e.to_string())?;
     let uvs = match r.u8()? {
