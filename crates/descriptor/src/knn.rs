@@ -107,7 +107,7 @@ pub fn knn(
     let k = k.max(1);
     let mut lists = vec![(u32::MAX, f32::INFINITY); centres.len() * k];
     let sep2 = separation * separation;
-    let tree = (index == Index::Tree).then(|| Tree::build(&points));
+    let tree = (index == Index::Tree).then(|| Tree::build(&points, &places));
     let done = std::sync::atomic::AtomicUsize::new(0);
     let cancelled = std::sync::atomic::AtomicBool::new(false);
     // Chunks of whole blocks, so the brute force's blocks never straddle two chunks.
@@ -298,6 +298,9 @@ struct Tree {
     nodes: Vec<Node>,
     /// Indices into the points, each leaf's a contiguous run.
     order: Vec<u32>,
+    /// The points (descriptors and places) in `order`: a leaf's are contiguous in memory, so
+    /// a search reads them in a row instead of from all over the centres.
+    ordered: Vec<(Moments, Vec3)>,
 }
 
 /// A node, with the least point index in its subtree (`first`): among points at the same
@@ -328,16 +331,22 @@ impl Node {
 }
 
 impl Tree {
-    fn build(points: &[Moments]) -> Self {
+    fn build(points: &[Moments], places: &[Vec3]) -> Self {
         let mut tree = Self {
             nodes: Vec::with_capacity(2 * points.len() / LEAF + 1),
             order: (0..points.len() as u32).collect(),
+            ordered: Vec::new(),
         };
         if !points.is_empty() {
             let mut order = std::mem::take(&mut tree.order);
             tree.split(points, &mut order, 0);
             tree.order = order;
         }
+        tree.ordered = tree
+            .order
+            .iter()
+            .map(|&i| (points[i as usize], places[i as usize]))
+            .collect();
         tree
     }
 
@@ -413,11 +422,12 @@ impl Tree {
             }
             match *node {
                 Node::Leaf { start, end, .. } => {
-                    for &j in &self.order[start as usize..end as usize] {
-                        let Some(d2) = distance2_within(q, &points[j as usize], best.bound()) else {
+                    let (start, end) = (start as usize, end as usize);
+                    for (&j, (point, place)) in self.order[start..end].iter().zip(&self.ordered[start..end]) {
+                        let Some(d2) = distance2_within(q, point, best.bound()) else {
                             continue;
                         };
-                        if j as usize != query && places[j as usize].distance_squared(here) >= sep2 {
+                        if j as usize != query && place.distance_squared(here) >= sep2 {
                             best.offer(d2, j);
                         }
                     }
