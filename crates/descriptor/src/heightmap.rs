@@ -502,9 +502,7 @@ impl BatchTriangles {
     /// most triangles are smaller than a cell and cover no cell centre or one; those are
     /// settled four triangles at a time without a branch per triangle. A triangle whose
     /// bounding rectangle holds up to 2 x 2 cell centres is settled on four lanes, one per
-    /// cell; a larger one four cells of a row at a time (at the fine scales of a coarse mesh
-    /// most triangles cover several cells: one pass per cell through the scalar [`rasterize`]
-    /// took a third of the casting there).
+    /// cell; only larger ones go through the scalar [`rasterize`] with their projected corners.
     fn rasterize(&self, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
         let inv = 1.0 / frame.eps;
         let (t, b, n) = (frame.tangent * inv, frame.bitangent * inv, frame.normal * inv);
@@ -590,23 +588,8 @@ impl BatchTriangles {
                         let (hit, h) = cell_hits(tri, Vec4::splat(area2[l]), cx, cy, disc_only);
                         write_hits(out, r, (hit & within).bitmask(), h, ci, cj);
                     } else {
-                        // Larger: four cells of a row at a time, the triangle on all four.
-                        let tri = lanes.map(|[u, v, h]| (Vec4::splat(u[l]), Vec4::splat(v[l]), Vec4::splat(h[l])));
-                        let (a2, last_i) = (Vec4::splat(area2[l]), Vec4::splat(i1[l]));
-                        let mut j = j0[l];
-                        while j <= j1[l] {
-                            let cj = Vec4::splat(j);
-                            let cy = -one + (cj + half) * w;
-                            let mut i = i0[l];
-                            while i <= i1[l] {
-                                let ci = Vec4::splat(i) + Vec4::new(0.0, 1.0, 2.0, 3.0);
-                                let cx = -one + (ci + half) * w;
-                                let (hit, h) = cell_hits(tri, a2, cx, cy, disc_only);
-                                write_hits(out, r, (hit & ci.cmple(last_i)).bitmask(), h, ci, cj);
-                                i += 4.0;
-                            }
-                            j += 1.0;
-                        }
+                        let local = lanes.map(|[u, v, h]| Vec3A::new(u[l], v[l], h[l]));
+                        rasterize(grid, local, disc_only, out);
                     }
                 }
             }
