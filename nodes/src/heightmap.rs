@@ -21,7 +21,7 @@ impl NodeKind for Heightmap {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "heightmap",
-            version: 6,
+            version: 7,
             doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 6 scales, or one given `radius`.",
             inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
             outputs: vec![PortSpec::new(
@@ -85,6 +85,11 @@ impl NodeKind for Heightmap {
                 Err(sample_descriptor::DescriptorError::Cancelled) => return Err(NodeError::Cancelled),
                 level => levels.push(level.map_err(|e| e.to_string())?),
             }
+            ctx.check()?;
+            // The voxels every query ranks its regions among, built now so that the cache
+            // entry keeps them: a new process's first query then reads them instead of
+            // sorting every vertex per scale (1 s at 1M vertices, 5 s at 5M).
+            levels[i].query_candidates(m.mesh.positions());
             ctx.check()?;
         }
         Ok(vec![Arc::new(FramesValue::with_bvh(

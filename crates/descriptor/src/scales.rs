@@ -160,6 +160,47 @@ impl Level {
         })
     }
 
+    /// The query's voxels as plain data, if they were built ([`Level::query_candidates`]):
+    /// each voxel's vertex (ascending) and every vertex's voxel (`u32::MAX` without a frame).
+    /// A cache entry keeps them: building them sorts every vertex, at 5M vertices seconds of
+    /// a new process's first query.
+    pub fn query_candidates_parts(&self) -> Option<(&[u32], &[u32])> {
+        self.query_candidates
+            .get()
+            .map(|v| (&v.candidates.vertices[..], &v.owner[..]))
+    }
+
+    /// The level with its query's voxels given as [`Level::query_candidates_parts`] gave them
+    /// (`positions`: the mesh the level was computed on); an error when they cannot be this
+    /// level's (lengths, ranges, order).
+    pub fn with_query_candidates_parts(
+        self,
+        positions: &[glam::Vec3],
+        vertices: Vec<u32>,
+        owner: Vec<u32>,
+    ) -> Result<Self, String> {
+        let n = positions.len();
+        if owner.len() != n {
+            return Err(format!("{} voxel owners for {n} vertices", owner.len()));
+        }
+        if vertices.windows(2).any(|w| w[0] >= w[1]) || vertices.last().is_some_and(|&v| v as usize >= n) {
+            return Err("the voxels' vertices are not ascending vertices of the mesh".into());
+        }
+        if owner.par_iter().any(|&k| k != u32::MAX && k as usize >= vertices.len()) {
+            return Err("a vertex's voxel is out of range".into());
+        }
+        let voxels = Voxels {
+            candidates: Candidates::with_eps(positions, self.eps, vertices),
+            owner,
+        };
+        let built = OnceLock::new();
+        let _ = built.set(Arc::new(voxels));
+        Ok(Self {
+            query_candidates: built,
+            ..self
+        })
+    }
+
     /// The mesh's vertices (`positions`, the mesh this level was computed on) bucketed in
     /// cells of the default separation: what a query's non-overlap test marks the vertices
     /// around each kept match with. Built once per level and kept for every later query.

@@ -102,6 +102,19 @@ impl FramesValue {
         }
         let resolution = r.u32()? as usize;
         let bvh = decode_bvh(r)?;
+        let levels = levels
+            .into_iter()
+            .map(|level| match r.u8()? {
+                0 => Ok(level),
+                1 => {
+                    let (vertices, owner) = (r.u32s()?, r.u32s()?);
+                    level
+                        .with_query_candidates_parts(mesh.positions(), vertices, owner)
+                        .map_err(CodecError::Invalid)
+                }
+                b => Err(format!("bad presence byte {b}").into()),
+            })
+            .collect::<Result<Vec<_>, CodecError>>()?;
         r.finish()?;
         Ok(Arc::new(Self {
             mesh: Arc::new(mesh),
@@ -212,5 +225,63 @@ impl PortValue for FramesValue {
         }
         w.u32(self.resolution as u32);
         encode_bvh(w, &self.bvh);
+        for l in &self.levels {
+            match l.query_candidates_parts() {
+                Some((vertices, owner)) => {
+                    w.u8(1).u32s(vertices).u32s(owner);
+                }
+                None => {
+                    w.u8(0);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sample_descriptor::fixture::Fixture;
+    use sample_descriptor::scales::Sampling;
+
+    /// A level's query voxels come back from the cache entry as they were built, a level
+    /// without them stays without, and an entry whose voxels cannot be the level's is refused.
+    #[test]
+    fn the_query_voxels_are_kept_in_the_cache_entry() {
+        let mesh = Fixture::generate(3, 2, 2, 20_000).mesh;
+        let adjacency = mesh.vertex_faces();
+        let eps = 0.08 * mesh.diagonal();
+        let built = Level::new(&mesh, &adjacency, eps, Sampling::Thinned).unwrap();
+        built.query_candidates(mesh.positions());
+        let plain = Level::new(&mesh, &adjacency, 2.0 * eps, Sampling::Thinned).unwrap();
+        let bvh = TriangleBvh::build(&mesh);
+        let value = FramesValue::with_bvh(Arc::new(mesh), Fingerprint(7), bvh, vec![built, plain], 16);
+        let bytes = value.encode().unwrap();
+        let back = super::super::decode_all(FramesValue::decode, &bytes).unwrap();
+        let back = back.as_any().downcast_ref::<FramesValue>().unwrap();
+        let (vertices, owner) = value.levels[0].query_candidates_parts().unwrap();
+        assert!(!vertices.is_empty() && vertices.len() < owner.len());
+        assert_eq!(back.levels[0].query_candidates_parts(), Some((vertices, owner)));
+        assert_eq!(back.levels[1].query_candidates_parts(), None);
+        // Every vertex's voxel one past the last, or the voxels' vertices out of order: refused.
+        let level = || Level::from_parts(eps, value.levels[0].frames.clone(), value.levels[0].sources.clone());
+        let positions = value.mesh.positions();
+        let past = vec![vertices.len() as u32; owner.len()];
+        let e = level()
+            .with_query_candidates_parts(positions, vertices.to_vec(), past)
+            .err()
+            .unwrap();
+        assert!(e.contains("out of range"), "{e}");
+        let reversed: Vec<u32> = vertices.iter().rev().copied().collect();
+        assert!(
+            level()
+                .with_query_candidates_parts(positions, reversed, owner.to_vec())
+                .is_err()
+        );
+        assert!(
+            level()
+                .with_query_candidates_parts(positions, vertices.to_vec(), owner[1..].to_vec())
+                .is_err()
+        );
     }
 }
