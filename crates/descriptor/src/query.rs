@@ -91,6 +91,19 @@ pub fn distances_at(descriptors: &[Moments], q: usize, at: &[u32]) -> Vec<f32> {
     out
 }
 
+/// [`distances_at`] of the descriptor `zq` to `many`, laid out in a row (the same arithmetic,
+/// so the same distances to the bit).
+pub fn distances_to(zq: &Moments, many: &[Moments]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(many.len());
+    let mut blocks = many.chunks_exact(LANES);
+    for zs in &mut blocks {
+        let s = squared_distances(zq, std::array::from_fn(|j| &zs[j]));
+        out.extend(s.map(finish));
+    }
+    out.extend(blocks.remainder().iter().map(|z| finish(squared_distance(z, zq))));
+    out
+}
+
 /// Which vertices count as matches.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Selection {

@@ -507,18 +507,39 @@ pub struct Candidates {
     pub vertices: Vec<u32>,
     /// The same vertices in cells of the separation, for the non-overlap test.
     pub grid: PointGrid,
+    /// Their region descriptors in the same order ([`Candidates::new`]; empty from
+    /// [`Candidates::with_eps`]): a seed's distances to them are read in a row, not from all
+    /// over the level's descriptors.
+    pub descriptors: Vec<Moments>,
 }
 
 impl Candidates {
-    /// A level's candidates: `vertices` (ascending) of `positions`.
+    /// A level's candidates: `vertices` (ascending) of `positions`, with their descriptors.
     pub fn new(positions: &[glam::Vec3], view: &View<'_>, vertices: Vec<u32>) -> Self {
-        Self::with_eps(positions, view.eps, vertices)
+        let descriptors = vertices.iter().map(|&v| view.descriptors[v as usize]).collect();
+        Self {
+            descriptors,
+            ..Self::with_eps(positions, view.eps, vertices)
+        }
     }
 
     /// Candidates at a level of radius `eps`: `vertices` (ascending) of `positions`.
     pub fn with_eps(positions: &[glam::Vec3], eps: f32, vertices: Vec<u32>) -> Self {
         let grid = PointGrid::of_subset(positions, &vertices, SEPARATION * eps);
-        Self { vertices, grid }
+        Self {
+            vertices,
+            grid,
+            descriptors: Vec::new(),
+        }
+    }
+
+    /// The distances of `descriptors[q]` to the candidates, in their order: those
+    /// [`query::distances_at`] gives, to the bit.
+    pub fn distances_from(&self, descriptors: &[Moments], q: usize) -> Vec<f32> {
+        if self.descriptors.len() != self.vertices.len() {
+            return query::distances_at(descriptors, q, &self.vertices);
+        }
+        query::distances_to(&descriptors[q], &self.descriptors)
     }
 }
 
@@ -592,7 +613,7 @@ pub fn choose_among(
                 Among::Candidates(c) => {
                     // Only the candidates' distances: a seed's ranking looks at nothing else
                     // (no vector over every vertex per seed and level).
-                    let distances = query::distances_at(view.descriptors, vertex, &c[i].vertices);
+                    let distances = c[i].distances_from(view.descriptors, vertex);
                     let at = distances.iter().zip(&c[i].vertices).map(|(&d, &v)| (d, v));
                     let ranked = query::select_from(positions, at, vertex, &selection, Some(&c[i].grid));
                     (Vec::new(), ranked)

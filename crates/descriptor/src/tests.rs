@@ -1114,3 +1114,27 @@ fn a_levels_frames_report_progress_and_can_be_cancelled() {
         assert_eq!(calls, 1, "stopped at the first piece");
     }
 }
+
+/// A seed's distances to candidates whose descriptors are laid out in a row are those read
+/// through the candidates' vertex indices, to the bit (lists of every length around the lane
+/// count included).
+#[test]
+fn distances_to_candidates_in_a_row_equal_those_through_their_indices() {
+    let mut rng = Rng::new(11);
+    let descriptors: Vec<crate::zernike::Moments> = (0..500)
+        .map(|_| std::array::from_fn(|_| rng.range(-2.0, 2.0)))
+        .collect();
+    for n in [0, 1, 7, 8, 9, 23, 200] {
+        let vertices: Vec<u32> = (0..500u32).filter(|v| v % 3 != 1).take(n).collect();
+        let row: Vec<_> = vertices.iter().map(|&v| descriptors[v as usize]).collect();
+        for q in [0, 17, 499] {
+            let through = crate::query::distances_at(&descriptors, q, &vertices);
+            let in_row = crate::query::distances_to(&descriptors[q], &row);
+            assert_eq!(
+                through.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+                in_row.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+                "{n} candidates, query {q}"
+            );
+        }
+    }
+}
