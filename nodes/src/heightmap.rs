@@ -21,7 +21,7 @@ impl NodeKind for Heightmap {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "heightmap",
-            version: 7,
+            version: 8,
             doc: "The BVH the heightmaps are cast through and, per scale, eps and local frames (normal, principal direction) estimated at that scale: the automatic ladder of 6 scales, or one given `radius`.",
             inputs: vec![PortSpec::new("mesh", port_type::MESH, "the mesh")],
             outputs: vec![PortSpec::new(

@@ -74,7 +74,14 @@ impl FramesValue {
             let eps = r.f32()?;
             let normal = read_vec3s(r)?;
             let tangent = read_vec3s(r)?;
-            let bitangent = read_vec3s(r)?;
+            let bitangent = match r.u8()? {
+                0 if normal.len() == tangent.len() => {
+                    normal.par_iter().zip(&tangent).map(|(n, t)| n.cross(*t)).collect()
+                }
+                0 => return Err("normals and tangents differ in number".into()),
+                1 => read_vec3s(r)?,
+                b => return Err(format!("bad bitangent flag {b}").into()),
+            };
             let kind = r
                 .bytes()?
                 .iter()
@@ -210,7 +217,23 @@ impl PortValue for FramesValue {
             w.f32(l.eps);
             vec3s(w, &l.frames.normal);
             vec3s(w, &l.frames.tangent);
-            vec3s(w, &l.frames.bitangent);
+            // Every frame is built right-handed, bitangent = normal x tangent: then the
+            // bitangents are left out (a fifth of the entry) and computed again on reading,
+            // the same floats. Checked here, to the bit, so an entry never reads back other
+            // frames than were written.
+            let derived = l
+                .frames
+                .normal
+                .par_iter()
+                .zip(&l.frames.tangent)
+                .zip(&l.frames.bitangent)
+                .all(|((n, t), b)| bits(n.cross(*t)) == bits(*b));
+            if derived {
+                w.u8(0);
+            } else {
+                w.u8(1);
+                vec3s(w, &l.frames.bitangent);
+            }
             let kinds: Vec<u8> = l
                 .frames
                 .kind
@@ -236,6 +259,11 @@ impl PortValue for FramesValue {
             }
         }
     }
+}
+
+/// A vector's bits, for an exact comparison.
+fn bits(v: Vec3) -> [u32; 3] {
+    v.to_array().map(f32::to_bits)
 }
 
 #[cfg(test)]
@@ -282,6 +310,50 @@ mod tests {
             level()
                 .with_query_candidates_parts(positions, vertices.to_vec(), owner[1..].to_vec())
                 .is_err()
+        );
+    }
+
+    /// Frames come back from the cache entry bit for bit: right-handed ones with their
+    /// bitangents left out of the entry (it is shorter by them) and computed again, others
+    /// with their bitangents stored.
+    #[test]
+    fn frames_read_back_bit_for_bit_with_or_without_their_bitangents() {
+        let mesh = Fixture::generate(5, 2, 2, 4000).mesh;
+        let adjacency = mesh.vertex_faces();
+        let level = Level::new(&mesh, &adjacency, 0.03 * mesh.diagonal(), Sampling::Thinned).unwrap();
+        let mut odd = level.frames.clone();
+        odd.bitangent[7] = -odd.bitangent[7];
+        let odd = Level::from_parts(level.eps, odd, level.sources.clone());
+        let encoded = |levels: Vec<Level>| {
+            let value = FramesValue::with_bvh(
+                Arc::new(mesh.clone()),
+                Fingerprint(1),
+                TriangleBvh::build(&mesh),
+                levels,
+                16,
+            );
+            let bytes = value.encode().unwrap();
+            let back = super::super::decode_all(FramesValue::decode, &bytes).unwrap();
+            let frames = back.as_any().downcast_ref::<FramesValue>().unwrap().levels[0]
+                .frames
+                .clone();
+            (bytes.len(), value.levels[0].frames.clone(), frames)
+        };
+        let same = |a: &Frames, b: &Frames| {
+            let all = |x: &[Vec3], y: &[Vec3]| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| bits(*p) == bits(*q));
+            all(&a.normal, &b.normal)
+                && all(&a.tangent, &b.tangent)
+                && all(&a.bitangent, &b.bitangent)
+                && a.kind == b.kind
+        };
+        let (short, written, read) = encoded(vec![level]);
+        assert!(same(&written, &read), "right-handed frames");
+        let (long, written, read) = encoded(vec![odd]);
+        assert!(same(&written, &read), "a frame whose bitangent is not normal x tangent");
+        assert_eq!(
+            long - short,
+            8 + 12 * mesh.vertex_count(),
+            "the bitangents (and their length) left out"
         );
     }
 }
