@@ -212,8 +212,8 @@ impl<'a> ByteReader<'a> {
         }
     }
 
-    /// The next `n` bytes (for a stream, at most about [`SPILL`] at once).
-    fn take(&mut self, n: usize) -> Result<&[u8], CodecError> {
+    /// Moves past the next `n` bytes and returns where they lie, or fails when fewer are left.
+    fn advance(&mut self, n: usize) -> Result<std::ops::Range<usize>, CodecError> {
         let end = self
             .at
             .checked_add(n)
@@ -223,7 +223,12 @@ impl<'a> ByteReader<'a> {
                 wanted: n,
                 len: self.len,
             })?;
-        let at = std::mem::replace(&mut self.at, end);
+        Ok(std::mem::replace(&mut self.at, end)..end)
+    }
+
+    /// The next `n` bytes (for a stream, at most about [`SPILL`] at once).
+    fn take(&mut self, n: usize) -> Result<&[u8], CodecError> {
+        let std::ops::Range { start: at, end } = self.advance(n)?;
         match &mut self.source {
             Source::Slice(bytes) => Ok(&bytes[at..end]),
             Source::Stream(read, buf) => {
@@ -343,19 +348,9 @@ impl<'a> ByteReader<'a> {
     /// bounded piece at a time (so a reader that hashes what passes hashes it while it is in
     /// the processor's cache).
     fn fill(&mut self, dst: &mut [u8]) -> Result<(), CodecError> {
-        let n = dst.len();
-        let end = self
-            .at
-            .checked_add(n)
-            .filter(|&e| e <= self.len)
-            .ok_or(CodecError::Truncated {
-                at: self.at,
-                wanted: n,
-                len: self.len,
-            })?;
-        let at = std::mem::replace(&mut self.at, end);
+        let range = self.advance(dst.len())?;
         match &mut self.source {
-            Source::Slice(bytes) => dst.copy_from_slice(&bytes[at..end]),
+            Source::Slice(bytes) => dst.copy_from_slice(&bytes[range]),
             Source::Stream(read, _) => {
                 for piece in dst.chunks_mut(SPILL) {
                     read.read_exact(piece).map_err(|e| CodecError::Read(e.to_string()))?;
