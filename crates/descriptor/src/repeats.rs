@@ -182,11 +182,13 @@ fn complete(
     // ruled out by that one distance.
     let medoid = medoid(view, &group);
     let medoid_mean = mean_to_members(medoid);
+    let to_medoid = centres[level].distances_from(view.descriptors, medoid as usize);
     let mut joining: Vec<(f32, u32)> = centres[level]
         .vertices
         .par_iter()
-        .filter_map(|&c| {
-            if d(c, medoid) - medoid_mean > COMPLETE_MARGIN * spread {
+        .zip(&to_medoid)
+        .filter_map(|(&c, &from_medoid)| {
+            if from_medoid - medoid_mean > COMPLETE_MARGIN * spread {
                 return None;
             }
             let mean = mean_to_members(c);

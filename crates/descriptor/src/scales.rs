@@ -193,10 +193,8 @@ impl Level {
             candidates: Candidates::with_eps(positions, self.eps, vertices),
             owner,
         };
-        let built = OnceLock::new();
-        let _ = built.set(Arc::new(voxels));
         Ok(Self {
-            query_candidates: built,
+            query_candidates: OnceLock::from(Arc::new(voxels)),
             ..self
         })
     }
