@@ -223,3 +223,44 @@ fn repeats_group_the_bga_balls_without_a_pick() {
     assert_eq!(s.copies_found, s.matches, "one member a ball: {s:?}");
     assert_eq!(s.copies_found, 59, "the 60 balls: {s:?}");
 }
+
+/// `repeats` on KiCad's 2 x 20 pin header, nothing picked: one group holds one member at
+/// each end of every one of the 40 pins (80 members) and nothing else. At the finest scale
+/// each pin end shows several alike spots (the corners of its chamfer), which made groups of
+/// 202 and 118 spots over 37 and 29 pins before those groups were queried again as
+/// instances (`repeats::as_instances`).
+#[test]
+fn repeats_group_the_pin_headers_pins_without_a_pick() {
+    let Some(data) = shared_data("repeats_group_the_pin_headers_pins_without_a_pick") else {
+        return;
+    };
+    let mesh = sample_mesh_io::load(&data.join("repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj"))
+        .unwrap()
+        .mesh;
+    let space = sample_descriptor::retrieval::FeatureSpace::build(&mesh, &Default::default()).unwrap();
+    let groups =
+        sample_descriptor::repeats::find(&mesh, &space.bvh, &space.views(), 16, 1f32.to_radians(), &|_| true).unwrap();
+    // The pins stand on a lattice of pitch 1 (0.1 inch): columns x = 0 and 1, rows y = 0 to
+    // -19; a pin is 0.25 wide, its ends at z = -1.12 and 3.36.
+    let pin_end = |p: glam::Vec3| -> Option<(i32, i32, bool)> {
+        let (i, j) = (p.x.round(), p.y.round());
+        let on_pin =
+            (p.x - i).abs() <= 0.2 && (p.y - j).abs() <= 0.2 && (0.0..=1.0).contains(&i) && (-19.0..=0.0).contains(&j);
+        let at_end = p.z < -1.0 || p.z > 3.2;
+        (on_pin && at_end).then_some((i as i32, j as i32, p.z > 0.0))
+    };
+    let sizes: Vec<usize> = groups.iter().map(|g| g.members.len()).collect();
+    let pins = groups
+        .iter()
+        .find(|g| g.members.iter().all(|m| pin_end(m.position).is_some()))
+        .unwrap_or_else(|| panic!("no group of pin ends among groups of {sizes:?}"));
+    let mut ends: Vec<(i32, i32, bool)> = pins.members.iter().filter_map(|m| pin_end(m.position)).collect();
+    ends.sort();
+    ends.dedup();
+    assert_eq!(pins.members.len(), 80, "groups {sizes:?}");
+    assert_eq!(
+        ends.len(),
+        80,
+        "one member at each end of each of the 40 pins: {ends:?}"
+    );
+}

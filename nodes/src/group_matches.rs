@@ -157,6 +157,7 @@ mod tests {
         let group = |vertices: &[u32]| Group {
             eps: 1.0,
             level: 0,
+            separation: 1.0,
             members: vertices.iter().map(|&v| member(v)).collect(),
         };
         let groups = [group(&[0, 1]), group(&[2, 1, 3])];

@@ -126,8 +126,8 @@ impl NodeKind for SaveGroups {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "save_groups",
-            version: 1,
-            doc: "Writes the groups of `repeats` as JSON: eps (the largest group's scale, mesh units, null without groups) and groups, largest first, each with its eps and members (vertex, position, angle in radians and angle_degrees relative to the first member, mirrored, distance).",
+            version: 2,
+            doc: "Writes the groups of `repeats` as JSON: eps (the largest group's scale, mesh units, null without groups) and groups, largest first, each with its eps, separation (the least distance between two members, mesh units: eps, or more where each member stands for an instance of a larger feature) and members (vertex, position, angle in radians and angle_degrees relative to the first member, mirrored, distance).",
             inputs: vec![PortSpec::new("groups", port_type::GROUPS, "from `repeats`")],
             outputs: vec![written_port()],
             params: vec![path_param()],
@@ -146,6 +146,7 @@ impl NodeKind for SaveGroups {
             "eps": g.groups.first().map(|x| x.eps),
             "groups": g.groups.iter().map(|x| json!({
                 "eps": x.eps,
+                "separation": x.separation,
                 "members": x.members.iter().map(match_json).collect::<Vec<_>>(),
             })).collect::<Vec<_>>(),
         });

@@ -227,12 +227,17 @@ pub const MAX_SHARE: usize = 4;
 /// all tiny compared with the typical one treated as equal. `None` with fewer than two
 /// distances.
 pub fn gap_cut(sorted: &[f32]) -> Option<Cut> {
+    gap_cut_within(sorted, MAX_SHARE)
+}
+
+/// [`gap_cut`] with copies at most one in `share` of the regions ranked.
+pub fn gap_cut_within(sorted: &[f32], share: usize) -> Option<Cut> {
     if sorted.len() < 2 {
         return None;
     }
     let floor = GAP_FLOOR * sorted[sorted.len() / 2].max(f32::MIN_POSITIVE);
     let mut best: Option<Cut> = None;
-    for k in 1..=(sorted.len() / MAX_SHARE).max(1) {
+    for k in 1..=(sorted.len() / share.max(1)).max(1) {
         let score = ((sorted[k] + floor) / (sorted[k - 1] + floor)).ln();
         if best.is_none_or(|b| score > b.score) {
             best = Some(Cut {

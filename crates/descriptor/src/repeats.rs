@@ -16,7 +16,10 @@
 //! dropped, and members already in a taken group are removed from the others. Each group
 //! taken is then queried again from its medoid, the member most like the others
 //! ([`reseed`]), which can reach copies past the seed's own jump, and the groups are selected
-//! once more. Each is then completed with the
+//! once more. A group whose members come several to a copy (alike spots of a larger
+//! feature: a square pin end's corners) is queried again with the copies' extent as the
+//! separation, one member per copy ([`as_instances`]), and the groups are selected again.
+//! Each is then completed with the
 //! regions as like its members as they are like each other ([`complete`]: a few copies the
 //! seed's jump left out, never a continuum), and selected again. The groups kept are
 //! re-centred and aligned as a query's matches are, and listed largest first.
@@ -26,8 +29,10 @@ use rayon::prelude::*;
 use sample_mesh::Mesh;
 
 use crate::bvh::TriangleBvh;
+use crate::query::Cut;
 use crate::scales::{
-    Among, CLEAR_JUMP, Candidates, FEATURELESS_SHARE, View, choose_among, featureless, length, length_percentile,
+    Among, CLEAR_JUMP, Candidates, FEATURELESS_SHARE, SEPARATION, View, choose_among, featureless, length,
+    length_percentile,
 };
 use crate::{DescriptorError, Match};
 
@@ -53,12 +58,21 @@ pub struct Group {
     pub eps: f32,
     /// Which level of the feature space that is.
     pub level: u32,
+    /// The least distance between two members' centres (mesh units): [`SEPARATION`] eps, or
+    /// more where each member stands for an instance of a larger feature ([`as_instances`]).
+    pub separation: f32,
     /// The members, the seed first (angle 0, distance 0), the others best first with their
     /// rotation and mirror flag relative to the seed.
     pub members: Vec<Match>,
 }
 
 impl Group {
+    /// Whether each member stands for an instance of a larger feature ([`as_instances`]):
+    /// the members are farther apart than [`SEPARATION`] eps.
+    pub fn of_instances(&self) -> bool {
+        self.separation > SEPARATION * self.eps
+    }
+
     /// Mean feature-space distance of the members other than the first.
     pub fn spread(&self) -> f32 {
         let others = &self.members[1..];
@@ -134,7 +148,11 @@ pub fn find(
         .into_par_iter()
         .map(|g| reseed(positions, views, &centres, &bounds, g))
         .collect();
-    let completed: Vec<Group> = select(positions, reseeded)
+    let instanced: Vec<Group> = select(positions, reseeded)
+        .into_par_iter()
+        .map(|g| as_instances(positions, views, &centres, &bounds, g))
+        .collect();
+    let completed: Vec<Group> = select(positions, instanced)
         .into_par_iter()
         .map(|g| complete(positions, views, &centres, &bounds, g))
         .collect();
@@ -197,7 +215,7 @@ fn complete(
         })
         .collect();
     joining.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let apart = CHAIN * group.eps;
+    let apart = (CHAIN * group.eps).max(group.separation);
     let mut taken = crate::sampling::GrowingGrid::new(apart);
     for m in &group.members {
         taken.insert(m.position);
@@ -310,12 +328,40 @@ fn seed_group(
     bounds: &[PlainBounds],
     seed: usize,
 ) -> Option<Group> {
-    let centres: Vec<&Candidates> = centres.iter().collect();
-    let (levels, best) = choose_among(positions, views, seed, Among::Candidates(&centres));
+    let refs: Vec<&Candidates> = centres.iter().collect();
+    let (levels, best) = choose_among(positions, views, seed, Among::Candidates(&refs));
     let chosen = &levels[best?];
-    let cut = chosen.cut?;
-    let level = chosen.level;
-    if cut.score < CLEAR_JUMP || cut.count == 0 || bounds[level].plain(views[level].descriptors, seed) {
+    let ranking = Ranking {
+        level: chosen.level,
+        separation: SEPARATION * chosen.eps,
+        ranked: &chosen.ranked,
+        cut: chosen.cut?,
+    };
+    group_of(positions, views, centres, bounds, seed, &ranking)
+}
+
+/// A seed's regions at one level, best first, and where their distances jump.
+struct Ranking<'r> {
+    level: usize,
+    /// The least distance between two regions' centres (mesh units).
+    separation: f32,
+    ranked: &'r [(u32, f32)],
+    cut: Cut,
+}
+
+/// The group a seed's ranking makes: the regions before the jump, if the jump is clear and
+/// the seed is not [`plain`] there, less the members on an extended feature.
+fn group_of(
+    positions: &[Vec3],
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    seed: usize,
+    ranking: &Ranking<'_>,
+) -> Option<Group> {
+    let (level, cut) = (ranking.level, ranking.cut);
+    let view = &views[level];
+    if cut.score < CLEAR_JUMP || cut.count == 0 || bounds[level].plain(view.descriptors, seed) {
         return None;
     }
     let member = |v: u32, distance: f32| Match {
@@ -328,13 +374,12 @@ fn seed_group(
     // A region whose neighbours EXTENDED_STEP along its frame's bitangent, both ways, would
     // be members too (closer to the seed than the cut's tau) lies on a continuum (an edge, a
     // rim, a ridge: the bitangent runs along it), not on a copy.
-    let view = &views[level];
     let candidates = &centres[level];
     let like_seed_at = |p: Vec3| {
         let mut nearest = (f32::INFINITY, u32::MAX);
         candidates
             .grid
-            .for_each_within(positions, p, EXTENDED_REACH * chosen.eps, |j, d2| {
+            .for_each_within(positions, p, EXTENDED_REACH * view.eps, |j, d2| {
                 if (d2, j) < nearest {
                     nearest = (d2, j);
                 }
@@ -345,7 +390,7 @@ fn seed_group(
     };
     let extended = |v: u32| {
         let (p, b) = (positions[v as usize], view.frames.bitangent[v as usize]);
-        let step = EXTENDED_STEP * chosen.eps * b;
+        let step = EXTENDED_STEP * view.eps * b;
         b != Vec3::ZERO && like_seed_at(p + step) && like_seed_at(p - step)
     };
     if extended(seed as u32) {
@@ -353,16 +398,157 @@ fn seed_group(
     }
     let mut members = vec![member(seed as u32, 0.0)];
     members.extend(
-        chosen.ranked[..cut.count]
+        ranking.ranked[..cut.count]
             .iter()
             .filter(|&&(v, _)| !extended(v))
             .map(|&(v, d)| member(v, d)),
     );
     Some(Group {
-        eps: chosen.eps,
-        level: chosen.level as u32,
+        eps: view.eps,
+        level: level as u32,
+        separation: ranking.separation,
         members,
     })
+}
+
+/// Members this many eps apart or less (single linkage) may be spots of one instance of a
+/// larger feature: the four corners of a square pin's end, each like the others turned a
+/// quarter turn ([`as_instances`]).
+pub const INSTANCE_LINK: f32 = 3.0;
+
+/// Spots are taken as one instance's only when the instances stand apart: every member of
+/// another instance at least this many times the instances' extent away.
+pub const INSTANCE_APART: f32 = 1.5;
+
+/// Instances are at most one in this many of the regions ranked at their separation
+/// ([`crate::query::MAX_SHARE`] at one eps): spaced that far apart, few regions fit between
+/// them (the pin header's 80 pin ends are a third of its 243).
+pub const INSTANCE_SHARE: usize = 2;
+
+/// The group's members as instances ([`INSTANCE_LINK`]): the members of each (indices), and
+/// their extent (the median of their diameters, over those of two members or more), when
+/// the members come in instances of two or more on average that stand apart
+/// ([`INSTANCE_APART`]); else `None`. Groups hold at most [`crate::scales::MAX_RANKED`] + 1
+/// members, so the pairwise passes are bounded.
+fn instances(group: &Group) -> Option<(Vec<Vec<usize>>, f32)> {
+    let p: Vec<Vec3> = group.members.iter().map(|m| m.position).collect();
+    let n = p.len();
+    let link2 = (INSTANCE_LINK * group.eps).powi(2);
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            if p[i].distance_squared(p[j]) <= link2 {
+                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> = std::collections::BTreeMap::new();
+    for i in 0..n {
+        let r = root(&mut parent, i);
+        by_root.entry(r).or_default().push(i);
+    }
+    let parts: Vec<Vec<usize>> = by_root.into_values().collect();
+    if parts.len() < 2 || n < 2 * parts.len() {
+        return None;
+    }
+    let mut diameters: Vec<f32> = parts
+        .iter()
+        .filter(|part| part.len() >= 2)
+        .map(|part| {
+            let mut d2 = 0f32;
+            for (k, &a) in part.iter().enumerate() {
+                for &b in &part[k + 1..] {
+                    d2 = d2.max(p[a].distance_squared(p[b]));
+                }
+            }
+            d2.sqrt()
+        })
+        .collect();
+    diameters.sort_by(f32::total_cmp);
+    let extent = diameters[diameters.len() / 2];
+    let mut part_of = vec![0usize; n];
+    for (k, part) in parts.iter().enumerate() {
+        for &i in part {
+            part_of[i] = k;
+        }
+    }
+    let apart2 = (INSTANCE_APART * extent).powi(2);
+    let stand_apart =
+        (0..n).all(|i| (i + 1..n).all(|j| part_of[i] == part_of[j] || p[i].distance_squared(p[j]) >= apart2));
+    stand_apart.then_some((parts, extent))
+}
+
+/// A group whose members are spots of larger instances ([`instances`]: several alike spots
+/// on each, which the separation of one eps keeps apart) queried again from its medoid, at
+/// its level and each coarser one, with the instances' extent plus that level's eps as the
+/// separation: one member per instance. A level's result counts when it is [`discrete`],
+/// smaller than the old group, and has a member within the separation of at least
+/// [`RESEED_KEPT`] of the old instances; the one with the most members replaces the group
+/// (ties: the finer). A coarser level sees the whole instance, where a spot's triangulation
+/// can differ from one copy to the next (the pin header: 37 of its 40 pins at the group's
+/// level, all 40 two levels up).
+fn as_instances(
+    positions: &[Vec3],
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    group: Group,
+) -> Group {
+    let Some((parts, extent)) = instances(&group) else {
+        return group;
+    };
+    let seed = medoid(&views[group.level as usize], &group) as usize;
+    let at_level = |level: usize| -> Option<Group> {
+        let view = &views[level];
+        if !view.frames.is_valid(seed) || !view.descriptors[seed][0].is_finite() {
+            return None;
+        }
+        let separation = extent + view.eps;
+        let candidates = &centres[level];
+        let distances = candidates.distances_from(view.descriptors, seed);
+        let at = distances.iter().zip(&candidates.vertices).map(|(&d, &v)| (d, v));
+        let selection = crate::query::Selection {
+            threshold: None,
+            k: Some(crate::scales::MAX_RANKED),
+            separation,
+        };
+        let ranked = crate::query::select_from(positions, at, seed, &selection, Some(&candidates.grid));
+        let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
+        let ranking = Ranking {
+            level,
+            separation,
+            ranked: &ranked,
+            cut: crate::query::gap_cut_within(&sorted, INSTANCE_SHARE)?,
+        };
+        let again = group_of(positions, views, centres, bounds, seed, &ranking).and_then(discrete)?;
+        if again.members.len() >= group.members.len() {
+            return None;
+        }
+        let r2 = separation * separation;
+        let covered = parts
+            .iter()
+            .filter(|part| {
+                part.iter().any(|&i| {
+                    let p = group.members[i].position;
+                    again.members.iter().any(|m| m.position.distance_squared(p) <= r2)
+                })
+            })
+            .count();
+        ((covered as f32) >= RESEED_KEPT * parts.len() as f32).then_some(again)
+    };
+    let found: Vec<Group> = (group.level as usize..views.len()).filter_map(at_level).collect();
+    found
+        .into_iter()
+        .reduce(|best, g| if g.members.len() > best.members.len() { g } else { best })
+        .unwrap_or(group)
 }
 
 /// Re-centres the members other than the first and aligns them with it, as a query's
@@ -447,11 +633,21 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
             .then(a.members[0].vertex.cmp(&b.members[0].vertex))
     });
     let mut taken: Vec<Group> = Vec::new();
-    let mut claimed: Vec<(Vec3, f32)> = Vec::new();
+    // Each member taken claims its disc (the group's eps); between two groups of instances
+    // ([`as_instances`]) the smaller of their separations: two such groups reach one
+    // instance at different spots of it.
+    let mut claimed: Vec<(Vec3, f32, Option<f32>)> = Vec::new();
     for mut g in candidates {
+        let own = g.of_instances().then_some(g.separation);
         let is_claimed = |m: &Match| {
             let p = positions[m.vertex as usize];
-            claimed.iter().any(|&(q, r)| p.distance_squared(q) < r * r)
+            claimed.iter().any(|&(q, eps, separation)| {
+                let r = match (separation, own) {
+                    (Some(a), Some(b)) => a.min(b).max(eps),
+                    _ => eps,
+                };
+                p.distance_squared(q) < r * r
+            })
         };
         let overlap = g.members.iter().filter(|m| is_claimed(m)).count();
         if 2 * overlap > g.members.len() {
@@ -466,7 +662,12 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
         if g.members.len() < 2 {
             continue;
         }
-        claimed.extend(g.members.iter().map(|m| (positions[m.vertex as usize], g.eps)));
+        let (eps, separation) = (g.eps, g.of_instances().then_some(g.separation));
+        claimed.extend(
+            g.members
+                .iter()
+                .map(|m| (positions[m.vertex as usize], eps, separation)),
+        );
         taken.push(g);
     }
     taken.sort_by(|a, b| {
@@ -523,7 +724,7 @@ fn discrete(mut g: Group) -> Option<Group> {
 pub fn group_field(positions: &[Vec3], groups: &[Group]) -> Vec<f32> {
     let mut field = vec![0f32; positions.len()];
     for (g, group) in groups.iter().enumerate() {
-        let radius = 2.0 * group.eps;
+        let radius = (2.0 * group.eps).max(group.separation);
         let grid = crate::sampling::PointGrid::new(positions, radius);
         for m in &group.members {
             grid.for_each_within(positions, m.position, radius, |v, _| {
@@ -570,6 +771,7 @@ mod tests {
         Group {
             eps,
             level: 0,
+            separation: eps,
             members: vertices
                 .iter()
                 .enumerate()
@@ -602,6 +804,80 @@ mod tests {
         assert_eq!(groups[0].members.len(), 4);
     }
 
+    /// Members at `points`, the group's eps 1.
+    fn at_points(points: &[Vec3], separation: f32) -> Group {
+        Group {
+            eps: 1.0,
+            level: 0,
+            separation,
+            members: points
+                .iter()
+                .enumerate()
+                .map(|(i, &p)| Match {
+                    vertex: i as u32,
+                    distance: 0.1,
+                    position: p,
+                    angle: 0.0,
+                    mirrored: false,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn spots_several_to_a_copy_are_instances_and_one_to_a_copy_are_not() {
+        // Four copies 10 eps apart, each with spots at the corners of a square of side 2.
+        let square = [(0.0, 0.0), (2.0, 0.0), (0.0, 2.0), (2.0, 2.0)];
+        let spots: Vec<Vec3> = (0..4)
+            .flat_map(|c| square.map(|(x, y)| Vec3::new(10.0 * c as f32 + x, y, 0.0)))
+            .collect();
+        let (parts, extent) = super::instances(&at_points(&spots, 1.0)).expect("four instances");
+        assert_eq!(
+            parts,
+            vec![
+                vec![0, 1, 2, 3],
+                vec![4, 5, 6, 7],
+                vec![8, 9, 10, 11],
+                vec![12, 13, 14, 15]
+            ]
+        );
+        assert!((extent - 8f32.sqrt()).abs() < 1e-6, "the square's diagonal: {extent}");
+        // One member a copy.
+        let one: Vec<Vec3> = (0..4).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
+        assert!(super::instances(&at_points(&one, 1.0)).is_none());
+        // Squares 4 eps apart: within 1.5 extents of each other, not standing apart.
+        let close: Vec<Vec3> = (0..4)
+            .flat_map(|c| square.map(|(x, y)| Vec3::new(5.5 * c as f32 + x, y, 0.0)))
+            .collect();
+        assert!(super::instances(&at_points(&close, 1.0)).is_none());
+    }
+
+    #[test]
+    fn groups_of_instances_claim_their_separation_from_each_other_only() {
+        // Two groups of instances reach the same four copies at spots 2 apart (their
+        // separation 3): the second is the first seen again. A group of one-eps regions 2
+        // from the instances' members keeps its members.
+        let a: Vec<Vec3> = (0..4).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
+        let b: Vec<Vec3> = a.iter().map(|p| *p + Vec3::new(2.0, 0.0, 0.0)).collect();
+        let c: Vec<Vec3> = a.iter().map(|p| *p + Vec3::new(0.0, 2.0, 0.0)).collect();
+        let positions: Vec<Vec3> = a.iter().chain(&b).chain(&c).copied().collect();
+        let with = |points: &[Vec3], first: u32, separation: f32, distance: f32| {
+            let mut g = at_points(points, separation);
+            for (k, m) in g.members.iter_mut().enumerate() {
+                m.vertex = first + k as u32;
+                m.distance = if k == 0 { 0.0 } else { distance };
+            }
+            g
+        };
+        let groups = select(
+            &positions,
+            vec![with(&a, 0, 3.0, 0.1), with(&b, 4, 3.0, 0.2), with(&c, 8, 1.0, 0.3)],
+        );
+        let firsts: Vec<u32> = groups.iter().map(|g| g.members[0].vertex).collect();
+        assert_eq!(firsts, vec![0, 8], "{groups:?}");
+        assert!(groups.iter().all(|g| g.members.len() == 4));
+    }
+
     #[test]
     fn members_along_an_extended_feature_are_not_repeats() {
         // Members 1.2 eps apart along a line (an edge matching itself), and two copies far
@@ -615,6 +891,7 @@ mod tests {
         let at = |vertices: &[u32]| Group {
             eps: 1.0,
             level: 0,
+            separation: 1.0,
             members: vertices
                 .iter()
                 .map(|&v| Match {

@@ -18,6 +18,7 @@ impl Groups {
         for _ in 0..n {
             let eps = r.f32()?;
             let level = r.u32()?;
+            let separation = r.f32()?;
             let count = r.u64()?;
             let mut members = Vec::new();
             for _ in 0..count {
@@ -26,7 +27,12 @@ impl Groups {
             if members.is_empty() {
                 return Err("a group without members".into());
             }
-            groups.push(Group { eps, level, members });
+            groups.push(Group {
+                eps,
+                level,
+                separation,
+                members,
+            });
         }
         r.finish()?;
         Ok(Arc::new(Self { groups }))
@@ -40,6 +46,7 @@ impl PortValue for Groups {
         for g in &self.groups {
             g.eps.to_bits().hash(&mut h);
             g.level.hash(&mut h);
+            g.separation.to_bits().hash(&mut h);
             g.members.len().hash(&mut h);
             for m in &g.members {
                 hash_match(&mut h, m);
@@ -56,7 +63,7 @@ impl PortValue for Groups {
     fn encode_to(&self, w: &mut ByteWriter<'_>) {
         w.u64(self.groups.len() as u64);
         for g in &self.groups {
-            w.f32(g.eps).u32(g.level).u64(g.members.len() as u64);
+            w.f32(g.eps).u32(g.level).f32(g.separation).u64(g.members.len() as u64);
             for m in &g.members {
                 encode_match(w, m);
             }
@@ -82,11 +89,13 @@ mod tests {
                 Group {
                     eps: 0.5,
                     level: 2,
+                    separation: 0.5,
                     members: (0..5).map(member).collect(),
                 },
                 Group {
                     eps: 0.8,
                     level: 3,
+                    separation: 1.7,
                     members: vec![member(7), member(9)],
                 },
             ],
