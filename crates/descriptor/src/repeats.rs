@@ -620,8 +620,8 @@ impl PlainBounds {
 
 /// Keeps the [`discrete`] part of every candidate group, then takes them tightest first
 /// (smallest [`Group::spread`]; ties: the larger, then the lower seed), dropping one whose
-/// members are mostly within its eps of members already taken and removing from the others
-/// their members already taken; the groups taken are listed largest first (ties: tighter).
+/// members are mostly within the eps of members already taken and removing from the others
+/// their members taken (within the smaller of the two groups' eps); the groups taken are listed largest first (ties: tighter).
 /// Tightest first, because a loose group that reached a few copies past its own kind would
 /// otherwise claim them before the copies' own tight group.
 pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
@@ -633,31 +633,36 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
             .then(a.members[0].vertex.cmp(&b.members[0].vertex))
     });
     let mut taken: Vec<Group> = Vec::new();
-    // Each member taken claims its disc (the group's eps); between two groups of instances
-    // ([`as_instances`]) the smaller of their separations: two such groups reach one
-    // instance at different spots of it.
+    // A group is the same group seen from another seed, and is dropped, when most of its
+    // members (or its seed) lie within the disc (eps) of a member taken. Otherwise only the
+    // members within the smaller of the two groups' discs of one taken are removed: a coarse
+    // group's disc holds finer features whole, and on the planted r0.3 case a group of two at
+    // 6.5 times the keys' eps took two keys from the keys' group. Between two groups of
+    // instances ([`as_instances`]) the radius is at least the smaller of their separations:
+    // two such groups reach one instance at different spots of it.
     let mut claimed: Vec<(Vec3, f32, Option<f32>)> = Vec::new();
     for mut g in candidates {
         let own = g.of_instances().then_some(g.separation);
-        let is_claimed = |m: &Match| {
+        let is_claimed = |m: &Match, strict: bool| {
             let p = positions[m.vertex as usize];
             claimed.iter().any(|&(q, eps, separation)| {
+                let disc = if strict { eps.min(g.eps) } else { eps };
                 let r = match (separation, own) {
-                    (Some(a), Some(b)) => a.min(b).max(eps),
-                    _ => eps,
+                    (Some(a), Some(b)) => a.min(b).max(disc),
+                    _ => disc,
                 };
                 p.distance_squared(q) < r * r
             })
         };
-        let overlap = g.members.iter().filter(|m| is_claimed(m)).count();
+        let overlap = g.members.iter().filter(|m| is_claimed(m, false)).count();
         if 2 * overlap > g.members.len() {
             continue;
         }
         if overlap > 0 {
-            if is_claimed(&g.members[0]) {
+            if is_claimed(&g.members[0], false) {
                 continue; // its seed belongs to another group: the alignment would be to it
             }
-            g.members.retain(|m| !is_claimed(m));
+            g.members.retain(|m| !is_claimed(m, true));
         }
         if g.members.len() < 2 {
             continue;

@@ -832,17 +832,14 @@ fn repeats_group_the_planted_keys_without_a_pick() {
     assert!(failed.is_empty(), "below target:\n{}", failed.join("\n"));
 }
 
-/// The rim of the planted fixture's top face matches itself all along: on the r2.0 case at
-/// 200 vertices per feature it made a group of 153 members on no feature, spots 1.5-2.5 eps
-/// apart, before the members that would also be members one eps along their bitangent were
-/// removed. The keys' group is still whole.
-#[test]
-fn an_edge_around_the_part_makes_no_large_group() {
-    let case = crate::retrieval::family(200.0)
+/// The planted fixture of the generated family's case `name` at `per_feature` vertices per
+/// feature disc, and the groups `repeats` finds on it.
+fn family_case_groups(per_feature: f32, name: &str) -> (Fixture, Vec<crate::repeats::Group>) {
+    let case = crate::retrieval::family(per_feature)
         .into_iter()
-        .find(|c| c.name == "r2.0")
-        .expect("the family has r2.0");
-    let fixture = crate::fixture::Fixture::from_layout(&case.layout());
+        .find(|c| c.name == name)
+        .unwrap_or_else(|| panic!("the family has {name}"));
+    let fixture = Fixture::from_layout(&case.layout());
     let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
     let groups = crate::repeats::find(
         &fixture.mesh,
@@ -853,6 +850,16 @@ fn an_edge_around_the_part_makes_no_large_group() {
         &|_| true,
     )
     .unwrap();
+    (fixture, groups)
+}
+
+/// The rim of the planted fixture's top face matches itself all along: on the r2.0 case at
+/// 200 vertices per feature it made a group of 153 members on no feature, spots 1.5-2.5 eps
+/// apart, before the members that would also be members one eps along their bitangent were
+/// removed. The keys' group is still whole.
+#[test]
+fn an_edge_around_the_part_makes_no_large_group() {
+    let (fixture, groups) = family_case_groups(200.0, "r2.0");
     let off = |g: &crate::repeats::Group| {
         g.members
             .iter()
@@ -863,6 +870,17 @@ fn an_edge_around_the_part_makes_no_large_group() {
     assert!(largest_off <= 20, "a group of {largest_off} members on no feature");
     let s = crate::retrieval::score_groups(&fixture, &groups);
     assert!(s.precision >= 0.9 && s.recall >= 0.9 && !s.mixed, "{s:?}");
+}
+
+/// On the planted r0.3 case at 400 vertices per feature a group of two plain regions at the
+/// coarse 3.07% rung, 6.5 times the keys' eps, was taken before the keys' group and took the
+/// two keys within its disc from it (recall 0.75): a group keeps its members unless they lie
+/// within the smaller of the two groups' discs of a member taken.
+#[test]
+fn a_coarse_groups_disc_does_not_take_finer_copies_from_their_group() {
+    let (fixture, groups) = family_case_groups(400.0, "r0.3");
+    let s = crate::retrieval::score_groups(&fixture, &groups);
+    assert!(s.precision == 1.0 && s.recall == 1.0 && !s.mixed, "{s:?}");
 }
 
 /// `repeats` on the generated family at another sampling (`SAMPLE_PER_FEATURE`, default
