@@ -292,6 +292,7 @@ impl Level {
             eps: self.eps,
             frames: &self.frames,
             descriptors,
+            median_length: length_percentile(descriptors, 0.5),
             level: self,
         }
     }
@@ -411,6 +412,9 @@ pub struct View<'a> {
     pub frames: &'a Frames,
     /// Its region descriptors, one per vertex.
     pub descriptors: &'a [Moments],
+    /// The median of their lengths ([`length_percentile`]), computed once for every query
+    /// made through this view ([`featureless`]).
+    median_length: Option<f32>,
     level: &'a Level,
 }
 
@@ -425,6 +429,13 @@ impl<'a> View<'a> {
     /// ([`Level::query_candidates`]).
     pub fn query_candidates(&self, positions: &[glam::Vec3]) -> &'a Voxels {
         self.level.query_candidates(positions)
+    }
+
+    /// [`featureless`] of vertex `q` among this view's descriptors, with their median length
+    /// computed once.
+    pub fn featureless(&self, q: usize) -> bool {
+        self.median_length
+            .is_some_and(|median| length(&self.descriptors[q]) < FEATURELESS_SHARE * median)
     }
 }
 
@@ -637,7 +648,7 @@ pub fn choose_among(
                 distances,
                 ranked,
                 cut,
-                featureless: featureless(view.descriptors, vertex),
+                featureless: view.featureless(vertex),
             }
         })
         .collect();

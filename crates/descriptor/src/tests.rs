@@ -832,6 +832,23 @@ fn repeats_group_the_planted_keys_without_a_pick() {
     assert!(failed.is_empty(), "below target:\n{}", failed.join("\n"));
 }
 
+/// A view's featureless test (the median length computed once, when the view is made)
+/// answers as [`crate::scales::featureless`] does, at every fifth vertex of every level.
+#[test]
+fn a_views_featureless_test_answers_as_featureless_does() {
+    let fixture = Fixture::generate(3, 4, 4, 8_000);
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let (mut yes, mut no) = (0, 0);
+    for view in space.views() {
+        for v in (0..view.descriptors.len()).step_by(5) {
+            let expected = crate::scales::featureless(view.descriptors, v);
+            assert_eq!(view.featureless(v), expected, "eps {}, vertex {v}", view.eps);
+            if expected { yes += 1 } else { no += 1 }
+        }
+    }
+    assert!(yes > 100 && no > 100, "both answers occur: {yes} featureless, {no} not");
+}
+
 /// The planted fixture of the generated family's case `name` at `per_feature` vertices per
 /// feature disc, and the groups `repeats` finds on it.
 fn family_case_groups(per_feature: f32, name: &str) -> (Fixture, Vec<crate::repeats::Group>) {
