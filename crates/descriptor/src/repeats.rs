@@ -512,15 +512,12 @@ fn as_instances(
             return None;
         }
         let separation = extent + view.eps;
-        let candidates = &centres[level];
-        let distances = candidates.distances_from(view.descriptors, seed);
-        let at = distances.iter().zip(&candidates.vertices).map(|(&d, &v)| (d, v));
         let selection = crate::query::Selection {
             threshold: None,
             k: Some(crate::scales::MAX_RANKED),
             separation,
         };
-        let ranked = crate::query::select_from(positions, at, seed, &selection, Some(&candidates.grid));
+        let ranked = centres[level].ranked_from(positions, view.descriptors, seed, &selection);
         let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
         let ranking = Ranking {
             level,

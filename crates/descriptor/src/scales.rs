@@ -550,6 +550,20 @@ impl Candidates {
         }
         query::distances_to(&descriptors[q], &self.descriptors)
     }
+
+    /// The best non-overlapping candidates for vertex `q` ([`query::select_from`] over
+    /// [`Candidates::distances_from`]), best first, with their distances.
+    pub fn ranked_from(
+        &self,
+        positions: &[glam::Vec3],
+        descriptors: &[Moments],
+        q: usize,
+        selection: &Selection,
+    ) -> Vec<(u32, f32)> {
+        let distances = self.distances_from(descriptors, q);
+        let at = distances.iter().zip(&self.vertices).map(|(&d, &v)| (d, v));
+        query::select_from(positions, at, q, selection, Some(&self.grid))
+    }
 }
 
 /// A level's vertices in voxels of [`QUERY_CANDIDATE_SPACING`] eps, for a query's ranking
@@ -622,10 +636,10 @@ pub fn choose_among(
                 Among::Candidates(c) => {
                     // Only the candidates' distances: a seed's ranking looks at nothing else
                     // (no vector over every vertex per seed and level).
-                    let distances = c[i].distances_from(view.descriptors, vertex);
-                    let at = distances.iter().zip(&c[i].vertices).map(|(&d, &v)| (d, v));
-                    let ranked = query::select_from(positions, at, vertex, &selection, Some(&c[i].grid));
-                    (Vec::new(), ranked)
+                    (
+                        Vec::new(),
+                        c[i].ranked_from(positions, view.descriptors, vertex, &selection),
+                    )
                 }
                 Among::Voxels(voxels) => {
                     // Each voxel stands at its own vertex for the non-overlap test and is
