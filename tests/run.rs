@@ -456,6 +456,59 @@ fn progress_lines_when_stderr_is_not_a_terminal() {
     );
 }
 
+/// `repeats` on the bundled pinion (CGAL's spur gear, 10 teeth; its vertices all lie on its
+/// two end faces), nothing picked: the largest group holds one member at each end of every
+/// tooth (20 members), each on a tooth. Each tooth end shows two alike spots there, one per
+/// flank (mirror images): before such groups were queried again as instances with fewer than
+/// two spots an instance, the largest group was 37 of the 40 flank spots, and before groups of
+/// instances were taken before the others, 19 tooth ends (a finer group of 4 flank spots took
+/// one).
+#[test]
+fn repeats_group_the_pinions_teeth_without_a_pick() {
+    let mesh = sample_mesh_io::load(&root().join("graphs/meshes/pinion.off"))
+        .unwrap()
+        .mesh;
+    let space = sample_descriptor::retrieval::FeatureSpace::build(&mesh, &Default::default()).unwrap();
+    let groups =
+        sample_descriptor::repeats::find(&mesh, &space.bvh, &space.views(), 16, 1f32.to_radians(), &|_| true).unwrap();
+    // The gear's axis and centre, measured: every vertex lies 0.5 from the centre along the
+    // axis, one way or the other. The teeth are 36 degrees apart, the first centred at 29.85
+    // degrees from `across` (its tip corners at 28.0 and 31.7); the roots lie at radius 0.49.
+    let axis = glam::Vec3::new(0.827_741_9, 0.314_050_2, -0.464_990_2).normalize();
+    let centre = mesh.positions().iter().sum::<glam::Vec3>() / mesh.positions().len() as f32;
+    assert!(
+        mesh.positions()
+            .iter()
+            .all(|&p| ((p - centre).dot(axis).abs() - 0.5).abs() < 1e-4),
+        "the axis"
+    );
+    let across = axis.cross(glam::Vec3::Z).normalize();
+    let other = axis.cross(across);
+    let tooth_end = |p: glam::Vec3| -> Option<(i32, bool)> {
+        let d = p - centre;
+        let (x, y) = (d.dot(across), d.dot(other));
+        let turns = (y.atan2(x).to_degrees() - 29.85).rem_euclid(360.0) / 36.0;
+        let tooth = turns.round() as i32 % 10;
+        let on_tooth = x.hypot(y) > 0.55 && (turns - turns.round()).abs() * 36.0 < 12.0;
+        on_tooth.then_some((tooth, d.dot(axis) > 0.0))
+    };
+    let sizes: Vec<usize> = groups.iter().map(|g| g.members.len()).collect();
+    let largest = &groups[0];
+    let mut ends: Vec<(i32, bool)> = largest.members.iter().filter_map(|m| tooth_end(m.position)).collect();
+    assert_eq!(
+        ends.len(),
+        largest.members.len(),
+        "every member on a tooth: groups {sizes:?}"
+    );
+    ends.sort();
+    ends.dedup();
+    assert_eq!(
+        (largest.members.len(), ends.len()),
+        (20, 20),
+        "one member at each end of each of the 10 teeth: groups {sizes:?}, {ends:?}"
+    );
+}
+
 /// `graphs/repeats.ron` (nothing picked, nothing tuned) on the bundled DIP-40: the groups are
 /// written largest first, with the fields the issue names; the largest holds one member on
 /// each of the 40 pins and none off them; and the saved mesh's `group` field marks the first

@@ -420,6 +420,12 @@ pub const INSTANCE_LINK: f32 = 3.0;
 /// another instance at least this many times the instances' extent away.
 pub const INSTANCE_APART: f32 = 1.5;
 
+/// Members are spots of instances when the instances hold this many members on average or
+/// more. A gear's tooth end shows two alike spots, one on each flank (mirror images): the
+/// bundled pinion's largest group held 37 of its 40 flank spots, on all 20 tooth ends, 1.85
+/// an instance, which 2 passed over.
+pub const INSTANCE_SPOTS: f32 = 1.5;
+
 /// Instances are at most one in this many of the regions ranked at their separation
 /// ([`crate::query::MAX_SHARE`] at one eps): spaced that far apart, few regions fit between
 /// them (the pin header's 80 pin ends are a third of its 243).
@@ -427,7 +433,7 @@ pub const INSTANCE_SHARE: usize = 2;
 
 /// The group's members as instances ([`INSTANCE_LINK`]): the members of each (indices), and
 /// their extent (the median of their diameters, over those of two members or more), when
-/// the members come in instances of two or more on average that stand apart
+/// the members come in instances of [`INSTANCE_SPOTS`] or more on average that stand apart
 /// ([`INSTANCE_APART`]); else `None`. Groups hold at most [`crate::scales::MAX_RANKED`] + 1
 /// members, so the pairwise passes are bounded.
 fn instances(group: &Group) -> Option<(Vec<Vec<usize>>, f32)> {
@@ -456,7 +462,7 @@ fn instances(group: &Group) -> Option<(Vec<Vec<usize>>, f32)> {
         by_root.entry(r).or_default().push(i);
     }
     let parts: Vec<Vec<usize>> = by_root.into_values().collect();
-    if parts.len() < 2 || n < 2 * parts.len() {
+    if parts.len() < 2 || (n as f32) < INSTANCE_SPOTS * parts.len() as f32 {
         return None;
     }
     let mut diameters: Vec<f32> = parts
@@ -615,17 +621,23 @@ impl PlainBounds {
     }
 }
 
-/// Keeps the [`discrete`] part of every candidate group, then takes them tightest first
-/// (smallest [`Group::spread`]; ties: the larger, then the lower seed), dropping one whose
-/// members are mostly within the eps of members already taken and removing from the others
-/// their members taken (within the smaller of the two groups' eps); the groups taken are listed largest first (ties: tighter).
+/// Keeps the [`discrete`] part of every candidate group, then takes the groups of instances
+/// ([`as_instances`]) first and the rest after them, each tightest first (smallest
+/// [`Group::spread`]; ties: the larger, then the lower seed), dropping one whose members are
+/// mostly within the eps of members already taken and removing from the others their
+/// members taken (within the smaller of the two groups' eps); the groups taken are listed
+/// largest first (ties: tighter).
 /// Tightest first, because a loose group that reached a few copies past its own kind would
-/// otherwise claim them before the copies' own tight group.
+/// otherwise claim them before the copies' own tight group. Groups of instances before the
+/// rest, because such a group was checked to reach its copies one member each, while a
+/// tighter group at a finer scale may hold a few of the same spots: on the pinion a group
+/// of 4 flank spots at the finest scale took one tooth end from the group of all 20.
 pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
     let mut candidates: Vec<Group> = candidates.into_iter().filter_map(discrete).collect();
     candidates.sort_by(|a, b| {
-        a.spread()
-            .total_cmp(&b.spread())
+        b.of_instances()
+            .cmp(&a.of_instances())
+            .then(a.spread().total_cmp(&b.spread()))
             .then(b.members.len().cmp(&a.members.len()))
             .then(a.members[0].vertex.cmp(&b.members[0].vertex))
     });
@@ -878,6 +890,30 @@ mod tests {
         let firsts: Vec<u32> = groups.iter().map(|g| g.members[0].vertex).collect();
         assert_eq!(firsts, vec![0, 8], "{groups:?}");
         assert!(groups.iter().all(|g| g.members.len() == 4));
+    }
+
+    #[test]
+    fn a_group_of_instances_is_taken_before_a_tighter_group_on_one_of_its_spots() {
+        // Four instances one member each (separation 3, looser), and a tight pair at a finer
+        // scale (eps 0.25) whose second member is the instances' third: the instances keep
+        // all four, and the pair, left with one member, is dropped.
+        let mut positions: Vec<Vec3> = (0..4).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
+        positions.push(Vec3::new(5.0, 5.0, 0.0));
+        let instances = at_points(&positions[..4], 3.0);
+        let mut pair = at_points(&[positions[4], positions[2]], 0.25);
+        pair.eps = 0.25;
+        pair.members[0].vertex = 4;
+        pair.members[1].vertex = 2;
+        for m in &mut pair.members {
+            m.distance = 0.01;
+        }
+        assert!(pair.spread() < instances.spread() && instances.of_instances() && !pair.of_instances());
+        let groups = select(&positions, vec![pair, instances]);
+        let members: Vec<Vec<u32>> = groups
+            .iter()
+            .map(|g| g.members.iter().map(|m| m.vertex).collect())
+            .collect();
+        assert_eq!(members, vec![vec![0, 1, 2, 3]]);
     }
 
     #[test]

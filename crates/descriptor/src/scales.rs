@@ -597,7 +597,9 @@ pub enum Among<'c> {
     /// Every vertex, with the distances to every vertex.
     Every,
     /// Each level's candidates alone, with the distances at them (every other vertex at
-    /// +infinity): a group seed's, whose distances serve the ranking only.
+    /// +infinity): a group seed's, whose distances serve the ranking only. Its featureless
+    /// levels are not ranked (their `ranked` is empty) unless every level is featureless:
+    /// the choice passes them over and a seed's group reads its chosen level alone.
     Candidates(&'c [&'c Candidates]),
     /// Each voxel's best vertex ([`Voxels::best`]), with the distances to every vertex: a
     /// query's, which reports the distances as a field and re-centres its matches with them.
@@ -611,11 +613,26 @@ pub fn choose_among(
     vertex: usize,
     among: Among<'_>,
 ) -> (Vec<LevelChoice>, Option<usize>) {
+    let valid = |view: &View<'_>| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite();
+    // Levels where the query sees a plane are passed over below while another level sees
+    // more: a group seed's ranking there would never be read, so it is not computed.
+    let flat_everywhere = views.iter().filter(|v| valid(v)).all(|v| v.featureless(vertex));
     let levels: Vec<LevelChoice> = views
         .par_iter()
         .enumerate()
-        .filter(|(_, view)| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite())
+        .filter(|(_, view)| valid(view))
         .map(|(i, view)| {
+            let featureless = view.featureless(vertex);
+            if featureless && !flat_everywhere && matches!(among, Among::Candidates(_)) {
+                return LevelChoice {
+                    level: i,
+                    eps: view.eps,
+                    distances: Vec::new(),
+                    ranked: Vec::new(),
+                    cut: None,
+                    featureless,
+                };
+            }
             let selection = Selection {
                 threshold: None,
                 k: Some(MAX_RANKED),
@@ -662,7 +679,7 @@ pub fn choose_among(
                 distances,
                 ranked,
                 cut,
-                featureless: view.featureless(vertex),
+                featureless,
             }
         })
         .collect();
