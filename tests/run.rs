@@ -462,7 +462,7 @@ fn progress_lines_when_stderr_is_not_a_terminal() {
 /// flank (mirror images): before such groups were queried again as instances with fewer than
 /// two spots an instance, the largest group was 37 of the 40 flank spots, and before groups of
 /// instances were taken before the others, 19 tooth ends (a finer group of 4 flank spots took
-/// one).
+/// one); the teeth's other spots (tip corners) make no group of their own.
 #[test]
 fn repeats_group_the_pinions_teeth_without_a_pick() {
     let mesh = sample_mesh_io::load(&root().join("graphs/meshes/pinion.off"))
@@ -507,6 +507,19 @@ fn repeats_group_the_pinions_teeth_without_a_pick() {
         (20, 20),
         "one member at each end of each of the 10 teeth: groups {sizes:?}, {ends:?}"
     );
+    // Other spots of the same tooth ends (the tip corners: a group of 18 before) make no
+    // group of their own.
+    let r2 = largest.separation * largest.separation;
+    for g in &groups[1..] {
+        assert!(
+            !g.members.iter().all(|m| largest
+                .members
+                .iter()
+                .any(|n| n.position.distance_squared(m.position) <= r2)),
+            "a group of {} spots of the teeth: groups {sizes:?}",
+            g.members.len()
+        );
+    }
 }
 
 /// `graphs/repeats.ron` (nothing picked, nothing tuned) on the bundled DIP-40: the groups are

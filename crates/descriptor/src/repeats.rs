@@ -156,10 +156,30 @@ pub fn find(
         .into_par_iter()
         .map(|g| complete(positions, views, &centres, &bounds, g))
         .collect();
-    select(positions, completed)
+    let kept = select(positions, completed);
+    let distinct: Vec<Group> = kept.iter().filter(|g| !spots_of_instances(g, &kept)).cloned().collect();
+    distinct
         .into_iter()
         .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
+}
+
+/// Whether `group` (not itself of instances) is other spots of the copies a group of
+/// instances among `groups` already stands for: every member within that group's separation
+/// of one of its members, and no more members than it has. Such a group tells nothing the
+/// group of instances does not (on the pinion, the tip corners of 18 of the teeth the group
+/// of all 20 tooth ends holds), and is left out.
+fn spots_of_instances(group: &Group, groups: &[Group]) -> bool {
+    !group.of_instances()
+        && groups.iter().any(|i| {
+            let r2 = i.separation * i.separation;
+            i.of_instances()
+                && i.members.len() >= group.members.len()
+                && group
+                    .members
+                    .iter()
+                    .all(|m| i.members.iter().any(|n| n.position.distance_squared(m.position) <= r2))
+        })
 }
 
 /// Members a group's completion compares candidates with (the seed and the best after it).
@@ -914,6 +934,28 @@ mod tests {
             .map(|g| g.members.iter().map(|m| m.vertex).collect())
             .collect();
         assert_eq!(members, vec![vec![0, 1, 2, 3]]);
+    }
+
+    #[test]
+    fn other_spots_of_the_instances_a_group_stands_for_are_left_out() {
+        // Four instances (separation 3), a group of spots 2 from three of them, and a group
+        // with one member 4 away: the first is the instances' other spots, the second is not.
+        let instances = at_points(
+            &(0..4).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect::<Vec<_>>(),
+            3.0,
+        );
+        let near = at_points(
+            &(0..3)
+                .map(|c| Vec3::new(10.0 * c as f32 + 2.0, 0.0, 0.0))
+                .collect::<Vec<_>>(),
+            1.0,
+        );
+        let mut apart = near.clone();
+        apart.members[2].position.y = 4.0;
+        let groups = [instances.clone(), near.clone(), apart.clone()];
+        assert!(super::spots_of_instances(&near, &groups));
+        assert!(!super::spots_of_instances(&apart, &groups));
+        assert!(!super::spots_of_instances(&instances, &groups));
     }
 
     #[test]
