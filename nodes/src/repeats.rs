@@ -14,7 +14,7 @@ impl NodeKind for Repeats {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "repeats",
-            version: 3,
+            version: 4,
             doc: "Every group of repeated regions, found without a pick: seeds spread over the mesh, each queried as `similar` would be (its own scale, separation and count); groups with a clear jump, largest first. The mesh gets a `group` field (1 + the group's index within 2 eps of its members, 0 elsewhere) and a colour per group (grey elsewhere).",
             inputs: vec![
                 PortSpec::new("heightmaps", port_type::FRAMES, "frames and BVH, for alpha"),
