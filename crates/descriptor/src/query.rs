@@ -118,8 +118,9 @@ pub struct Selection {
 /// Matches in order of distance (ties by vertex index), each farther than `separation` from
 /// the query and from every match kept before it. With neither a threshold nor k, every
 /// non-overlapping vertex is a match. `grid`, the vertices `positions` bucketed in cells of
-/// at least a third of the separation, makes the overlap test a flag per vertex (each kept
-/// match marks the vertices of its disc); without one, kept matches go into a grid of their
+/// at least a third of the separation, makes the overlap test a flag per point of the grid
+/// (each kept match marks the points of its disc, along the grid's runs of cells:
+/// [`PointGrid::mark_within`]); without one, kept matches go into a grid of their
 /// own that each candidate looks around in. Both give the same matches.
 pub fn select(
     positions: &[Vec3],
@@ -160,24 +161,20 @@ pub fn select_from(
     // separation that is cheaper than the per-candidate test only when few are kept.
     if let Some(grid) = grid.filter(|g| g.cell() * 3.0 >= sep) {
         // The same strict test as below, written from the kept side: `(a - b)^2` and
-        // `(b - a)^2` are the same float.
-        let mut blocked = vec![false; positions.len()];
-        let mark = |blocked: &mut [bool], p: Vec3| {
-            grid.for_each_within(positions, p, sep, |j, d2| {
-                if d2 < sep2 {
-                    blocked[j as usize] = true;
-                }
-            })
-        };
-        mark(&mut blocked, q);
+        // `(b - a)^2` are the same float. The flags are kept by the grid's slots, so a
+        // disc's marks are written along runs of cells; a candidate the grid does not hold
+        // is never marked.
+        let slots = grid.slots(positions);
+        let mut blocked = vec![false; slots.len()];
+        grid.mark_within(slots, q, sep, &mut blocked);
         for &(d, i) in &candidates {
             if kept.len() >= limit {
                 break;
             }
-            if blocked[i as usize] {
+            if slots.of(i).is_some_and(|s| blocked[s]) {
                 continue;
             }
-            mark(&mut blocked, positions[i as usize]);
+            grid.mark_within(slots, positions[i as usize], sep, &mut blocked);
             kept.push((i, d));
         }
         return kept;

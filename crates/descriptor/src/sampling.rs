@@ -99,6 +99,8 @@ pub fn thin_with_owners(positions: &[Vec3], valid: &[bool], spacing: f32) -> (Ve
 /// radius of one cell costs 9 lookups, not 27.
 #[derive(Debug)]
 pub struct PointGrid {
+    /// The points' positions by place in `order`, made on first use ([`PointGrid::slots`]).
+    slots: std::sync::OnceLock<Slots>,
     cell: f32,
     /// Point indices (into the slice given to [`PointGrid::new`]) sorted by cell (z, then y,
     /// then x), then index.
@@ -140,6 +142,7 @@ impl PointGrid {
             first += row.len();
         }
         Self {
+            slots: std::sync::OnceLock::new(),
             cell,
             order: keyed.into_iter().map(|(_, i)| i).collect(),
             cells: cells.into_iter().map(|(k, a, b)| (k.x, a, b)).collect(),
@@ -197,6 +200,89 @@ impl PointGrid {
                             visit(i, d2);
                         }
                     }
+                }
+            }
+        }
+    }
+}
+
+/// A grid's points by their place in its order (their *slots*): the coordinates one array
+/// each, so that the points of a run of cells are tested in a row (eight at a time), and the
+/// slot of each point index. Flags kept by slot are then written in a row too
+/// ([`PointGrid::mark_within`]).
+#[derive(Debug)]
+pub struct Slots {
+    /// The slot of each point index (`u32::MAX` for an index the grid does not hold).
+    slot_of: Vec<u32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+}
+
+impl Slots {
+    /// The slot of point `i`, if the grid holds it.
+    #[inline]
+    pub fn of(&self, i: u32) -> Option<usize> {
+        match self.slot_of.get(i as usize) {
+            Some(&s) if s != u32::MAX => Some(s as usize),
+            _ => None,
+        }
+    }
+
+    /// How many slots (the grid's points).
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether the grid holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+}
+
+impl PointGrid {
+    /// The grid's [`Slots`], with `points` the slice the grid was made over (the whole slice
+    /// for [`PointGrid::of_subset`]); made on the first call, the same ever after.
+    pub fn slots(&self, points: &[Vec3]) -> &Slots {
+        self.slots.get_or_init(|| {
+            let mut slot_of = vec![u32::MAX; points.len()];
+            for (s, &i) in self.order.iter().enumerate() {
+                slot_of[i as usize] = s as u32;
+            }
+            let at = |f: fn(&Vec3) -> f32| self.order.iter().map(|&i| f(&points[i as usize])).collect();
+            Slots {
+                slot_of,
+                x: at(|p| p.x),
+                y: at(|p| p.y),
+                z: at(|p| p.z),
+            }
+        })
+    }
+
+    /// Sets `blocked[slot]` for every point strictly closer than `radius` to `p`: the points
+    /// [`PointGrid::for_each_within`] visits with a squared distance below `radius`
+    /// squared, the same floats (`(x - p.x)^2 + (y - p.y)^2 + (z - p.z)^2` in that order, as
+    /// `Vec3::distance_squared` sums them).
+    pub fn mark_within(&self, slots: &Slots, p: Vec3, radius: f32, blocked: &mut [bool]) {
+        let r2 = radius * radius;
+        let lo = ((p - radius) / self.cell).floor().as_ivec3();
+        let hi = ((p + radius) / self.cell).floor().as_ivec3();
+        for z in lo.z..=hi.z {
+            for y in lo.y..=hi.y {
+                let mut runs = self.row(y, z, lo.x, hi.x);
+                // The row's cells are contiguous in the order: one run from the first to
+                // the last.
+                let Some((a, mut b)) = runs.next() else {
+                    continue;
+                };
+                if let Some((_, last)) = runs.last() {
+                    b = last;
+                }
+                let (a, b) = (a as usize, b as usize);
+                let (xs, ys, zs) = (&slots.x[a..b], &slots.y[a..b], &slots.z[a..b]);
+                for (k, flag) in blocked[a..b].iter_mut().enumerate() {
+                    let (dx, dy, dz) = (xs[k] - p.x, ys[k] - p.y, zs[k] - p.z);
+                    *flag |= dx * dx + dy * dy + dz * dz < r2;
                 }
             }
         }
