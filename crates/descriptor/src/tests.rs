@@ -918,16 +918,33 @@ fn repeats_report() {
         let groups = crate::repeats::find(&fixture.mesh, &space.bvh, &views, 16, 1f32.to_radians(), &|_| true).unwrap();
         let secs = t.elapsed().as_secs_f64();
         let s = crate::retrieval::score_groups(&fixture, &groups);
-        // Each group's size, and how many of its members lie on no planted feature.
+        // Each group's size, how many of its members lie on no planted feature, and with
+        // SAMPLE_REPORT_SHAPES set, its level and its members by the feature they are on
+        // (k key, d dent, b round bump, r ridge).
+        let shapes = std::env::var_os("SAMPLE_REPORT_SHAPES").is_some();
         let sizes: Vec<String> = groups
             .iter()
             .map(|g| {
-                let off = g
+                let on: Vec<Option<crate::fixture::Shape>> = g
                     .members
                     .iter()
-                    .filter(|m| fixture.feature_at(m.position, 1.0).is_none())
-                    .count();
-                format!("{}({off} off)", g.members.len())
+                    .map(|m| fixture.feature_at(m.position, 1.0).map(|f| fixture.features[f].shape))
+                    .collect();
+                let off = on.iter().filter(|s| s.is_none()).count();
+                if !shapes {
+                    return format!("{}({off} off)", g.members.len());
+                }
+                let count = |shape| on.iter().filter(|&&s| s == Some(shape)).count();
+                use crate::fixture::Shape::{Dent, Key, Ridge, RoundBump};
+                format!(
+                    "{}(L{} k{} d{} b{} r{} off{off})",
+                    g.members.len(),
+                    g.level,
+                    count(Key),
+                    count(Dent),
+                    count(RoundBump),
+                    count(Ridge)
+                )
             })
             .collect();
         println!(
