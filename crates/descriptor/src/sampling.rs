@@ -207,7 +207,7 @@ impl PointGrid {
 }
 
 /// A grid's points by their place in its order (their *slots*): the coordinates one array
-/// each, so that the points of a run of cells are tested in a row (eight at a time), and the
+/// each, so that the points of a run of cells are tested in a row (in vector lanes), and the
 /// slot of each point index. Flags kept by slot are then written in a row too
 /// ([`PointGrid::mark_within`]).
 #[derive(Debug)]
