@@ -516,16 +516,28 @@ pub struct Candidates {
     pub vertices: Vec<u32>,
     /// The same vertices in cells of the separation, for the non-overlap test.
     pub grid: PointGrid,
-    /// Their region descriptors in the same order ([`Candidates::new`]; empty from
-    /// [`Candidates::with_eps`]): a seed's distances to them are read in a row, not from all
-    /// over the level's descriptors.
+    /// Their region descriptors in the same order, when they are fewer than one vertex in
+    /// [`IN_A_ROW_SHARE`] ([`Candidates::new`]; empty from [`Candidates::with_eps`] and for
+    /// more candidates): a seed's distances to them are read in a row, not from all over the
+    /// level's descriptors.
     pub descriptors: Vec<Moments>,
 }
 
+/// Candidates keep their descriptors in a row of their own only when they are fewer than one
+/// vertex in this many: more of them (a fine level, where the candidates 0.15 eps apart are
+/// most vertices) lie nearly in a row in the level's own descriptors, and the copy cost their
+/// whole size (about 100 MB at the finest level of a 1M-vertex mesh).
+pub const IN_A_ROW_SHARE: usize = 2;
+
 impl Candidates {
-    /// A level's candidates: `vertices` (ascending) of `positions`, with their descriptors.
+    /// A level's candidates: `vertices` (ascending) of `positions`, with their descriptors in
+    /// a row when they are few ([`IN_A_ROW_SHARE`]).
     pub fn new(positions: &[glam::Vec3], view: &View<'_>, vertices: Vec<u32>) -> Self {
-        let descriptors = vertices.iter().map(|&v| view.descriptors[v as usize]).collect();
+        let descriptors = if vertices.len() * IN_A_ROW_SHARE < view.descriptors.len() {
+            vertices.iter().map(|&v| view.descriptors[v as usize]).collect()
+        } else {
+            Vec::new()
+        };
         Self {
             descriptors,
             ..Self::with_eps(positions, view.eps, vertices)
