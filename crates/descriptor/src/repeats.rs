@@ -157,10 +157,11 @@ pub fn find(
         .map(|g| complete(positions, views, &centres, &bounds, g))
         .collect();
     let kept = select(positions, completed);
-    let distinct: Vec<Group> = kept.iter().filter(|g| !spots_of_instances(g, &kept)).cloned().collect();
-    distinct
-        .into_iter()
-        .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
+    let other_spots: Vec<bool> = kept.iter().map(|g| spots_of_instances(g, &kept)).collect();
+    kept.into_iter()
+        .zip(other_spots)
+        .filter(|&(_, other)| !other)
+        .map(|(g, _)| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
 }
 

@@ -185,21 +185,34 @@ impl PointGrid {
             .map(|&(_, a, b)| (a, b))
     }
 
+    /// For each (y, z) row of cells that the cube of half-side `radius` around `p` crosses,
+    /// the places in the order of the points of that row's cells within the cube's x range:
+    /// a row's cells are contiguous in the order, in x order, so one range from the first to
+    /// the last. Rows in (z, y) order.
+    fn rows_around(&self, p: Vec3, radius: f32) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        let lo = ((p - radius) / self.cell).floor().as_ivec3();
+        let hi = ((p + radius) / self.cell).floor().as_ivec3();
+        (lo.z..=hi.z).flat_map(move |z| {
+            (lo.y..=hi.y).filter_map(move |y| {
+                let mut runs = self.row(y, z, lo.x, hi.x);
+                let (a, mut b) = runs.next()?;
+                if let Some((_, last)) = runs.last() {
+                    b = last;
+                }
+                Some(a as usize..b as usize)
+            })
+        })
+    }
+
     /// Calls `visit(index, squared distance)` for every point within `radius` of `p`, cells in
     /// (z, y, x) order and points in index order within a cell: a fixed order for a given grid.
     pub fn for_each_within(&self, points: &[Vec3], p: Vec3, radius: f32, mut visit: impl FnMut(u32, f32)) {
         let r2 = radius * radius;
-        let lo = ((p - radius) / self.cell).floor().as_ivec3();
-        let hi = ((p + radius) / self.cell).floor().as_ivec3();
-        for z in lo.z..=hi.z {
-            for y in lo.y..=hi.y {
-                for (a, b) in self.row(y, z, lo.x, hi.x) {
-                    for &i in &self.order[a as usize..b as usize] {
-                        let d2 = points[i as usize].distance_squared(p);
-                        if d2 <= r2 {
-                            visit(i, d2);
-                        }
-                    }
+        for range in self.rows_around(p, radius) {
+            for &i in &self.order[range] {
+                let d2 = points[i as usize].distance_squared(p);
+                if d2 <= r2 {
+                    visit(i, d2);
                 }
             }
         }
@@ -265,25 +278,15 @@ impl PointGrid {
     /// `Vec3::distance_squared` sums them).
     pub fn mark_within(&self, slots: &Slots, p: Vec3, radius: f32, blocked: &mut [bool]) {
         let r2 = radius * radius;
-        let lo = ((p - radius) / self.cell).floor().as_ivec3();
-        let hi = ((p + radius) / self.cell).floor().as_ivec3();
-        for z in lo.z..=hi.z {
-            for y in lo.y..=hi.y {
-                let mut runs = self.row(y, z, lo.x, hi.x);
-                // The row's cells are contiguous in the order: one run from the first to
-                // the last.
-                let Some((a, mut b)) = runs.next() else {
-                    continue;
-                };
-                if let Some((_, last)) = runs.last() {
-                    b = last;
-                }
-                let (a, b) = (a as usize, b as usize);
-                let (xs, ys, zs) = (&slots.x[a..b], &slots.y[a..b], &slots.z[a..b]);
-                for (k, flag) in blocked[a..b].iter_mut().enumerate() {
-                    let (dx, dy, dz) = (xs[k] - p.x, ys[k] - p.y, zs[k] - p.z);
-                    *flag |= dx * dx + dy * dy + dz * dz < r2;
-                }
+        for range in self.rows_around(p, radius) {
+            let (xs, ys, zs) = (
+                &slots.x[range.clone()],
+                &slots.y[range.clone()],
+                &slots.z[range.clone()],
+            );
+            for (k, flag) in blocked[range].iter_mut().enumerate() {
+                let (dx, dy, dz) = (xs[k] - p.x, ys[k] - p.y, zs[k] - p.z);
+                *flag |= dx * dx + dy * dy + dz * dz < r2;
             }
         }
     }
