@@ -656,14 +656,17 @@ fn dot_four(row: &[Vec4; 3], d: &[Vec4; 3]) -> Vec4 {
     row[0] * d[0] + row[1] * d[1] + row[2] * d[2]
 }
 
-/// Indices of `points` sorted along a Morton (Z-order) curve over their bounding box; ties
-/// by index.
+/// Indices of `points` sorted along a Morton (Z-order) curve over their bounding cube (the
+/// box's largest side on every axis); ties by index. Scaled per axis, a flat part's thin axis
+/// would interleave its bits at full weight and spread a batch of neighbours over twice the
+/// triangles: on the 1M-vertex fixture (49 x 49 x 1.2) the feature space took 23.6-25.3 s
+/// against 26.4-26.6 s so (docs/large-meshes.md).
 fn morton_order(points: &[Vec3]) -> Vec<u32> {
     let (lo, hi) = points.iter().fold(
         (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
         |(a, b), &p| (a.min(p), b.max(p)),
     );
-    let scale = (hi - lo).max(Vec3::splat(f32::MIN_POSITIVE));
+    let scale = Vec3::splat((hi - lo).max_element().max(f32::MIN_POSITIVE));
     let spread = |mut x: u64| {
         x &= 0x1f_ffff;
         x = (x | x << 32) & 0x1f_0000_0000_ffff;
