@@ -47,16 +47,55 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
         return (0..positions.len() as u32).filter(|&i| valid[i as usize]).collect();
     }
     let keyed = by_voxel(positions, valid, spacing);
-    let mut kept: Vec<u32> = keyed.chunk_by(|a, b| a.0 == b.0).map(|run| run[0].2).collect();
+    let mut kept: Vec<u32> = keyed.chunk_by(|a, b| a.0 == b.0).map(|run| run[0].1).collect();
     kept.par_sort_unstable();
     kept
 }
 
-/// The valid vertices with their voxel (of side `spacing`) and squared distance to its
-/// centre, sorted by voxel, then by that distance, then by index: a voxel's vertices are one
-/// run, the one [`thin`] keeps first.
-fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(IVec3, f32, u32)> {
-    let mut keyed: Vec<(IVec3, f32, u32)> = positions
+/// The valid vertices with their voxel (of side `spacing`), sorted by voxel (x, then y, then
+/// z), then by squared distance to the voxel's centre, then by index: a voxel's vertices are
+/// one run, the one [`thin`] keeps first. Each comes as (its voxel's key, its index); keys
+/// are equal within a voxel and differ between voxels.
+///
+/// Sorted as one 128-bit integer each where the voxels' coordinates fit 21 bits apiece over
+/// their range (two million voxels along an axis): the voxel above the distance's bits above
+/// the index, which orders as the tuple does (for a distance, its bits as `f32::total_cmp`
+/// orders them). At 1M vertices a scale sorts three such lists (the frames' points, the
+/// sources, the receivers); the integers sort faster than the tuples' comparisons.
+fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(u64, u32)> {
+    let keyed = voxel_keys(positions, valid, spacing);
+    let (lo, hi) = keyed
+        .par_iter()
+        .fold(
+            || (IVec3::MAX, IVec3::MIN),
+            |(lo, hi), &(c, _, _)| (lo.min(c), hi.max(c)),
+        )
+        .reduce(|| (IVec3::MAX, IVec3::MIN), |(a, b), (c, d)| (a.min(c), b.max(d)));
+    const BITS: u32 = 21;
+    let fits = keyed.is_empty() || (hi.as_i64vec3() - lo.as_i64vec3()).max_element() < 1 << BITS;
+    if !fits {
+        return by_voxel_compared(keyed);
+    }
+    let total = |d: f32| {
+        let b = d.to_bits();
+        if b >> 31 == 1 { !b } else { b | 0x8000_0000 }
+    };
+    let mut packed: Vec<u128> = keyed
+        .par_iter()
+        .map(|&(c, d, i)| {
+            let o = (c.as_i64vec3() - lo.as_i64vec3()).as_u64vec3();
+            let voxel = o.x << (2 * BITS) | o.y << BITS | o.z;
+            u128::from(voxel) << 64 | u128::from(total(d)) << 32 | u128::from(i)
+        })
+        .collect();
+    packed.par_sort_unstable();
+    packed.into_par_iter().map(|k| ((k >> 64) as u64, k as u32)).collect()
+}
+
+/// Each valid vertex's voxel (of side `spacing`), squared distance to the voxel's centre and
+/// index, in vertex order.
+fn voxel_keys(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(IVec3, f32, u32)> {
+    positions
         .par_iter()
         .enumerate()
         .filter(|&(i, _)| valid[i])
@@ -65,14 +104,29 @@ fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(IVec3, f32
             let centre = (cell + 0.5) * spacing;
             (cell.as_ivec3(), p.distance_squared(centre), i as u32)
         })
-        .collect();
+        .collect()
+}
+
+/// [`by_voxel`]'s order by comparing the tuples (voxel, distance, index), each voxel keyed by
+/// its rank: for voxels too far apart to pack.
+fn by_voxel_compared(mut keyed: Vec<(IVec3, f32, u32)>) -> Vec<(u64, u32)> {
     keyed.par_sort_unstable_by(|a, b| {
         (a.0.x, a.0.y, a.0.z)
             .cmp(&(b.0.x, b.0.y, b.0.z))
             .then(a.1.total_cmp(&b.1))
             .then(a.2.cmp(&b.2))
     });
+    let mut voxel = 0u64;
     keyed
+        .iter()
+        .enumerate()
+        .map(|(k, &(c, _, i))| {
+            if k > 0 && keyed[k - 1].0 != c {
+                voxel += 1;
+            }
+            (voxel, i)
+        })
+        .collect()
 }
 
 /// [`thin`], and for every vertex the position in the kept list of the vertex kept for its
@@ -81,13 +135,13 @@ fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(IVec3, f32
 pub fn thin_with_owners(positions: &[Vec3], valid: &[bool], spacing: f32) -> (Vec<u32>, Vec<u32>) {
     assert!(spacing > 0.0 && spacing.is_finite(), "spacing must be positive");
     let keyed = by_voxel(positions, valid, spacing);
-    let runs: Vec<&[(IVec3, f32, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
+    let runs: Vec<&[(u64, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
     let mut order: Vec<u32> = (0..runs.len() as u32).collect();
-    order.par_sort_unstable_by_key(|&r| runs[r as usize][0].2);
-    let kept: Vec<u32> = order.iter().map(|&r| runs[r as usize][0].2).collect();
+    order.par_sort_unstable_by_key(|&r| runs[r as usize][0].1);
+    let kept: Vec<u32> = order.iter().map(|&r| runs[r as usize][0].1).collect();
     let mut owner = vec![u32::MAX; positions.len()];
     for (k, &r) in order.iter().enumerate() {
-        for &(_, _, v) in runs[r as usize] {
+        for &(_, v) in runs[r as usize] {
             owner[v as usize] = k as u32;
         }
     }
@@ -419,6 +473,29 @@ impl GrowingGrid {
 mod tests {
     use super::*;
     use crate::fixture::Rng;
+
+    #[test]
+    fn voxels_packed_into_integers_sort_as_their_tuples_compare() {
+        let mut rng = Rng::new(17);
+        // Negative and positive cells, duplicated points (equal distances: the index decides)
+        // and voxels holding several points.
+        let mut points: Vec<Vec3> = (0..3000)
+            .map(|_| Vec3::new(rng.range(-3.0, 4.0), rng.range(-2.0, 2.0), rng.range(-0.5, 1.0)))
+            .collect();
+        points.extend_from_within(..300);
+        let valid: Vec<bool> = (0..points.len()).map(|i| i % 5 != 0).collect();
+        for spacing in [0.05, 0.3, 1.0] {
+            let packed = by_voxel(&points, &valid, spacing);
+            let compared = by_voxel_compared(voxel_keys(&points, &valid, spacing));
+            assert_eq!(packed.len(), compared.len());
+            assert!(
+                packed.iter().zip(&compared).all(|(a, b)| a.1 == b.1),
+                "spacing {spacing}"
+            );
+            let runs = |v: &[(u64, u32)]| v.chunk_by(|a, b| a.0 == b.0).map(<[_]>::len).collect::<Vec<_>>();
+            assert_eq!(runs(&packed), runs(&compared), "spacing {spacing}");
+        }
+    }
 
     #[test]
     fn thinning_keeps_one_valid_vertex_per_voxel_nearest_its_centre() {
