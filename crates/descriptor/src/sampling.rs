@@ -52,6 +52,67 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
     kept
 }
 
+/// Cells as 63-bit integers that order as their coordinates do, most significant axis first:
+/// each axis's offset from the least cell, 21 bits apiece. Integers sort faster than tuples
+/// compare; at 1M vertices a scale sorts several lists of cells (its thinnings, its grids).
+#[derive(Clone, Copy)]
+struct CellKeys {
+    lo: IVec3,
+    /// The axes from the most significant.
+    axes: [usize; 3],
+}
+
+impl CellKeys {
+    const BITS: u32 = 21;
+
+    /// The keys of cells from `cells`, or `None` when they span too many along an axis (two
+    /// million).
+    fn of(cells: impl ParallelIterator<Item = IVec3>, axes: [usize; 3]) -> Option<Self> {
+        let (lo, hi) = cells
+            .fold(|| (IVec3::MAX, IVec3::MIN), |(lo, hi), c| (lo.min(c), hi.max(c)))
+            .reduce(|| (IVec3::MAX, IVec3::MIN), |(a, b), (c, d)| (a.min(c), b.max(d)));
+        let fits = lo.cmpgt(hi).any() || (hi.as_i64vec3() - lo.as_i64vec3()).max_element() < 1 << Self::BITS;
+        fits.then_some(Self { lo, axes })
+    }
+
+    #[inline]
+    fn key(&self, c: IVec3) -> u64 {
+        let o = (c.as_i64vec3() - self.lo.as_i64vec3()).as_u64vec3();
+        let [a, b, c] = self.axes.map(|k| o[k]);
+        a << (2 * Self::BITS) | b << Self::BITS | c
+    }
+
+    #[inline]
+    fn cell(&self, key: u64) -> IVec3 {
+        let mask = (1u64 << Self::BITS) - 1;
+        let parts = [key >> (2 * Self::BITS), (key >> Self::BITS) & mask, key & mask];
+        let mut o = IVec3::ZERO;
+        for (k, &axis) in self.axes.iter().enumerate() {
+            o[axis] = parts[k] as i32;
+        }
+        self.lo + o
+    }
+}
+
+/// `keyed` (cell, index) sorted by cell, the axes from the most significant as `axes` says,
+/// then by index.
+pub(crate) fn sorted_by_cell(mut keyed: Vec<(IVec3, u32)>, axes: [usize; 3]) -> Vec<(IVec3, u32)> {
+    let Some(keys) = CellKeys::of(keyed.par_iter().map(|&(c, _)| c), axes) else {
+        keyed.par_sort_unstable_by_key(|&(k, i)| (k[axes[0]], k[axes[1]], k[axes[2]], i));
+        return keyed;
+    };
+    let mut packed: Vec<u128> = keyed
+        .par_iter()
+        .map(|&(c, i)| u128::from(keys.key(c)) << 64 | u128::from(i))
+        .collect();
+    drop(keyed);
+    packed.par_sort_unstable();
+    packed
+        .into_par_iter()
+        .map(|k| (keys.cell((k >> 64) as u64), k as u32))
+        .collect()
+}
+
 /// The valid vertices with their voxel (of side `spacing`), sorted by voxel (x, then y, then
 /// z), then by squared distance to the voxel's centre, then by index: a voxel's vertices are
 /// one run, the one [`thin`] keeps first. Each comes as (its voxel's key, its index); keys
@@ -64,30 +125,18 @@ pub fn thin(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<u32> {
 /// sources, the receivers); the integers sort faster than the tuples' comparisons.
 fn by_voxel(positions: &[Vec3], valid: &[bool], spacing: f32) -> Vec<(u64, u32)> {
     let keyed = voxel_keys(positions, valid, spacing);
-    let (lo, hi) = keyed
-        .par_iter()
-        .fold(
-            || (IVec3::MAX, IVec3::MIN),
-            |(lo, hi), &(c, _, _)| (lo.min(c), hi.max(c)),
-        )
-        .reduce(|| (IVec3::MAX, IVec3::MIN), |(a, b), (c, d)| (a.min(c), b.max(d)));
-    const BITS: u32 = 21;
-    let fits = keyed.is_empty() || (hi.as_i64vec3() - lo.as_i64vec3()).max_element() < 1 << BITS;
-    if !fits {
+    let Some(keys) = CellKeys::of(keyed.par_iter().map(|&(c, _, _)| c), [0, 1, 2]) else {
         return by_voxel_compared(keyed);
-    }
+    };
     let total = |d: f32| {
         let b = d.to_bits();
         if b >> 31 == 1 { !b } else { b | 0x8000_0000 }
     };
     let mut packed: Vec<u128> = keyed
         .par_iter()
-        .map(|&(c, d, i)| {
-            let o = (c.as_i64vec3() - lo.as_i64vec3()).as_u64vec3();
-            let voxel = o.x << (2 * BITS) | o.y << BITS | o.z;
-            u128::from(voxel) << 64 | u128::from(total(d)) << 32 | u128::from(i)
-        })
+        .map(|&(c, d, i)| u128::from(keys.key(c)) << 64 | u128::from(total(d)) << 32 | u128::from(i))
         .collect();
+    drop(keyed);
     packed.par_sort_unstable();
     packed.into_par_iter().map(|k| ((k >> 64) as u64, k as u32)).collect()
 }
@@ -168,13 +217,12 @@ pub struct PointGrid {
 /// Each point's cell (of side `cell`) with its index, sorted by cell (z, then y, then x),
 /// then index: a cell's points are one run, in index order.
 pub fn by_cell(points: &[Vec3], cell: f32) -> Vec<(IVec3, u32)> {
-    let mut keyed: Vec<(IVec3, u32)> = points
+    let keyed: Vec<(IVec3, u32)> = points
         .par_iter()
         .enumerate()
         .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
         .collect();
-    keyed.par_sort_unstable_by_key(|&(k, i)| (k.z, k.y, k.x, i));
-    keyed
+    sorted_by_cell(keyed, [2, 1, 0])
 }
 
 impl PointGrid {
@@ -475,7 +523,7 @@ mod tests {
     use crate::fixture::Rng;
 
     #[test]
-    fn voxels_packed_into_integers_sort_as_their_tuples_compare() {
+    fn cells_packed_into_integers_sort_as_their_tuples_compare() {
         let mut rng = Rng::new(17);
         // Negative and positive cells, duplicated points (equal distances: the index decides)
         // and voxels holding several points.
@@ -494,6 +542,20 @@ mod tests {
             );
             let runs = |v: &[(u64, u32)]| v.chunk_by(|a, b| a.0 == b.0).map(<[_]>::len).collect::<Vec<_>>();
             assert_eq!(runs(&packed), runs(&compared), "spacing {spacing}");
+            let cells: Vec<(IVec3, u32)> = points
+                .iter()
+                .enumerate()
+                .map(|(i, &p)| ((p / spacing).floor().as_ivec3(), i as u32))
+                .collect();
+            for axes in [[2, 1, 0], [0, 1, 2]] {
+                let mut expected = cells.clone();
+                expected.sort_by_key(|&(k, i)| (k[axes[0]], k[axes[1]], k[axes[2]], i));
+                assert_eq!(
+                    sorted_by_cell(cells.clone(), axes),
+                    expected,
+                    "spacing {spacing}, axes {axes:?}"
+                );
+            }
         }
     }
 
