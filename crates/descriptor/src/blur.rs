@@ -325,14 +325,8 @@ fn blur_at(
     let r2 = eps * eps;
     let mut out = Vec::with_capacity(receivers.len());
     for (c, chunk) in receivers.chunks(RECEIVER_CHUNK * 8).enumerate() {
-        let part = grid.map_receivers(chunk, |near: &mut SourceScratch, i, candidates| {
-            let p = chunk[i];
-            near.weigh(
-                candidates,
-                |j| points[j as usize].distance_squared(p),
-                r2,
-                minus_inv_two_sigma2,
-            );
+        let part = grid.map_receivers(points, chunk, |near: &mut SourceScratch, i, candidates| {
+            near.weigh(candidates, chunk[i], r2, minus_inv_two_sigma2);
             let mut sum = [0f32; MOMENTS];
             let mut total = 0f32;
             for (&j, &w) in near.sources.iter().zip(&near.weights) {
@@ -496,17 +490,21 @@ pub(crate) struct SourceScratch {
     pub sources: Vec<u32>,
     /// Their squared distances, then (after [`SourceScratch::weigh`]) their weights.
     pub weights: Vec<f32>,
+    /// Every candidate's squared distance.
+    all: Vec<f32>,
 }
 
 impl SourceScratch {
-    /// Keeps the candidates whose squared distance (`d2`) is at most `r2`, each with the weight
-    /// `exp(d2 * minus_inv_two_sigma2)`, four at a time ([`exp_0_to_minus_2`]: the exponent
-    /// lies in [-2, 0] when `r2 * minus_inv_two_sigma2 = -2`).
-    pub fn weigh(&mut self, candidates: &[u32], d2: impl Fn(u32) -> f32, r2: f32, minus_inv_two_sigma2: f32) {
+    /// Keeps the points of `near` whose squared distance to `p` is at most `r2`, each with the
+    /// weight `exp(d2 * minus_inv_two_sigma2)`, four at a time ([`exp_0_to_minus_2`]: the
+    /// exponent lies in [-2, 0] when `r2 * minus_inv_two_sigma2 = -2`). The distances are
+    /// computed from the coordinates in a row ([`crate::sampling::NearPoints::distances_squared`]), then the points
+    /// within the radius kept.
+    pub fn weigh(&mut self, near: &crate::sampling::NearPoints, p: Vec3, r2: f32, minus_inv_two_sigma2: f32) {
         self.sources.clear();
         self.weights.clear();
-        for &j in candidates {
-            let d = d2(j);
+        near.distances_squared(p, &mut self.all);
+        for (&j, &d) in near.indices.iter().zip(&self.all) {
             if d <= r2 {
                 self.sources.push(j);
                 self.weights.push(d);

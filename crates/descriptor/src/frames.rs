@@ -244,7 +244,7 @@ fn frames_at(
     let minus_inv_two_sigma2 = -2.0 / (radius * radius);
     let r2 = radius * radius;
     let receivers: Vec<Vec3> = targets.iter().map(|&v| positions[v as usize]).collect();
-    let row = |near: &mut SourceScratch, i: usize, candidates: &[u32]| {
+    let row = |near: &mut SourceScratch, i: usize, candidates: &crate::sampling::NearPoints| {
         let v = targets[i] as usize;
         let own = ring_normals[v];
         if own == Vec3::ZERO {
@@ -252,12 +252,7 @@ fn frames_at(
         }
         let p = positions[v];
         // Each source within the radius with its Gaussian weight, computed once for both passes.
-        near.weigh(
-            candidates,
-            |j| points[j as usize].distance_squared(p),
-            r2,
-            minus_inv_two_sigma2,
-        );
+        near.weigh(candidates, p, r2, minus_inv_two_sigma2);
         let near = near.sources.iter().zip(&near.weights).map(|(&j, &w)| (j, f64::from(w)));
         // Pass 1: the sources in the vertex's own hemisphere.
         let mut sum = glam::DVec3::ZERO;
@@ -318,7 +313,7 @@ fn frames_at(
         let t1 = (t1 - n * n.dot(t1)).normalize();
         (n, t1, n.cross(t1), FrameKind::Principal)
     };
-    grid.map_receivers_reporting(&receivers, row, progress)
+    grid.map_receivers_reporting(&points, &receivers, row, progress)
 }
 
 /// Relative spread `|l1 - l2| / (l1 + l2 + ...)` of the normals' tangent components below which

@@ -394,21 +394,50 @@ impl PointGrid {
     }
 }
 
+/// The points a receiver's cell looks at ([`PointGrid::map_receivers`]): their indices and,
+/// one array each, their coordinates, in the same order.
+#[derive(Default)]
+pub struct NearPoints {
+    /// The points' indices (into the slice the grid was made over).
+    pub indices: Vec<u32>,
+    /// Their x coordinates.
+    pub x: Vec<f32>,
+    /// Their y coordinates.
+    pub y: Vec<f32>,
+    /// Their z coordinates.
+    pub z: Vec<f32>,
+}
+
+impl NearPoints {
+    /// The squared distance from `p` of each point, into `out` (cleared first): the floats
+    /// `Vec3::distance_squared` gives (`(x - p.x)^2 + (y - p.y)^2 + (z - p.z)^2` in that
+    /// order), four at a time in the compiled loop.
+    pub fn distances_squared(&self, p: Vec3, out: &mut Vec<f32>) {
+        out.clear();
+        out.extend(self.x.iter().zip(&self.y).zip(&self.z).map(|((&x, &y), &z)| {
+            let (dx, dy, dz) = (x - p.x, y - p.y, z - p.z);
+            dx * dx + dy * dy + dz * dz
+        }));
+    }
+}
+
 impl PointGrid {
-    /// `f(scratch, i, candidates)` for every receiver `i`, in parallel, in receiver order: the
-    /// candidates are the points of the 27 cells around the receiver's cell, in the order of
-    /// [`PointGrid::for_each_within`] (cells in (z, y, x) order, then by index). With a radius
-    /// of at most the cell side, the candidates within it are exactly those
-    /// [`PointGrid::for_each_within`] visits, in the same order. Receivers are grouped by cell,
-    /// so the cell lookups are made once per occupied cell, not once per receiver; `scratch`
-    /// is one `S::default()` per cell, for `f`'s buffers (its contents carry nothing that
-    /// `f` may rely on).
+    /// `f(scratch, i, near)` for every receiver `i`, in parallel, in receiver order: `near`
+    /// holds the points of the 27 cells around the receiver's cell (`points` is the slice the
+    /// grid was made over), in the order of [`PointGrid::for_each_within`] (cells in (z, y,
+    /// x) order, then by index), with their coordinates. With a radius of at most the cell
+    /// side, the points within it are exactly those [`PointGrid::for_each_within`] visits, in
+    /// the same order. Receivers are grouped by cell, so the cell lookups and the copy of the
+    /// coordinates (from the grid's [`Slots`], in a row) are made once per occupied cell, not
+    /// once per receiver; `scratch` is one `S::default()` per cell, for `f`'s buffers (its
+    /// contents carry nothing that `f` may rely on).
     pub fn map_receivers<S: Default, T: Send>(
         &self,
+        points: &[Vec3],
         receivers: &[Vec3],
-        f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
+        f: impl Fn(&mut S, usize, &NearPoints) -> T + Sync,
     ) -> Vec<T> {
-        self.map_receivers_reporting(receivers, f, &mut |_| true)
+        self.map_receivers_reporting(points, receivers, f, &mut |_| true)
             .expect("the progress callback never stops the work")
     }
 
@@ -417,10 +446,12 @@ impl PointGrid {
     /// it returns false. The results are the same whatever the pieces.
     pub fn map_receivers_reporting<S: Default, T: Send>(
         &self,
+        points: &[Vec3],
         receivers: &[Vec3],
-        f: impl Fn(&mut S, usize, &[u32]) -> T + Sync,
+        f: impl Fn(&mut S, usize, &NearPoints) -> T + Sync,
         progress: &mut dyn FnMut(f32) -> bool,
     ) -> Option<Vec<T>> {
+        let slots = self.slots(points);
         let keyed = by_cell(receivers, self.cell);
         let runs: Vec<&[(IVec3, u32)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
         let mut out: Vec<(u32, T)> = Vec::with_capacity(receivers.len());
@@ -437,17 +468,21 @@ impl PointGrid {
                 .par_iter()
                 .flat_map_iter(|run| {
                     let c = run[0].0;
-                    let mut candidates = Vec::new();
+                    let mut near = NearPoints::default();
                     for z in -1..=1 {
                         for y in -1..=1 {
                             for (a, b) in self.row(c.y + y, c.z + z, c.x - 1, c.x + 1) {
-                                candidates.extend_from_slice(&self.order[a as usize..b as usize]);
+                                let (a, b) = (a as usize, b as usize);
+                                near.indices.extend_from_slice(&self.order[a..b]);
+                                near.x.extend_from_slice(&slots.x[a..b]);
+                                near.y.extend_from_slice(&slots.y[a..b]);
+                                near.z.extend_from_slice(&slots.z[a..b]);
                             }
                         }
                     }
                     let mut scratch = S::default();
                     run.iter()
-                        .map(|&(_, i)| (i, f(&mut scratch, i as usize, &candidates)))
+                        .map(|&(_, i)| (i, f(&mut scratch, i as usize, &near)))
                         .collect::<Vec<_>>()
                 })
                 .collect();
@@ -624,11 +659,17 @@ mod tests {
         let receivers: Vec<Vec3> = (0..400)
             .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
             .collect();
-        let grouped = grid.map_receivers(&receivers, |_: &mut (), i, candidates| {
-            candidates
+        let grouped = grid.map_receivers(&points, &receivers, |_: &mut (), i, near| {
+            let mut d2 = Vec::new();
+            near.distances_squared(receivers[i], &mut d2);
+            for (&j, &d) in near.indices.iter().zip(&d2) {
+                assert_eq!(d, points[j as usize].distance_squared(receivers[i]), "the same float");
+            }
+            near.indices
                 .iter()
-                .copied()
-                .filter(|&j| points[j as usize].distance_squared(receivers[i]) <= 0.7f32 * 0.7)
+                .zip(&d2)
+                .filter(|&(_, &d)| d <= 0.7f32 * 0.7)
+                .map(|(&j, _)| j)
                 .collect::<Vec<u32>>()
         });
         for (i, p) in receivers.iter().enumerate() {
