@@ -498,8 +498,9 @@ impl SourceScratch {
     /// Keeps the points of `near` whose squared distance to `p` is at most `r2`, each with the
     /// weight `exp(d2 * minus_inv_two_sigma2)`, four at a time ([`exp_0_to_minus_2`]: the
     /// exponent lies in [-2, 0] when `r2 * minus_inv_two_sigma2 = -2`). The distances are
-    /// computed from the coordinates in a row ([`crate::sampling::NearPoints::distances_squared`]), then the points
-    /// within the radius kept.
+    /// computed from the coordinates in a row
+    /// ([`crate::sampling::NearPoints::distances_squared`]), then the points within the
+    /// radius kept.
     pub fn weigh(&mut self, near: &crate::sampling::NearPoints, p: Vec3, r2: f32, minus_inv_two_sigma2: f32) {
         self.sources.clear();
         self.weights.clear();
