@@ -144,6 +144,60 @@ pub enum InvalidBvh {
     TwoParents(usize),
 }
 
+/// obvhs's build of the tree over `triangles`.
+fn build_tree(triangles: &[Triangle]) -> Bvh2 {
+    if triangles.is_empty() {
+        return Bvh2::default();
+    }
+    let mut build_time = Duration::ZERO;
+    obvhs::bvh2::builder::build_bvh2_from_tris(triangles, BvhBuildParams::fast_build(), &mut build_time)
+}
+
+/// [`build_tree`] on a thread of its own, in a pool as large as the caller's (the caller's
+/// pool waits meanwhile; the tree's shape changes no result, since every query is by box and
+/// every test after it exact),
+/// reporting every [`TICK`] and giving up on a cancel: `None` then, while the thread finishes
+/// and drops its tree. Where no thread can be started, the tree is built here.
+fn build_tree_cancellable(
+    triangles: &std::sync::Arc<Vec<Triangle>>,
+    progress: &(dyn Fn(f32) + Sync),
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Option<Bvh2> {
+    let (send, receive) = std::sync::mpsc::channel();
+    let threads = rayon::current_num_threads();
+    let shared = std::sync::Arc::clone(triangles);
+    let started = std::thread::Builder::new().name("bvh build".into()).spawn(move || {
+        let tree = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+            Ok(pool) => pool.install(|| build_tree(&shared)),
+            Err(_) => build_tree(&shared),
+        };
+        // The receiver is gone after a cancel: the tree is dropped here.
+        let _ = send.send(tree);
+    });
+    if started.is_err() {
+        return Some(build_tree(triangles));
+    }
+    // About the seconds the tree takes on this project's 2-core machine: it only shapes the
+    // bar, which stays below the next phase's 0.85 until the tree is done.
+    let expected = 5e-7 * triangles.len() as f64;
+    let start = std::time::Instant::now();
+    loop {
+        if cancelled() {
+            return None;
+        }
+        match receive.recv_timeout(TICK) {
+            Ok(tree) => return Some(tree),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                let share = 1.0 - (-start.elapsed().as_secs_f64() / expected).exp();
+                progress(0.3 + 0.55 * share as f32);
+            }
+            // The thread ended without a tree (it panicked inside obvhs): build it here, where
+            // the same panic is the caller's to see.
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Some(build_tree(triangles)),
+        }
+    }
+}
+
 /// How often [`TriangleBvh::build_reporting`] reports while the tree is built.
 pub const TICK: Duration = Duration::from_millis(250);
 
@@ -159,9 +213,22 @@ impl TriangleBvh {
 
     /// [`TriangleBvh::build`], telling `progress` the share done (0 to 1) after each of its
     /// phases (the faces kept, the tree built, its triangles laid out) and, while the tree is
-    /// built (obvhs's one call: seconds at 5M vertices), every [`TICK`] from a thread beside it,
-    /// with a share estimated from the time the build has taken so far.
+    /// built (obvhs's one call: seconds at 5M vertices), every [`TICK`], with a share
+    /// estimated from the time the build has taken so far.
     pub fn build_reporting(mesh: &Mesh, progress: &(dyn Fn(f32) + Sync)) -> Self {
+        Self::build_cancellable(mesh, progress, &|| false).expect("a build nobody cancels ends")
+    }
+
+    /// [`TriangleBvh::build_reporting`] that stops with `None` once `cancelled` returns true:
+    /// it is asked between the phases and, while obvhs builds the tree, every [`TICK`]. That
+    /// one call cannot be stopped (3-4 s at 5M vertices), so a large tree is built on a thread
+    /// of its own, in a pool of as many threads as the caller's, and a cancel returns at the
+    /// next tick and leaves that thread to finish and drop its tree.
+    pub fn build_cancellable(
+        mesh: &Mesh,
+        progress: &(dyn Fn(f32) + Sync),
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Option<Self> {
         let tris = mesh.triangles();
         let keep: Vec<u8> = (0..tris.len())
             .into_par_iter()
@@ -191,6 +258,9 @@ impl TriangleBvh {
             })
             .collect();
         progress(0.1);
+        if cancelled() {
+            return None;
+        }
         keyed.par_sort_unstable();
         let mut duplicate = vec![false; tris.len()];
         for pair in keyed.windows(2) {
@@ -213,37 +283,15 @@ impl TriangleBvh {
                 }
             }
         }
-        let triangles = simd_triangles(&corners);
+        let triangles = std::sync::Arc::new(simd_triangles(&corners));
         progress(0.3);
-        let mut bvh = if triangles.is_empty() {
-            Bvh2::default()
+        if cancelled() {
+            return None;
+        }
+        let mut bvh = if triangles.len() < TICKING_TRIANGLES {
+            build_tree(&triangles)
         } else {
-            let build = || {
-                let mut build_time = Duration::ZERO;
-                obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BvhBuildParams::fast_build(), &mut build_time)
-            };
-            if triangles.len() < TICKING_TRIANGLES {
-                build()
-            } else {
-                let (finished, ticks) = std::sync::mpsc::channel::<()>();
-                // About the seconds the tree takes on this project's 2-core machine: it only
-                // shapes the bar, which stays below the next phase's 0.85 until the tree is done.
-                let expected = 5e-7 * triangles.len() as f64;
-                std::thread::scope(|scope| {
-                    // The build runs here, on the caller's thread (inside rayon's pool it uses
-                    // every thread); the ticker beside it only waits and reports.
-                    scope.spawn(move || {
-                        let start = std::time::Instant::now();
-                        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = ticks.recv_timeout(TICK) {
-                            let share = 1.0 - (-start.elapsed().as_secs_f64() / expected).exp();
-                            progress(0.3 + 0.55 * share as f32);
-                        }
-                    });
-                    let bvh = build();
-                    drop(finished);
-                    bvh
-                })
-            }
+            build_tree_cancellable(&triangles, progress, cancelled)?
         };
         progress(0.85);
         // Lay the triangles out in the BVH's leaf order, so that a leaf's triangles are
@@ -255,7 +303,7 @@ impl TriangleBvh {
         bvh.primitive_indices = (0..order.len() as u32).collect();
         let built = Self::assemble(bvh, corners, face, simd, dropped);
         progress(1.0);
-        built
+        Some(built)
     }
 
     /// The BVH with its triangles in leaf order, as the builder and the cache both end.

@@ -155,6 +155,33 @@ fn a_bvh_rebuilt_from_its_parts_gives_the_same_heightmaps_and_bad_parts_are_refu
 }
 
 #[test]
+fn a_bvh_build_stops_at_a_cancel_in_every_phase_and_is_the_same_tree_without_one() {
+    // Over the size from which obvhs's call runs on a thread of its own.
+    let fixture = Fixture::generate(5, 4, 4, 120_000);
+    let mesh = &fixture.mesh;
+    assert!(mesh.triangles().len() >= 200_000, "{} faces", mesh.triangles().len());
+    let whole = TriangleBvh::build(mesh).to_parts();
+    let asked = std::sync::atomic::AtomicUsize::new(0);
+    let never = TriangleBvh::build_cancellable(mesh, &|_| {}, &|| {
+        asked.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        false
+    })
+    .expect("not cancelled");
+    assert_eq!(never.to_parts(), whole);
+    // Two checks between phases, then one before each wait for the tree.
+    let checks = asked.into_inner();
+    assert!(checks >= 3, "asked {checks} times");
+    for stop_at in 1..=3 {
+        let asked = std::sync::atomic::AtomicUsize::new(0);
+        let built = TriangleBvh::build_cancellable(mesh, &|_| {}, &|| {
+            asked.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1 >= stop_at
+        });
+        assert!(built.is_none(), "a cancel at check {stop_at} was not honoured");
+        assert_eq!(asked.into_inner(), stop_at, "nothing is asked after the cancel");
+    }
+}
+
+#[test]
 fn a_plane_gives_zeros_and_misses_past_its_edge() {
     let mesh = crate::frames::tests::grid_mesh(41, |_, _| 0.0);
     let bvh = TriangleBvh::build(&mesh);
