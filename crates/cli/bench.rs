@@ -54,6 +54,20 @@ fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// The resident memory now, in MiB (`VmRSS`).
+fn rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// Starts [`peak_rss_mib`] again from the resident memory now (Linux: `clear_refs` 5), so
+/// that a later stage's peak is its own; false where that cannot be done.
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// CPU seconds this process has used (user and system, all threads), from `/proc/self/stat`
 /// (in USER_HZ ticks, 100 per second on Linux); `None` off Linux.
 fn cpu_secs() -> Option<f64> {
@@ -342,6 +356,9 @@ fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>], brute_force: bool
     use sample_descriptor::knn::{DEFAULT_K, Index, knn};
     use sample_descriptor::scales::SEPARATION;
     let positions = mesh.positions();
+    // The stages' own peak: resident memory starts from what the feature space holds.
+    let before = rss_mib().unwrap_or(f64::NAN);
+    let own_peak = reset_peak_rss();
     let (mut tree_total, mut brute_total) = (0.0, 0.0);
     for view in views {
         let sep = SEPARATION * view.eps;
@@ -380,7 +397,14 @@ fn repeats(mesh: &Mesh, bvh: &TriangleBvh, views: &[View<'_>], brute_force: bool
         _ => String::new(),
     };
     say!("  repeats {secs:.3} s{cpu}: groups of {sizes:?}");
-    say!("  peak memory {:.0} MiB", peak_rss_mib().unwrap_or(f64::NAN));
+    if own_peak {
+        say!(
+            "  peak memory during knn and repeats {:.0} MiB (resident before them {before:.0} MiB)",
+            peak_rss_mib().unwrap_or(f64::NAN)
+        );
+    } else {
+        say!("  peak memory {:.0} MiB", peak_rss_mib().unwrap_or(f64::NAN));
+    }
     Ok(())
 }
 

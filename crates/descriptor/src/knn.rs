@@ -102,7 +102,7 @@ pub fn knn(
 ) -> Result<Neighbours, DescriptorError> {
     let centres = centres(positions, view, CENTRE_SPACING);
     let exact: Vec<Moments> = centres.iter().map(|&v| view.descriptors[v as usize]).collect();
-    let points = snapped(&exact);
+    let points = on_principal_axes(&snapped(&exact));
     let places: Vec<Vec3> = centres.iter().map(|&v| positions[v as usize]).collect();
     let k = k.max(1);
     let mut lists = vec![(u32::MAX, f32::INFINITY); centres.len() * k];
@@ -159,6 +159,108 @@ fn snapped(exact: &[Moments]) -> Vec<Moments> {
         return exact.to_vec();
     }
     exact.par_iter().map(|z| z.map(|x| (x / step).round() * step)).collect()
+}
+
+/// The ranked descriptors turned onto their principal axes, the axis of largest variance
+/// first (an orthonormal rotation, so distances are kept up to rounding; both indices rank by
+/// the same turned points, so their lists stay equal). The 25 moments vary together (the
+/// descriptors are a smooth function of a 2-dimensional surface), and axis-aligned splits
+/// of the tree over the raw moments cut across that spread; on the principal axes the first
+/// few dimensions hold most of it, so the tree's splits and the partial distances' first
+/// terms ([`distance2_within`]) prune more. The covariance is summed in one fixed order,
+/// so the rotation does not depend on the thread count.
+pub(crate) fn on_principal_axes(points: &[Moments]) -> Vec<Moments> {
+    if points.len() < 2 {
+        return points.to_vec();
+    }
+    let n = points.len() as f64;
+    let mut mean = [0f64; MOMENTS];
+    for p in points {
+        for m in 0..MOMENTS {
+            mean[m] += f64::from(p[m]);
+        }
+    }
+    mean.iter_mut().for_each(|x| *x /= n);
+    let mut cov = [[0f64; MOMENTS]; MOMENTS];
+    for p in points {
+        let d: [f64; MOMENTS] = std::array::from_fn(|m| f64::from(p[m]) - mean[m]);
+        for a in 0..MOMENTS {
+            for b in a..MOMENTS {
+                cov[a][b] += d[a] * d[b];
+            }
+        }
+    }
+    for a in 0..MOMENTS {
+        for b in 0..a {
+            cov[a][b] = cov[b][a];
+        }
+    }
+    let axes = eigenvectors_by_eigenvalue(cov);
+    let axes: [[f32; MOMENTS]; MOMENTS] = std::array::from_fn(|a| std::array::from_fn(|m| axes[a][m] as f32));
+    points
+        .par_iter()
+        .map(|p| {
+            std::array::from_fn(|a| {
+                let mut s = 0f32;
+                for m in 0..MOMENTS {
+                    s += axes[a][m] * p[m];
+                }
+                s
+            })
+        })
+        .collect()
+}
+
+/// The unit eigenvectors of a symmetric matrix (rows of the result), largest eigenvalue first
+/// (ties: the lower original axis): cyclic Jacobi rotations until the off-diagonal part is
+/// negligible.
+fn eigenvectors_by_eigenvalue(mut a: [[f64; MOMENTS]; MOMENTS]) -> [[f64; MOMENTS]; MOMENTS] {
+    let mut v = [[0f64; MOMENTS]; MOMENTS];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    let scale: f64 = (0..MOMENTS).map(|i| a[i][i].abs()).sum::<f64>().max(f64::MIN_POSITIVE);
+    for _sweep in 0..64 {
+        let off: f64 = (0..MOMENTS)
+            .flat_map(|p| ((p + 1)..MOMENTS).map(move |q| (p, q)))
+            .map(|(p, q)| a[p][q] * a[p][q])
+            .sum();
+        if off.sqrt() <= 1e-13 * scale {
+            break;
+        }
+        for p in 0..MOMENTS {
+            for q in (p + 1)..MOMENTS {
+                if a[p][q].abs() <= f64::MIN_POSITIVE {
+                    continue;
+                }
+                // The rotation in the (p, q) plane that zeroes a[p][q].
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..MOMENTS {
+                    let (akp, akq) = (a[k][p], a[k][q]);
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..MOMENTS {
+                    let (apk, aqk) = (a[p][k], a[q][k]);
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for row in v.iter_mut() {
+                    let (vp, vq) = (row[p], row[q]);
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    // Column i of `v` is the eigenvector of eigenvalue a[i][i].
+    let mut order: Vec<usize> = (0..MOMENTS).collect();
+    order.sort_by(|&i, &j| a[j][j].total_cmp(&a[i][i]).then(i.cmp(&j)));
+    std::array::from_fn(|r| std::array::from_fn(|m| v[m][order[r]]))
 }
 
 /// [`squared_distance`] if it does not exceed `bound`: the sum is abandoned once a partial sum

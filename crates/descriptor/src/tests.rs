@@ -987,6 +987,40 @@ fn repeats_report() {
 /// level of a feature space; each list is ascending, never holds its centre or a centre
 /// within the separation, and is the same whatever the thread count.
 #[test]
+fn descriptors_on_their_principal_axes_keep_their_distances_with_the_largest_variance_first() {
+    // Points spread along a few mixed directions of the 25 moments, as descriptors are.
+    let mut rng = Rng::new(17);
+    let directions: Vec<[f32; MOMENTS]> = (0..3).map(|_| std::array::from_fn(|_| rng.range(-1.0, 1.0))).collect();
+    let points: Vec<crate::zernike::Moments> = (0..2000)
+        .map(|_| {
+            let w = [rng.range(-3.0, 3.0), rng.range(-1.0, 1.0), rng.range(-0.3, 0.3)];
+            std::array::from_fn(|m| (0..3).map(|d| w[d] * directions[d][m]).sum::<f32>() + rng.range(-0.01, 0.01))
+        })
+        .collect();
+    let turned = crate::knn::on_principal_axes(&points);
+    let d2 = |a: &[f32; MOMENTS], b: &[f32; MOMENTS]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f32>();
+    for i in 0..200 {
+        let (a, b) = (i, (i * 7 + 13) % points.len());
+        let (before, after) = (d2(&points[a], &points[b]).sqrt(), d2(&turned[a], &turned[b]).sqrt());
+        assert!(
+            (before - after).abs() <= 1e-4 * before.max(1.0),
+            "{before} against {after}"
+        );
+    }
+    let variance = |m: usize| {
+        let mean = turned.iter().map(|p| p[m]).sum::<f32>() / turned.len() as f32;
+        turned.iter().map(|p| (p[m] - mean).powi(2)).sum::<f32>() / turned.len() as f32
+    };
+    let v: Vec<f32> = (0..MOMENTS).map(variance).collect();
+    assert!(
+        v.windows(2).all(|w| w[0] >= w[1] * 0.999),
+        "variances not descending: {v:?}"
+    );
+    // Three directions hold nearly all of the spread.
+    assert!(v[3..].iter().sum::<f32>() < 0.01 * v[..3].iter().sum::<f32>(), "{v:?}");
+}
+
+#[test]
 fn the_knn_tree_equals_the_brute_force_and_keeps_the_separation() {
     use crate::knn::{Index, knn};
     let fixture = Fixture::generate(9, 4, 4, 12_000);
