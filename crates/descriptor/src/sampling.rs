@@ -212,83 +212,6 @@ pub struct PointGrid {
     cells: Vec<(i32, u32, u32)>,
     /// For each occupied (y, z) row, its range in `cells`.
     rows: CellMap<(u32, u32)>,
-    /// Where the grid's box of cells is small enough, every cell's first place in `order`.
-    dense: Option<DenseCells>,
-}
-
-/// Every cell of a grid's box, occupied or not, with the place in the grid's order of the
-/// first point whose cell comes at or after it (cells in (z, y, x) order): a row's points
-/// with x in `x0..=x1` are then `first[x0]..first[x1 + 1]`, two reads instead of a hash
-/// lookup and a search along the row. A query of one cell's radius reads 9 rows; the
-/// repeats' rankings ask hundreds of millions of them.
-#[derive(Debug)]
-struct DenseCells {
-    /// The least cell of the box.
-    low: IVec3,
-    /// Cells along each axis.
-    size: IVec3,
-    /// `size.x * size.y * size.z + 1` places.
-    first: Vec<u32>,
-}
-
-/// A grid keeps [`DenseCells`] when its box holds at most this many cells per point (and
-/// at least a small table is always allowed: [`DENSE_MIN_CELLS`]): about 4 bytes a cell.
-const DENSE_CELLS_PER_POINT: usize = 8;
-
-/// Cells a grid's dense table may always have, however few its points.
-const DENSE_MIN_CELLS: usize = 1 << 16;
-
-impl DenseCells {
-    /// The table over `cells` (occupied, in (z, y, x) order, with their ranges in the order
-    /// of `points` points), if the box is small enough.
-    fn of(cells: &[(IVec3, u32, u32)], points: usize) -> Option<Self> {
-        let (first_cell, last_cell) = (cells.first()?, cells.last()?);
-        let (mut low, mut high) = (first_cell.0, last_cell.0);
-        for &(k, _, _) in cells {
-            low = low.min(k);
-            high = high.max(k);
-        }
-        let extent = |a: i32, b: i32| (i64::from(b) - i64::from(a) + 1) as u64;
-        let count = extent(low.x, high.x)
-            .saturating_mul(extent(low.y, high.y))
-            .saturating_mul(extent(low.z, high.z));
-        let limit = (points.saturating_mul(DENSE_CELLS_PER_POINT)).max(DENSE_MIN_CELLS) as u64;
-        if count > limit {
-            return None;
-        }
-        // Each extent is at most `limit`, so it fits an i32.
-        let size = high - low + IVec3::ONE;
-        let mut first = vec![0u32; count as usize + 1];
-        first[count as usize] = points as u32;
-        let index = |k: IVec3| {
-            let d = k - low;
-            ((d.z as usize * size.y as usize) + d.y as usize) * size.x as usize + d.x as usize
-        };
-        let mut next = cells.len();
-        for i in (0..count as usize).rev() {
-            if next > 0 && index(cells[next - 1].0) == i {
-                next -= 1;
-            }
-            first[i] = if next < cells.len() {
-                cells[next].1
-            } else {
-                points as u32
-            };
-        }
-        Some(Self { low, size, first })
-    }
-
-    /// The places of row (y, z)'s points with x in `x0..=x1`.
-    #[inline]
-    fn row(&self, y: i32, z: i32, x0: i32, x1: i32) -> std::ops::Range<usize> {
-        let (y, z) = (y - self.low.y, z - self.low.z);
-        let (x0, x1) = ((x0 - self.low.x).max(0), (x1 - self.low.x).min(self.size.x - 1));
-        if y < 0 || z < 0 || y >= self.size.y || z >= self.size.z || x0 > x1 {
-            return 0..0;
-        }
-        let at = ((z as usize * self.size.y as usize) + y as usize) * self.size.x as usize;
-        self.first[at + x0 as usize] as usize..self.first[at + x1 as usize + 1] as usize
-    }
 }
 
 /// Each point's cell (of side `cell`) with its index, sorted by cell (z, then y, then x),
@@ -313,7 +236,6 @@ impl PointGrid {
             cells.push((run[0].0, start as u32, (start + run.len()) as u32));
             start += run.len();
         }
-        let dense = DenseCells::of(&cells, keyed.len());
         let mut rows = CellMap::with_capacity_and_hasher(cells.len() / 8 + 1, Default::default());
         let mut first = 0;
         for row in cells.chunk_by(|a, b| (a.0.y, a.0.z) == (b.0.y, b.0.z)) {
@@ -327,7 +249,6 @@ impl PointGrid {
             order: keyed.into_iter().map(|(_, i)| i).collect(),
             cells: cells.into_iter().map(|(k, a, b)| (k.x, a, b)).collect(),
             rows,
-            dense,
         }
     }
 
@@ -341,14 +262,6 @@ impl PointGrid {
             *i = subset[*i as usize];
         }
         grid
-    }
-
-    /// The same grid answering through its hashed rows alone (the path of a grid whose box
-    /// is too large for [`DenseCells`]).
-    #[cfg(test)]
-    fn without_dense_cells(mut self) -> Self {
-        self.dense = None;
-        self
     }
 
     /// The side of the cells.
@@ -383,28 +296,14 @@ impl PointGrid {
         let hi = ((p + radius) / self.cell).floor().as_ivec3();
         (lo.z..=hi.z).flat_map(move |z| {
             (lo.y..=hi.y).filter_map(move |y| {
-                let range = self.row_range(y, z, lo.x, hi.x);
-                (!range.is_empty()).then_some(range)
+                let mut runs = self.row(y, z, lo.x, hi.x);
+                let (a, mut b) = runs.next()?;
+                if let Some((_, last)) = runs.last() {
+                    b = last;
+                }
+                Some(a as usize..b as usize)
             })
         })
-    }
-
-    /// The places in the order of row (y, z)'s points with x in `x0..=x1` (the row's cells
-    /// are contiguous in the order, in x order: one range from the first such cell's first
-    /// point to the last's last), empty when there are none.
-    #[inline]
-    fn row_range(&self, y: i32, z: i32, x0: i32, x1: i32) -> std::ops::Range<usize> {
-        if let Some(dense) = &self.dense {
-            return dense.row(y, z, x0, x1);
-        }
-        let mut runs = self.row(y, z, x0, x1);
-        let Some((a, mut b)) = runs.next() else {
-            return 0..0;
-        };
-        if let Some((_, last)) = runs.last() {
-            b = last;
-        }
-        a as usize..b as usize
     }
 
     /// Calls `visit(index, squared distance)` for every point within `radius` of `p`, cells in
@@ -572,11 +471,13 @@ impl PointGrid {
                     let mut near = NearPoints::default();
                     for z in -1..=1 {
                         for y in -1..=1 {
-                            let range = self.row_range(c.y + y, c.z + z, c.x - 1, c.x + 1);
-                            near.indices.extend_from_slice(&self.order[range.clone()]);
-                            near.x.extend_from_slice(&slots.x[range.clone()]);
-                            near.y.extend_from_slice(&slots.y[range.clone()]);
-                            near.z.extend_from_slice(&slots.z[range]);
+                            for (a, b) in self.row(c.y + y, c.z + z, c.x - 1, c.x + 1) {
+                                let (a, b) = (a as usize, b as usize);
+                                near.indices.extend_from_slice(&self.order[a..b]);
+                                near.x.extend_from_slice(&slots.x[a..b]);
+                                near.y.extend_from_slice(&slots.y[a..b]);
+                                near.z.extend_from_slice(&slots.z[a..b]);
+                            }
                         }
                     }
                     let mut scratch = S::default();
@@ -734,32 +635,17 @@ mod tests {
         let points: Vec<Vec3> = (0..3000)
             .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
             .collect();
-        let dense = PointGrid::new(&points, 0.7);
-        assert!(dense.dense.is_some(), "a small box keeps its dense table");
-        for grid in [dense, PointGrid::new(&points, 0.7).without_dense_cells()] {
-            grid_queries_are_exact(&grid, &points, &mut rng);
-        }
-        // A box too large for a table, for so few points.
-        let far: Vec<Vec3> = (0..3000)
-            .map(|i| {
-                Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)) * (1 + i % 2) as f32 * 90.0
-            })
-            .collect();
-        assert!(PointGrid::new(&far, 0.7).dense.is_none());
-    }
-
-    fn grid_queries_are_exact(grid: &PointGrid, points: &[Vec3], rng: &mut Rng) {
+        let grid = PointGrid::new(&points, 0.7);
         let growing_radius = 0.7;
         let mut growing = GrowingGrid::new(growing_radius);
         for p in &points[..500] {
             growing.insert(*p);
         }
-        for q in 0..80 {
-            // Some queries beyond the points' box, where the rows lie outside the table.
-            let p = Vec3::new(rng.range(-4.5, 4.5), rng.range(-4.5, 4.5), rng.range(-4.5, 4.5));
+        for q in 0..50 {
+            let p = Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0));
             let r = 0.2 + 0.02 * q as f32;
             let mut found = Vec::new();
-            grid.for_each_within(points, p, r, |i, _| found.push(i));
+            grid.for_each_within(&points, p, r, |i, _| found.push(i));
             found.sort_unstable();
             let expected: Vec<u32> = (0..points.len() as u32)
                 .filter(|&i| points[i as usize].distance_squared(p) <= r * r)
@@ -773,7 +659,7 @@ mod tests {
         let receivers: Vec<Vec3> = (0..400)
             .map(|_| Vec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)))
             .collect();
-        let grouped = grid.map_receivers(points, &receivers, |_: &mut (), i, near| {
+        let grouped = grid.map_receivers(&points, &receivers, |_: &mut (), i, near| {
             let mut d2 = Vec::new();
             near.distances_squared(receivers[i], &mut d2);
             for (&j, &d) in near.indices.iter().zip(&d2) {
@@ -788,7 +674,7 @@ mod tests {
         });
         for (i, p) in receivers.iter().enumerate() {
             let mut one = Vec::new();
-            grid.for_each_within(points, *p, 0.7, |j, _| one.push(j));
+            grid.for_each_within(&points, *p, 0.7, |j, _| one.push(j));
             assert_eq!(grouped[i], one, "receiver {i}");
         }
     }
