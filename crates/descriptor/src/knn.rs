@@ -264,11 +264,13 @@ fn eigenvectors_by_eigenvalue(mut a: [[f64; MOMENTS]; MOMENTS]) -> [[f64; MOMENT
 }
 
 /// [`squared_distance`] if it does not exceed `bound`: the sum is abandoned once a partial sum
-/// exceeds it (partial sums only grow, in floats too), most of it in the first moments,
-/// the low orders, which vary most.
+/// exceeds it (partial sums only grow, in floats too), most of it in the first dimensions,
+/// the principal axes of largest variance ([`on_principal_axes`]). Four first terms measured
+/// faster than eight in three alternating pairs on the 100k fixture (every scale 1.01, 0.92,
+/// 1.09 s against 1.23, 1.13, 1.19 s).
 #[inline]
 fn distance2_within(a: &Moments, b: &Moments, bound: f32) -> Option<f32> {
-    const FIRST: usize = 8;
+    const FIRST: usize = 4;
     let mut s = 0f32;
     for m in 0..FIRST {
         let d = a[m] - b[m];
