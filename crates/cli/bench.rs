@@ -47,17 +47,20 @@ macro_rules! say {
     }};
 }
 
+/// The peak resident memory so far, in MiB (`VmHWM`).
 fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib / 1024.0)
+    status_mib("VmHWM:")
 }
 
 /// The resident memory now, in MiB (`VmRSS`).
 fn rss_mib() -> Option<f64> {
+    status_mib("VmRSS:")
+}
+
+/// A line of `/proc/self/status` in kB (`VmHWM:`, `VmRSS:`), in MiB; `None` off Linux.
+fn status_mib(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
 }

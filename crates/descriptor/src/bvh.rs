@@ -153,11 +153,11 @@ fn build_tree(triangles: &[Triangle]) -> Bvh2 {
     obvhs::bvh2::builder::build_bvh2_from_tris(triangles, BvhBuildParams::fast_build(), &mut build_time)
 }
 
-/// [`build_tree`] on a thread of its own, in a pool as large as the caller's (the caller's
-/// pool waits meanwhile; the tree's shape changes no result, since every query is by box and
-/// every test after it exact),
-/// reporting every [`TICK`] and giving up on a cancel: `None` then, while the thread finishes
-/// and drops its tree. Where no thread can be started, the tree is built here.
+/// [`build_tree`] on a thread of its own, in a pool as large as the caller's, reporting every
+/// [`TICK`] and giving up on a cancel: `None` then, while the thread finishes and drops its
+/// tree. The caller's thread waits meanwhile. The tree's shape changes no result, since every
+/// query is by box and every test after it exact. Where no thread can be started, the tree is
+/// built here.
 fn build_tree_cancellable(
     triangles: &std::sync::Arc<Vec<Triangle>>,
     progress: &(dyn Fn(f32) + Sync),
