@@ -40,12 +40,7 @@ impl SpatialGrid {
     /// Buckets `positions` into cells of side `cell`.
     fn new(positions: &[Vec3], cell: f32) -> Self {
         assert!(cell > 0.0 && cell.is_finite(), "cell size must be positive");
-        let keyed: Vec<(IVec3, u32)> = positions
-            .par_iter()
-            .enumerate()
-            .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
-            .collect();
-        let keyed = crate::sampling::sorted_by_cell(keyed, [0, 1, 2]);
+        let keyed = crate::sampling::by_cell_along(positions, cell, [0, 1, 2]);
         let mut ranges = HashMap::new();
         let mut start = 0;
         for run in keyed.chunk_by(|a, b| a.0 == b.0) {

@@ -96,7 +96,7 @@ impl CellKeys {
 
 /// `keyed` (cell, index) sorted by cell, the axes from the most significant as `axes` says,
 /// then by index.
-pub(crate) fn sorted_by_cell(mut keyed: Vec<(IVec3, u32)>, axes: [usize; 3]) -> Vec<(IVec3, u32)> {
+fn sorted_by_cell(mut keyed: Vec<(IVec3, u32)>, axes: [usize; 3]) -> Vec<(IVec3, u32)> {
     let Some(keys) = CellKeys::of(keyed.par_iter().map(|&(c, _)| c), axes) else {
         keyed.par_sort_unstable_by_key(|&(k, i)| (k[axes[0]], k[axes[1]], k[axes[2]], i));
         return keyed;
@@ -217,12 +217,26 @@ pub struct PointGrid {
 /// Each point's cell (of side `cell`) with its index, sorted by cell (z, then y, then x),
 /// then index: a cell's points are one run, in index order.
 pub fn by_cell(points: &[Vec3], cell: f32) -> Vec<(IVec3, u32)> {
+    by_cell_along(points, cell, [2, 1, 0])
+}
+
+/// [`by_cell`] with the cells ordered by the axes `axes`, the most significant first.
+pub(crate) fn by_cell_along(points: &[Vec3], cell: f32, axes: [usize; 3]) -> Vec<(IVec3, u32)> {
     let keyed: Vec<(IVec3, u32)> = points
         .par_iter()
         .enumerate()
         .map(|(i, &p)| ((p / cell).floor().as_ivec3(), i as u32))
         .collect();
-    sorted_by_cell(keyed, [2, 1, 0])
+    sorted_by_cell(keyed, axes)
+}
+
+/// The squared distance from `p` to the point (x, y, z): the float `Vec3::distance_squared`
+/// gives (`(x - p.x)^2 + (y - p.y)^2 + (z - p.z)^2` in that order), for loops over
+/// coordinates kept one array each, which the compiler runs four points at a time.
+#[inline(always)]
+fn distance_squared_from(p: Vec3, x: f32, y: f32, z: f32) -> f32 {
+    let (dx, dy, dz) = (x - p.x, y - p.y, z - p.z);
+    dx * dx + dy * dy + dz * dz
 }
 
 impl PointGrid {
@@ -387,8 +401,7 @@ impl PointGrid {
                 &slots.z[range.clone()],
             );
             for (k, flag) in blocked[range].iter_mut().enumerate() {
-                let (dx, dy, dz) = (xs[k] - p.x, ys[k] - p.y, zs[k] - p.z);
-                *flag |= dx * dx + dy * dy + dz * dz < r2;
+                *flag |= distance_squared_from(p, xs[k], ys[k], zs[k]) < r2;
             }
         }
     }
@@ -414,10 +427,13 @@ impl NearPoints {
     /// order), four at a time in the compiled loop.
     pub fn distances_squared(&self, p: Vec3, out: &mut Vec<f32>) {
         out.clear();
-        out.extend(self.x.iter().zip(&self.y).zip(&self.z).map(|((&x, &y), &z)| {
-            let (dx, dy, dz) = (x - p.x, y - p.y, z - p.z);
-            dx * dx + dy * dy + dz * dz
-        }));
+        out.extend(
+            self.x
+                .iter()
+                .zip(&self.y)
+                .zip(&self.z)
+                .map(|((&x, &y), &z)| distance_squared_from(p, x, y, z)),
+        );
     }
 }
 
