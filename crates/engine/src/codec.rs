@@ -335,6 +335,7 @@ impl<'a> ByteReader<'a> {
     /// fresh zeroed pages (nothing written to them before the read does).
     fn words_as<T: bytemuck::Pod>(&mut self, n: usize) -> Result<Vec<T>, CodecError> {
         let mut out: Vec<T> = bytemuck::zeroed_vec(n);
+        advise_huge_pages(bytemuck::cast_slice_mut(&mut out));
         self.fill(bytemuck::cast_slice_mut(&mut out))?;
         if cfg!(target_endian = "big") {
             for w in bytemuck::cast_slice_mut::<T, u32>(&mut out) {
@@ -385,6 +386,38 @@ impl<'a> ByteReader<'a> {
         }
         Ok(out)
     }
+}
+
+/// Arrays at least this large are asked to be backed by huge pages ([`advise_huge_pages`]).
+const HUGE_PAGE_ARRAY: usize = 32 << 20;
+
+/// Asks the kernel (Linux: `madvise(MADV_HUGEPAGE)`) to back the fresh, untouched pages of a
+/// large array with 2 MiB pages when they are first written: one page fault per 2 MiB
+/// instead of per 4 KiB. Reading a gigabyte array from a cache entry otherwise spends a
+/// quarter of its time faulting pages in (docs/large-meshes.md). Only advice: a kernel that
+/// does not honour it leaves the pages as they were, and the contents never change.
+#[allow(unsafe_code)]
+fn advise_huge_pages(bytes: &mut [u8]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        if bytes.len() < HUGE_PAGE_ARRAY {
+            return;
+        }
+        let first = bytes.as_mut_ptr() as usize;
+        let start = first.next_multiple_of(HUGE);
+        let end = (first + bytes.len()) / HUGE * HUGE;
+        if end > start {
+            // SAFETY: [start, end) lies inside `bytes`, memory this process owns and holds
+            // mutably; MADV_HUGEPAGE changes how the range's pages are backed, not what they
+            // hold, and its failure (an old kernel, huge pages turned off) changes nothing.
+            unsafe {
+                libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (bytes, HUGE_PAGE_ARRAY);
 }
 
 #[cfg(test)]
@@ -484,7 +517,9 @@ mod tests {
     /// stream cut short is an error.
     #[test]
     fn words_read_as_items_are_the_words_written_from_a_slice_or_a_stream() {
-        let floats: Vec<f32> = (0..3 * 400_001).map(|i| (i as f32).sin() * 1e3).collect();
+        // 36 MB of floats: the first array is large enough to be advised huge pages.
+        let floats: Vec<f32> = (0..3 * 3_000_001).map(|i| (i as f32).sin() * 1e3).collect();
+        assert!(4 * floats.len() > HUGE_PAGE_ARRAY);
         let ints: Vec<u32> = (0..3 * 100_003).map(|i| i * 2_654_435_761).collect();
         let mut w = ByteWriter::new();
         w.f32s(&floats).u32s(&ints).f32s(&floats[..7]).u32(9);
