@@ -156,32 +156,56 @@ pub fn find(
         .into_par_iter()
         .map(|g| complete(positions, views, &centres, &bounds, g))
         .collect();
-    let kept = select(positions, completed);
-    let other_spots: Vec<bool> = kept.iter().map(|g| spots_of_instances(g, &kept)).collect();
-    kept.into_iter()
-        .zip(other_spots)
-        .filter(|&(_, other)| !other)
-        .map(|(g, _)| align(mesh, bvh, views, resolution, angle_step, g))
+    let kept = select(positions, without_other_spots(completed));
+    without_other_spots(kept)
+        .into_iter()
+        .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
 }
 
-/// Whether `group` (not itself of instances) is other spots of the copies a group of
-/// instances among `groups` already stands for: every member within that group's separation
-/// of one of its members, and no more members than it has. Such a group tells nothing the
-/// group of instances does not (on the pinion, the tip corners of 18 of the teeth the group
-/// of all 20 tooth ends holds), and is left out.
-fn spots_of_instances(group: &Group, groups: &[Group]) -> bool {
-    !group.of_instances()
-        && groups.iter().any(|i| {
-            let r2 = i.separation * i.separation;
-            i.of_instances()
-                && i.members.len() >= group.members.len()
-                && group
+/// The groups without those that are [`other_spots`] of another's copies.
+fn without_other_spots(groups: Vec<Group>) -> Vec<Group> {
+    let other: Vec<bool> = (0..groups.len()).map(|g| other_spots(g, &groups)).collect();
+    groups
+        .into_iter()
+        .zip(other)
+        .filter(|&(_, other)| !other)
+        .map(|(g, _)| g)
+        .collect()
+}
+
+/// Whether group `g` of `groups` is other spots of copies another group holds, and tells
+/// nothing that group does not: each of its members lies on a copy of the other's, and it has
+/// fewer members (or as many, and comes later in `groups`). On a copy means within the other group's separation when that group is of
+/// instances ([`as_instances`]; then `g` may have as many members: on the pinion, the tip
+/// corners of 18 of the teeth the group of all 20 tooth ends holds), and otherwise within
+/// [`SUPPORT`] times the smaller of the two groups' eps (on the planted r2.0 case at 100
+/// vertices per feature, two keys' other spots at a finer scale, taken first for being
+/// tighter, took the sixth key from the group of the other five).
+fn other_spots(g: usize, groups: &[Group]) -> bool {
+    let group = &groups[g];
+    groups.iter().enumerate().any(|(o, other)| {
+        let by_instances = other.of_instances() && !group.of_instances();
+        let (r, larger) = if by_instances {
+            (other.separation, other.members.len() >= group.members.len())
+        } else {
+            let (a, b) = (other.members.len(), group.members.len());
+            (SUPPORT * other.eps.min(group.eps), a > b || (a == b && o < g))
+        };
+        o != g
+            && larger
+            && group.members.iter().all(|m| {
+                other
                     .members
                     .iter()
-                    .all(|m| i.members.iter().any(|n| n.position.distance_squared(m.position) <= r2))
-        })
+                    .any(|n| n.position.distance_squared(m.position) <= r * r)
+            })
+    })
 }
+
+/// A region descriptor of radius eps sums up the heightmaps (radius eps) of the vertices
+/// within eps: what it sees lies within this many eps of its centre.
+pub const SUPPORT: f32 = 2.0;
 
 /// Members a group's completion compares candidates with (the seed and the best after it).
 const COMPLETE_MEMBERS: usize = 64;
@@ -759,7 +783,7 @@ fn discrete(mut g: Group) -> Option<Group> {
 pub fn group_field(positions: &[Vec3], groups: &[Group]) -> Vec<f32> {
     let mut field = vec![0f32; positions.len()];
     for (g, group) in groups.iter().enumerate() {
-        let radius = (2.0 * group.eps).max(group.separation);
+        let radius = (SUPPORT * group.eps).max(group.separation);
         let grid = crate::sampling::PointGrid::new(positions, radius);
         for m in &group.members {
             grid.for_each_within(positions, m.position, radius, |v, _| {
@@ -938,7 +962,7 @@ mod tests {
     }
 
     #[test]
-    fn other_spots_of_the_instances_a_group_stands_for_are_left_out() {
+    fn other_spots_of_the_copies_a_larger_group_holds_are_left_out() {
         // Four instances (separation 3), a group of spots 2 from three of them, and a group
         // with one member 4 away: the first is the instances' other spots, the second is not.
         let instances = at_points(
@@ -954,9 +978,25 @@ mod tests {
         let mut apart = near.clone();
         apart.members[2].position.y = 4.0;
         let groups = [instances.clone(), near.clone(), apart.clone()];
-        assert!(super::spots_of_instances(&near, &groups));
-        assert!(!super::spots_of_instances(&apart, &groups));
-        assert!(!super::spots_of_instances(&instances, &groups));
+        assert!(super::other_spots(1, &groups));
+        assert!(!super::other_spots(2, &groups));
+        assert!(!super::other_spots(0, &groups));
+        // Without instances: a pair at eps 0.5 whose members lie 0.9 from two of the larger
+        // group's (within twice the smaller eps) is other spots of its copies; moved 1.1 away
+        // it is not, and neither is the larger group; of two as large, the later one is.
+        let copies = at_points(&[Vec3::ZERO, Vec3::new(10.0, 0.0, 0.0), Vec3::new(20.0, 0.0, 0.0)], 1.0);
+        let mut pair = at_points(&[Vec3::new(0.9, 0.0, 0.0), Vec3::new(10.0, 0.9, 0.0)], 0.5);
+        pair.eps = 0.5;
+        let mut off = pair.clone();
+        off.members[1].position.y = 1.1;
+        let mut two = copies.clone();
+        two.members.pop();
+        let groups = [copies, pair, off, two.clone()];
+        assert!(super::other_spots(1, &groups));
+        assert!(!super::other_spots(2, &groups));
+        assert!(!super::other_spots(0, &groups));
+        let pairs = [two, groups[1].clone()];
+        assert!(super::other_spots(1, &pairs) && !super::other_spots(0, &pairs));
     }
 
     #[test]
