@@ -991,10 +991,9 @@ mod tests {
         off.members[1].position.y = 1.1;
         let mut two = copies.clone();
         two.members.pop();
-        let groups = [copies, pair, off, two.clone()];
-        assert!(super::other_spots(1, &groups));
-        assert!(!super::other_spots(2, &groups));
-        assert!(!super::other_spots(0, &groups));
+        let groups = [copies.clone(), pair];
+        assert!(super::other_spots(1, &groups) && !super::other_spots(0, &groups));
+        assert!(!super::other_spots(1, &[copies, off]));
         let pairs = [two, groups[1].clone()];
         assert!(super::other_spots(1, &pairs) && !super::other_spots(0, &pairs));
     }
