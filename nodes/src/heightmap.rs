@@ -72,8 +72,11 @@ impl NodeKind for Heightmap {
         // The BVH first (about a quarter of the time at 5M vertices), reporting its phases,
         // then a scale at a time.
         const BVH_SHARE: f32 = 0.25;
-        let bvh = TriangleBvh::build_cancellable(&m.mesh, &|f| ctx.progress(BVH_SHARE * f), &|| ctx.is_cancelled())
-            .ok_or(NodeError::Cancelled)?;
+        let bvh = TriangleBvh::build_cancellable(&m.mesh, &mut |f| {
+            ctx.progress(BVH_SHARE * f);
+            !ctx.is_cancelled()
+        })
+        .ok_or(NodeError::Cancelled)?;
         ctx.check()?;
         let mut levels = Vec::with_capacity(ladder.len());
         for (i, eps) in ladder.iter().enumerate() {

@@ -160,8 +160,7 @@ fn build_tree(triangles: &[Triangle]) -> Bvh2 {
 /// built here.
 fn build_tree_cancellable(
     triangles: &std::sync::Arc<Vec<Triangle>>,
-    progress: &(dyn Fn(f32) + Sync),
-    cancelled: &(dyn Fn() -> bool + Sync),
+    progress: &mut dyn FnMut(f32) -> bool,
 ) -> Option<Bvh2> {
     let (send, receive) = std::sync::mpsc::channel();
     let threads = rayon::current_num_threads();
@@ -181,15 +180,15 @@ fn build_tree_cancellable(
     // bar, which stays below the next phase's 0.85 until the tree is done.
     let expected = 5e-7 * triangles.len() as f64;
     let start = std::time::Instant::now();
+    let mut share = 0.0;
     loop {
-        if cancelled() {
+        if !progress(0.3 + 0.55 * share) {
             return None;
         }
         match receive.recv_timeout(TICK) {
             Ok(tree) => return Some(tree),
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
-                let share = 1.0 - (-start.elapsed().as_secs_f64() / expected).exp();
-                progress(0.3 + 0.55 * share as f32);
+                share = (1.0 - (-start.elapsed().as_secs_f64() / expected).exp()) as f32;
             }
             // The thread ended without a tree (it panicked inside obvhs): build it here, where
             // the same panic is the caller's to see.
@@ -216,19 +215,20 @@ impl TriangleBvh {
     /// built (obvhs's one call: seconds at 5M vertices), every [`TICK`], with a share
     /// estimated from the time the build has taken so far.
     pub fn build_reporting(mesh: &Mesh, progress: &(dyn Fn(f32) + Sync)) -> Self {
-        Self::build_cancellable(mesh, progress, &|| false).expect("a build nobody cancels ends")
+        Self::build_cancellable(mesh, &mut |f| {
+            progress(f);
+            true
+        })
+        .expect("a build nobody cancels ends")
     }
 
-    /// [`TriangleBvh::build_reporting`] that stops with `None` once `cancelled` returns true:
-    /// it is asked between the phases and, while obvhs builds the tree, every [`TICK`]. That
-    /// one call cannot be stopped (3-4 s at 5M vertices), so a large tree is built on a thread
-    /// of its own, in a pool of as many threads as the caller's, and a cancel returns at the
-    /// next tick and leaves that thread to finish and drop its tree.
-    pub fn build_cancellable(
-        mesh: &Mesh,
-        progress: &(dyn Fn(f32) + Sync),
-        cancelled: &(dyn Fn() -> bool + Sync),
-    ) -> Option<Self> {
+    /// [`TriangleBvh::build_reporting`] that stops with `None` once `progress` returns false:
+    /// it is told the share done (and asked whether to go on) between the phases and, while
+    /// obvhs builds the tree, before every [`TICK`] of waiting for it, always on the caller's
+    /// thread. That one call cannot be stopped (3-4 s at 5M vertices), so a large tree is
+    /// built on a thread of its own, in a pool of as many threads as the caller's, and a
+    /// cancel returns at the next tick and leaves that thread to finish and drop its tree.
+    pub fn build_cancellable(mesh: &Mesh, progress: &mut dyn FnMut(f32) -> bool) -> Option<Self> {
         let tris = mesh.triangles();
         let keep: Vec<u8> = (0..tris.len())
             .into_par_iter()
@@ -257,8 +257,7 @@ impl TriangleBvh {
                 (flat, f as u32)
             })
             .collect();
-        progress(0.1);
-        if cancelled() {
+        if !progress(0.1) {
             return None;
         }
         keyed.par_sort_unstable();
@@ -284,16 +283,17 @@ impl TriangleBvh {
             }
         }
         let triangles = std::sync::Arc::new(simd_triangles(&corners));
-        progress(0.3);
-        if cancelled() {
+        if !progress(0.3) {
             return None;
         }
         let mut bvh = if triangles.len() < TICKING_TRIANGLES {
             build_tree(&triangles)
         } else {
-            build_tree_cancellable(&triangles, progress, cancelled)?
+            build_tree_cancellable(&triangles, progress)?
         };
-        progress(0.85);
+        if !progress(0.85) {
+            return None;
+        }
         // Lay the triangles out in the BVH's leaf order, so that a leaf's triangles are
         // contiguous in memory, and make the BVH index them directly.
         let order = std::mem::take(&mut bvh.primitive_indices);
@@ -302,8 +302,7 @@ impl TriangleBvh {
         let simd: Vec<Triangle> = order.iter().map(|&i| triangles[i as usize]).collect();
         bvh.primitive_indices = (0..order.len() as u32).collect();
         let built = Self::assemble(bvh, corners, face, simd, dropped);
-        progress(1.0);
-        Some(built)
+        progress(1.0).then_some(built)
     }
 
     /// The BVH with its triangles in leaf order, as the builder and the cache both end.

@@ -332,4 +332,33 @@ mod tests {
             a.against_spread.1
         );
     }
+
+    /// A cancel while the level of detail's own BVH is built stops the level's heightmaps
+    /// before the first of them: the first report, the build's, is at 0 done, and nothing is
+    /// asked after the cancel. (Built with the plain build, the first report came after the
+    /// first batch of heightmaps, at more than 0.)
+    #[test]
+    fn a_cancel_during_the_level_of_details_bvh_stops_before_any_heightmap() {
+        use crate::fixture::Fixture;
+        use crate::scales::{Casting, LADDER, Level, Sampling};
+        let mesh = Fixture::generate(7, 4, 4, 100_000).mesh;
+        let bvh = crate::bvh::TriangleBvh::build(&mesh);
+        let eps = LADDER[LADDER.len() - 1] * mesh.diagonal();
+        assert!(
+            for_scale(&mesh, eps, 16).is_some(),
+            "the coarsest rung simplifies this mesh"
+        );
+        let level = Level::new(&mesh, &mesh.vertex_faces(), eps, Sampling::Thinned).unwrap();
+        let mut reports = Vec::new();
+        let cast = level.moments_cast(&mesh, &bvh, 16, true, Casting::Lod, &mut |f| {
+            reports.push(f);
+            false
+        });
+        assert!(
+            matches!(cast, Err(crate::DescriptorError::Cancelled)),
+            "{:?}",
+            cast.map(|m| m.len())
+        );
+        assert_eq!(reports, vec![0.0]);
+    }
 }

@@ -343,8 +343,15 @@ impl Level {
         if !(4..=128).contains(&resolution) {
             return Err(DescriptorError::BadResolution(resolution));
         }
+        // The level of detail's own BVH (about a second at 5M vertices) stops at a cancel
+        // too; the share done stays at 0 until the heightmaps start.
         let lod_bvh = match casting {
-            Casting::Lod => crate::lod::for_scale(mesh, self.eps, resolution).map(|m| TriangleBvh::build(&m)),
+            Casting::Lod => match crate::lod::for_scale(mesh, self.eps, resolution) {
+                Some(m) => {
+                    Some(TriangleBvh::build_cancellable(&m, &mut |_| progress(0.0)).ok_or(DescriptorError::Cancelled)?)
+                }
+                None => None,
+            },
             Casting::Exact => None,
         };
         let bvh = lod_bvh.as_ref().unwrap_or(bvh);

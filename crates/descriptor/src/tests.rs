@@ -161,23 +161,24 @@ fn a_bvh_build_stops_at_a_cancel_in_every_phase_and_is_the_same_tree_without_one
     let mesh = &fixture.mesh;
     assert!(mesh.triangles().len() >= 200_000, "{} faces", mesh.triangles().len());
     let whole = TriangleBvh::build(mesh).to_parts();
-    let asked = std::sync::atomic::AtomicUsize::new(0);
-    let never = TriangleBvh::build_cancellable(mesh, &|_| {}, &|| {
-        asked.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        false
+    let mut asked = 0;
+    let never = TriangleBvh::build_cancellable(mesh, &mut |_| {
+        asked += 1;
+        true
     })
     .expect("not cancelled");
     assert_eq!(never.to_parts(), whole);
-    // Two checks between phases, then one before each wait for the tree.
-    let checks = asked.into_inner();
-    assert!(checks >= 3, "asked {checks} times");
+    // Two checks between phases, one before each wait for the tree (the first always comes),
+    // two after it.
+    assert!(asked >= 5, "asked {asked} times");
     for stop_at in 1..=3 {
-        let asked = std::sync::atomic::AtomicUsize::new(0);
-        let built = TriangleBvh::build_cancellable(mesh, &|_| {}, &|| {
-            asked.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1 >= stop_at
+        let mut asked = 0;
+        let built = TriangleBvh::build_cancellable(mesh, &mut |_| {
+            asked += 1;
+            asked < stop_at
         });
         assert!(built.is_none(), "a cancel at check {stop_at} was not honoured");
-        assert_eq!(asked.into_inner(), stop_at, "nothing is asked after the cancel");
+        assert_eq!(asked, stop_at, "nothing is asked after the cancel");
     }
 }
 
