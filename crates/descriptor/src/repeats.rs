@@ -21,8 +21,10 @@
 //! separation, one member per copy ([`as_instances`]), and the groups are selected again.
 //! Each is then completed with the
 //! regions as like its members as they are like each other ([`complete`]: a few copies the
-//! seed's jump left out, never a continuum), and selected again. The groups kept are
-//! re-centred and aligned as a query's matches are, and listed largest first.
+//! seed's jump left out, never a continuum), and selected again, leaving out before and
+//! after that selection a group on other spots of a larger group's copies ([`other_spots`]).
+//! The groups kept are re-centred and aligned as a query's matches are, and listed largest
+//! first.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -176,12 +178,12 @@ fn without_other_spots(groups: Vec<Group>) -> Vec<Group> {
 
 /// Whether group `g` of `groups` is other spots of copies another group holds, and tells
 /// nothing that group does not: each of its members lies on a copy of the other's, and it has
-/// fewer members (or as many, and comes later in `groups`). On a copy means within the other group's separation when that group is of
-/// instances ([`as_instances`]; then `g` may have as many members: on the pinion, the tip
-/// corners of 18 of the teeth the group of all 20 tooth ends holds), and otherwise within
-/// [`SUPPORT`] times the smaller of the two groups' eps (on the planted r2.0 case at 100
-/// vertices per feature, two keys' other spots at a finer scale, taken first for being
-/// tighter, took the sixth key from the group of the other five).
+/// fewer members (or as many, and comes later in `groups`). On a copy means within the other
+/// group's separation when that group is of instances ([`as_instances`]; then `g` may have as
+/// many members: on the pinion, the tip corners of 18 of the teeth the group of all 20 tooth
+/// ends holds), and otherwise within [`SUPPORT`] times the smaller of the two groups' eps (on
+/// the planted r2.0 case at 100 vertices per feature, two keys' other spots at a finer scale,
+/// taken first for being tighter, took the sixth key from the group of the other five).
 fn other_spots(g: usize, groups: &[Group]) -> bool {
     let group = &groups[g];
     groups.iter().enumerate().any(|(o, other)| {
