@@ -122,6 +122,12 @@ pub fn find(
     // A seed that is plain at every level makes no group whatever level its query chooses:
     // it is passed over before the query (most seeds of a mostly flat mesh).
     let plain_everywhere = |seed: usize| views.iter().zip(&bounds).all(|(v, b)| b.plain(v.descriptors, seed));
+    let scene = Scene {
+        positions,
+        views,
+        centres: &centres,
+        bounds: &bounds,
+    };
     let done = std::sync::atomic::AtomicUsize::new(0);
     let cancelled = std::sync::atomic::AtomicBool::new(false);
     let candidates: Vec<Option<Group>> = seeds
@@ -133,7 +139,7 @@ pub fn find(
             let group = if plain_everywhere(seed as usize) {
                 None
             } else {
-                seed_group(positions, views, &centres, &bounds, seed as usize)
+                seed_group(&scene, seed as usize)
             };
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if !progress(n as f32 / seeds.len().max(1) as f32) {
@@ -146,17 +152,14 @@ pub fn find(
         return Err(DescriptorError::Cancelled);
     }
     let first = select(positions, candidates.into_iter().flatten().collect());
-    let reseeded: Vec<Group> = first
-        .into_par_iter()
-        .map(|g| reseed(positions, views, &centres, &bounds, g))
-        .collect();
+    let reseeded: Vec<Group> = first.into_par_iter().map(|g| reseed(&scene, g)).collect();
     let instanced: Vec<Group> = select(positions, reseeded)
         .into_par_iter()
-        .map(|g| as_instances(positions, views, &centres, &bounds, g))
+        .map(|g| as_instances(&scene, g))
         .collect();
     let completed: Vec<Group> = select(positions, instanced)
         .into_par_iter()
-        .map(|g| complete(positions, views, &centres, &bounds, g))
+        .map(|g| complete(&scene, g))
         .collect();
     let kept = select(positions, without_other_spots(completed));
     without_other_spots(kept)
@@ -174,6 +177,16 @@ fn without_other_spots(groups: Vec<Group>) -> Vec<Group> {
         .filter(|&(_, other)| !other)
         .map(|(g, _)| g)
         .collect()
+}
+
+/// What the steps after the seeds read: the mesh's positions, and per level of the feature
+/// space its view, its candidates and the bounds of its plain regions.
+#[derive(Clone, Copy)]
+struct Scene<'s, 'v> {
+    positions: &'s [Vec3],
+    views: &'s [View<'v>],
+    centres: &'s [Candidates],
+    bounds: &'s [PlainBounds],
 }
 
 /// Whether group `g` of `groups` is other spots of copies another group holds, and tells
@@ -220,13 +233,13 @@ const COMPLETE_MEMBERS: usize = 64;
 /// sees a little less alike than the jump's edge is left out although the group as a whole
 /// holds it well inside its spread. Groups of fewer than three members have no spread to
 /// compare with and stay as they are.
-fn complete(
-    positions: &[Vec3],
-    views: &[View<'_>],
-    centres: &[Candidates],
-    bounds: &[PlainBounds],
-    mut group: Group,
-) -> Group {
+fn complete(scene: &Scene<'_, '_>, mut group: Group) -> Group {
+    let Scene {
+        positions,
+        views,
+        centres,
+        bounds,
+    } = *scene;
     let level = group.level as usize;
     let view = &views[level];
     let d = |a: u32, b: u32| {
@@ -328,18 +341,13 @@ fn medoid(view: &View<'_>, group: &Group) -> u32 {
 /// replaces the old one when it is [`discrete`], larger, and holds nearly all of it (each of
 /// at least [`RESEED_KEPT`] of the old members within the old eps of a new member): a larger
 /// group of the same copies, not another kind.
-fn reseed(
-    positions: &[Vec3],
-    views: &[View<'_>],
-    centres: &[Candidates],
-    bounds: &[PlainBounds],
-    group: Group,
-) -> Group {
+fn reseed(scene: &Scene<'_, '_>, group: Group) -> Group {
+    let views = scene.views;
     let centre = medoid(&views[group.level as usize], &group);
     if centre == group.members[0].vertex {
         return group;
     }
-    let Some(again) = seed_group(positions, views, centres, bounds, centre as usize).and_then(discrete) else {
+    let Some(again) = seed_group(scene, centre as usize).and_then(discrete) else {
         return group;
     };
     if again.members.len() <= group.members.len() {
@@ -368,13 +376,13 @@ pub const RESEED_KEPT: f32 = 0.9;
 /// The group a seed's automatic choice makes ([`crate::scales::choose`]: its scale and the
 /// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
 /// the members are not yet re-centred or aligned (see [`align`]).
-fn seed_group(
-    positions: &[Vec3],
-    views: &[View<'_>],
-    centres: &[Candidates],
-    bounds: &[PlainBounds],
-    seed: usize,
-) -> Option<Group> {
+fn seed_group(scene: &Scene<'_, '_>, seed: usize) -> Option<Group> {
+    let Scene {
+        positions,
+        views,
+        centres,
+        ..
+    } = *scene;
     let refs: Vec<&Candidates> = centres.iter().collect();
     let (levels, best) = choose_among(positions, views, seed, Among::Candidates(&refs));
     let chosen = &levels[best?];
@@ -384,7 +392,7 @@ fn seed_group(
         ranked: &chosen.ranked,
         cut: chosen.cut?,
     };
-    group_of(positions, views, centres, bounds, seed, &ranking)
+    group_of(scene, seed, &ranking)
 }
 
 /// A seed's regions at one level, best first, and where their distances jump.
@@ -398,14 +406,13 @@ struct Ranking<'r> {
 
 /// The group a seed's ranking makes: the regions before the jump, if the jump is clear and
 /// the seed is not [`plain`] there, less the members on an extended feature.
-fn group_of(
-    positions: &[Vec3],
-    views: &[View<'_>],
-    centres: &[Candidates],
-    bounds: &[PlainBounds],
-    seed: usize,
-    ranking: &Ranking<'_>,
-) -> Option<Group> {
+fn group_of(scene: &Scene<'_, '_>, seed: usize, ranking: &Ranking<'_>) -> Option<Group> {
+    let Scene {
+        positions,
+        views,
+        centres,
+        bounds,
+    } = *scene;
     let (level, cut) = (ranking.level, ranking.cut);
     let view = &views[level];
     if cut.score < CLEAR_JUMP || cut.count == 0 || bounds[level].plain(view.descriptors, seed) {
@@ -548,13 +555,13 @@ fn instances(group: &Group) -> Option<(Vec<Vec<usize>>, f32)> {
 /// (ties: the finer). A coarser level sees the whole instance, where a spot's triangulation
 /// can differ from one copy to the next (the pin header: 37 of its 40 pins at the group's
 /// level, all 40 two levels up).
-fn as_instances(
-    positions: &[Vec3],
-    views: &[View<'_>],
-    centres: &[Candidates],
-    bounds: &[PlainBounds],
-    group: Group,
-) -> Group {
+fn as_instances(scene: &Scene<'_, '_>, group: Group) -> Group {
+    let Scene {
+        positions,
+        views,
+        centres,
+        ..
+    } = *scene;
     let Some((parts, extent)) = instances(&group) else {
         return group;
     };
@@ -578,7 +585,7 @@ fn as_instances(
             ranked: &ranked,
             cut: crate::query::gap_cut_within(&sorted, INSTANCE_SHARE)?,
         };
-        let again = group_of(positions, views, centres, bounds, seed, &ranking).and_then(discrete)?;
+        let again = group_of(scene, seed, &ranking).and_then(discrete)?;
         if again.members.len() >= group.members.len() {
             return None;
         }
