@@ -34,6 +34,21 @@ pub(crate) fn squared_distances(one: &Moments, many: [&Moments; LANES]) -> [f32;
     s
 }
 
+/// The squared distances from `one` to each of [`LANES`] descriptors given moment by moment
+/// (`many[k][j]`: moment `k` of the `j`-th): the floats [`squared_distances`] gives, each
+/// summed in moment order, with no gather (a row of the eight is one vector).
+#[inline]
+pub(crate) fn squared_distances_by_moment(one: &Moments, many: &[[f32; LANES]; MOMENTS]) -> [f32; LANES] {
+    let mut s = [0f32; LANES];
+    for k in 0..MOMENTS {
+        for j in 0..LANES {
+            let d = many[k][j] - one[k];
+            s[j] += d * d;
+        }
+    }
+    s
+}
+
 /// The squared distance between two descriptors, summed in moment order.
 #[inline]
 pub(crate) fn squared_distance(a: &Moments, b: &Moments) -> f32 {
@@ -46,7 +61,7 @@ pub(crate) fn squared_distance(a: &Moments, b: &Moments) -> f32 {
 }
 
 /// A distance from its square; NaN (a vertex without a descriptor) is +infinity.
-fn finish(s: f32) -> f32 {
+pub(crate) fn finish(s: f32) -> f32 {
     if s.is_nan() { f32::INFINITY } else { s.sqrt() }
 }
 
@@ -144,9 +159,8 @@ pub fn select_from(
 ) -> Vec<(u32, f32)> {
     let tau = sel.threshold.unwrap_or(f32::INFINITY);
     // Sequential: a filter over 100k floats is faster than waking the pool for it.
-    let mut candidates: Vec<(f32, u32)> = at
-        .filter(|&(d, i)| i as usize != query && d < tau && d.is_finite())
-        .collect();
+    let mut candidates: Vec<(f32, u32)> = Vec::with_capacity(at.size_hint().1.unwrap_or(0));
+    candidates.extend(at.filter(|&(d, i)| i as usize != query && d < tau && d.is_finite()));
     sort_by_distance(&mut candidates);
     let limit = sel.k.unwrap_or(usize::MAX);
     let sep = sel.separation;

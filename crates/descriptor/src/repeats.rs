@@ -3,8 +3,9 @@
 //! Seeds are spread over the mesh (one valid vertex per voxel of [`SEED_SPACING`] times the
 //! bounding-box diagonal). Each seed is queried as a user's pick would be
 //! ([`crate::scales::choose_among`]: its own scale, separation and count, the regions ranked
-//! among each level's valid vertices [`CANDIDATE_SPACING`] eps apart), so a group's scale is
-//! chosen as in the zero-parameter retrieval. A seed makes a candidate group when its chosen
+//! among each level's valid vertices [`CANDIDATE_SPACING`] eps apart; eight seeds at a time,
+//! [`crate::scales::choose_among_candidates`]), so a group's scale is chosen as in the
+//! zero-parameter retrieval. A seed makes a candidate group when its chosen
 //! level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one match before it
 //! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
 //! its noise). Members on one extended feature (within [`CHAIN`] eps of another member, or
@@ -33,8 +34,8 @@ use sample_mesh::Mesh;
 use crate::bvh::TriangleBvh;
 use crate::query::Cut;
 use crate::scales::{
-    Among, CLEAR_JUMP, Candidates, FEATURELESS_SHARE, SEPARATION, View, choose_among, featureless, length,
-    length_percentile,
+    CLEAR_JUMP, Candidates, FEATURELESS_SHARE, LevelChoice, SEPARATION, View, choose_among_candidates, featureless,
+    length, length_percentile,
 };
 use crate::{DescriptorError, Match};
 
@@ -128,24 +129,25 @@ pub fn find(
         centres: &centres,
         bounds: &bounds,
     };
+    let queried: Vec<usize> = seeds
+        .iter()
+        .map(|&s| s as usize)
+        .filter(|&s| !plain_everywhere(s))
+        .collect();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let cancelled = std::sync::atomic::AtomicBool::new(false);
-    let candidates: Vec<Option<Group>> = seeds
-        .par_iter()
-        .map(|&seed| {
+    let candidates: Vec<Option<Group>> = queried
+        .par_chunks(crate::query::LANES)
+        .flat_map_iter(|block| {
             if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
-                return None;
+                return Vec::new();
             }
-            let group = if plain_everywhere(seed as usize) {
-                None
-            } else {
-                seed_group(&scene, seed as usize)
-            };
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if !progress(n as f32 / seeds.len().max(1) as f32) {
+            let groups = seed_groups(&scene, block);
+            let n = done.fetch_add(block.len(), std::sync::atomic::Ordering::Relaxed) + block.len();
+            if !progress(n as f32 / queried.len().max(1) as f32) {
                 cancelled.store(true, std::sync::atomic::Ordering::Relaxed);
             }
-            group
+            groups
         })
         .collect();
     if cancelled.into_inner() {
@@ -377,14 +379,23 @@ pub const RESEED_KEPT: f32 = 0.9;
 /// regions before its jump), if the jump is clear and the seed is not plain there ([`plain`]);
 /// the members are not yet re-centred or aligned (see [`align`]).
 fn seed_group(scene: &Scene<'_, '_>, seed: usize) -> Option<Group> {
-    let Scene {
-        positions,
-        views,
-        centres,
-        ..
-    } = *scene;
-    let refs: Vec<&Candidates> = centres.iter().collect();
-    let (levels, best) = choose_among(positions, views, seed, Among::Candidates(&refs));
+    seed_groups(scene, &[seed]).pop().flatten()
+}
+
+/// [`seed_group`] of each of `seeds`, in their order, their choices made together
+/// ([`choose_among_candidates`]: each level's descriptors read once for up to
+/// [`crate::query::LANES`] seeds).
+fn seed_groups(scene: &Scene<'_, '_>, seeds: &[usize]) -> Vec<Option<Group>> {
+    let refs: Vec<&Candidates> = scene.centres.iter().collect();
+    choose_among_candidates(scene.positions, scene.views, seeds, &refs)
+        .into_iter()
+        .zip(seeds)
+        .map(|((levels, best), &seed)| group_of_choice(scene, seed, &levels, best))
+        .collect()
+}
+
+/// The group a seed's choice makes: [`group_of`] its chosen level's ranking.
+fn group_of_choice(scene: &Scene<'_, '_>, seed: usize, levels: &[LevelChoice], best: Option<usize>) -> Option<Group> {
     let chosen = &levels[best?];
     let ranking = Ranking {
         level: chosen.level,

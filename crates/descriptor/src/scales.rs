@@ -28,7 +28,7 @@ use crate::frames::{Frames, compute_frames_at_scale_reporting, compute_frames_at
 use crate::heightmap::{self, Grid};
 use crate::query::{self, Cut, Selection};
 use crate::sampling::PointGrid;
-use crate::zernike::{Basis, Moments};
+use crate::zernike::{Basis, MOMENTS, Moments};
 use crate::{DescriptorError, chunk_vertices};
 
 /// The automatic ladder: eps as fractions of the bounding-box diagonal, 0.47% to 4.9% (0.19
@@ -570,6 +570,34 @@ impl Candidates {
         query::distances_to(&descriptors[q], &self.descriptors)
     }
 
+    /// [`Candidates::distances_from`] of each of `qs`, one row of the candidates' count per
+    /// query, in `qs`'s order: the same floats, to the bit. Each candidate's descriptor is read
+    /// once for up to [`query::LANES`] queries (their descriptors stay in registers), not once
+    /// per query: a seed's ranking at a fine level reads the whole level's descriptors (10 MB
+    /// at 100k vertices), and that reading, not the arithmetic, was its cost.
+    pub fn distances_from_each(&self, descriptors: &[Moments], qs: &[usize]) -> Vec<f32> {
+        let n = self.vertices.len();
+        let in_a_row = self.descriptors.len() == n;
+        let mut out = vec![0f32; n * qs.len()];
+        for (b, block) in qs.chunks(query::LANES).enumerate() {
+            let zq: [[f32; query::LANES]; MOMENTS] =
+                std::array::from_fn(|k| std::array::from_fn(|j| descriptors[block[j.min(block.len() - 1)]][k]));
+            let rows = &mut out[b * query::LANES * n..(b * query::LANES + block.len()) * n];
+            for c in 0..n {
+                let z = if in_a_row {
+                    &self.descriptors[c]
+                } else {
+                    &descriptors[self.vertices[c] as usize]
+                };
+                let d = query::squared_distances_by_moment(z, &zq).map(query::finish);
+                for (j, &d) in d.iter().take(block.len()).enumerate() {
+                    rows[j * n + c] = d;
+                }
+            }
+        }
+        out
+    }
+
     /// The best non-overlapping candidates for vertex `q` ([`query::select_from`] over
     /// [`Candidates::distances_from`]), best first, with their distances.
     pub fn ranked_from(
@@ -632,26 +660,17 @@ pub fn choose_among(
     vertex: usize,
     among: Among<'_>,
 ) -> (Vec<LevelChoice>, Option<usize>) {
+    if let Among::Candidates(candidates) = among {
+        let mut one = choose_among_candidates(positions, views, &[vertex], candidates);
+        return one.pop().expect("one choice per vertex");
+    }
     let valid = |view: &View<'_>| view.frames.is_valid(vertex) && view.descriptors[vertex][0].is_finite();
-    // Levels where the query sees a plane are passed over below while another level sees
-    // more: a group seed's ranking there would never be read, so it is not computed.
-    let flat_everywhere = views.iter().filter(|v| valid(v)).all(|v| v.featureless(vertex));
     let levels: Vec<LevelChoice> = views
         .par_iter()
         .enumerate()
         .filter(|(_, view)| valid(view))
         .map(|(i, view)| {
             let featureless = view.featureless(vertex);
-            if featureless && !flat_everywhere && matches!(among, Among::Candidates(_)) {
-                return LevelChoice {
-                    level: i,
-                    eps: view.eps,
-                    distances: Vec::new(),
-                    ranked: Vec::new(),
-                    cut: None,
-                    featureless,
-                };
-            }
             let selection = Selection {
                 threshold: None,
                 k: Some(MAX_RANKED),
@@ -669,14 +688,7 @@ pub fn choose_among(
                     );
                     (distances, ranked)
                 }
-                Among::Candidates(c) => {
-                    // Only the candidates' distances: a seed's ranking looks at nothing else
-                    // (no vector over every vertex per seed and level).
-                    (
-                        Vec::new(),
-                        c[i].ranked_from(positions, view.descriptors, vertex, &selection),
-                    )
-                }
+                Among::Candidates(_) => unreachable!("ranked by choose_among_candidates"),
                 Among::Voxels(voxels) => {
                     // Each voxel stands at its own vertex for the non-overlap test and is
                     // ranked, and reported, at its best vertex.
@@ -690,18 +702,97 @@ pub fn choose_among(
                     (distances, ranked)
                 }
             };
-            let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
-            let cut = query::gap_cut(&sorted);
-            LevelChoice {
-                level: i,
-                eps: view.eps,
-                distances,
-                ranked,
-                cut,
-                featureless,
-            }
+            level_choice(i, view, distances, ranked, featureless)
         })
         .collect();
+    let best = pick(positions, vertex, &levels);
+    (levels, best)
+}
+
+/// A level's choice from its ranked regions: their jump.
+fn level_choice(
+    level: usize,
+    view: &View<'_>,
+    distances: Vec<f32>,
+    ranked: Vec<(u32, f32)>,
+    featureless: bool,
+) -> LevelChoice {
+    let sorted: Vec<f32> = ranked.iter().map(|&(_, d)| d).collect();
+    let cut = query::gap_cut(&sorted);
+    LevelChoice {
+        level,
+        eps: view.eps,
+        distances,
+        ranked,
+        cut,
+        featureless,
+    }
+}
+
+/// [`choose_among`] with [`Among::Candidates`] for each of `vertices`, in their order: the
+/// same choices. A level's distances are computed for all of them together
+/// ([`Candidates::distances_from_each`]), so its descriptors are read once for every
+/// [`query::LANES`] vertices. Only the candidates' distances: a seed's ranking looks at
+/// nothing else (no vector over every vertex per seed and level).
+pub fn choose_among_candidates(
+    positions: &[glam::Vec3],
+    views: &[View<'_>],
+    vertices: &[usize],
+    candidates: &[&Candidates],
+) -> Vec<(Vec<LevelChoice>, Option<usize>)> {
+    let valid = |view: &View<'_>, v: usize| view.frames.is_valid(v) && view.descriptors[v][0].is_finite();
+    // Levels where a vertex sees a plane are passed over below while another level sees more:
+    // its ranking there would never be read, so it is not computed.
+    let flat_everywhere: Vec<bool> = vertices
+        .iter()
+        .map(|&v| views.iter().filter(|w| valid(w, v)).all(|w| w.featureless(v)))
+        .collect();
+    let mut by_level: Vec<Vec<Option<LevelChoice>>> = views
+        .par_iter()
+        .enumerate()
+        .map(|(i, view)| {
+            let featureless: Vec<bool> = vertices.iter().map(|&v| view.featureless(v)).collect();
+            let ranks = |k: usize| valid(view, vertices[k]) && (flat_everywhere[k] || !featureless[k]);
+            let ranked_here: Vec<usize> = (0..vertices.len()).filter(|&k| ranks(k)).map(|k| vertices[k]).collect();
+            let among = candidates[i];
+            let distances = among.distances_from_each(view.descriptors, &ranked_here);
+            let n = among.vertices.len();
+            let selection = Selection {
+                threshold: None,
+                k: Some(MAX_RANKED),
+                separation: SEPARATION * view.eps,
+            };
+            let mut row = 0;
+            (0..vertices.len())
+                .map(|k| {
+                    let v = vertices[k];
+                    if !valid(view, v) {
+                        return None;
+                    }
+                    let ranked = if ranks(k) {
+                        let d = &distances[row * n..(row + 1) * n];
+                        row += 1;
+                        let at = d.iter().zip(&among.vertices).map(|(&d, &c)| (d, c));
+                        query::select_from(positions, at, v, &selection, Some(&among.grid))
+                    } else {
+                        Vec::new()
+                    };
+                    Some(level_choice(i, view, Vec::new(), ranked, featureless[k]))
+                })
+                .collect()
+        })
+        .collect();
+    (0..vertices.len())
+        .map(|k| {
+            let levels: Vec<LevelChoice> = by_level.iter_mut().filter_map(|l| l[k].take()).collect();
+            let best = pick(positions, vertices[k], &levels);
+            (levels, best)
+        })
+        .collect()
+}
+
+/// The index (into `levels`) of the level chosen for `vertex` ([`choose`]).
+fn pick(positions: &[glam::Vec3], vertex: usize, levels: &[LevelChoice]) -> Option<usize> {
     // Levels where the query sees a plane are passed over while another level sees more.
     let all_flat = levels.iter().all(|l| l.featureless);
     let eligible = |l: &LevelChoice| all_flat || !l.featureless;
@@ -720,7 +811,7 @@ pub fn choose_among(
             })
             .map(|(k, _)| k)
     });
-    let best = best.map(|start| {
+    best.map(|start| {
         // Walk up while each next level finds the same places (see `same_places`), and keep
         // the last level that merged some: with no merge there is no reason to see more. A
         // next level that finds the same places and more, with a clearer jump ([`extends`]),
@@ -742,8 +833,7 @@ pub fn choose_among(
             }
         }
         kept
-    });
-    (levels, best)
+    })
 }
 
 /// Whether a coarser level's jump keeps every place a finer one's does (each within the

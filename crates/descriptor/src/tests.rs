@@ -1253,3 +1253,51 @@ fn distances_to_candidates_in_a_row_equal_those_through_their_indices() {
         }
     }
 }
+
+/// Seeds choose together as each would alone: at every level each row of
+/// [`crate::scales::Candidates::distances_from_each`] is, to the bit, the distances one seed's
+/// [`crate::scales::Candidates::distances_from`] gives (with the candidates' descriptors in a
+/// row of their own at coarse levels and read from the level's at fine ones), and a block of
+/// seeds (more than one block of lanes, one seed twice) ranks and chooses as one seed at a time.
+#[test]
+fn seeds_chosen_together_choose_as_each_alone() {
+    use crate::scales::{Candidates, choose_among_candidates};
+    let fixture = Fixture::generate(5, 8, 9, 40_000);
+    let space = crate::retrieval::FeatureSpace::build(&fixture.mesh, &crate::retrieval::Config::default()).unwrap();
+    let views = space.views();
+    let positions = fixture.mesh.positions();
+    let centres: Vec<Candidates> = views
+        .iter()
+        .map(|v| {
+            let spacing = crate::repeats::CANDIDATE_SPACING;
+            Candidates::new(positions, v, crate::knn::centres(positions, v, spacing))
+        })
+        .collect();
+    assert!(centres.iter().any(|c| c.descriptors.is_empty()) && centres.iter().any(|c| !c.descriptors.is_empty()));
+    let mut seeds: Vec<usize> = (0..10).map(|k| fixture.centre_vertex(k % 8) + k).collect();
+    seeds.push(seeds[3]);
+    for (view, c) in views.iter().zip(&centres) {
+        let together = c.distances_from_each(view.descriptors, &seeds);
+        let n = c.vertices.len();
+        for (k, &s) in seeds.iter().enumerate() {
+            let alone = c.distances_from(view.descriptors, s);
+            let bits = |d: &[f32]| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&together[k * n..(k + 1) * n]),
+                bits(&alone),
+                "eps {}, seed {s}",
+                view.eps
+            );
+        }
+    }
+    let refs: Vec<&Candidates> = centres.iter().collect();
+    let block = choose_among_candidates(positions, &views, &seeds, &refs);
+    for (&s, (levels, best)) in seeds.iter().zip(&block) {
+        let (alone, alone_best) = choose_among_candidates(positions, &views, &[s], &refs).remove(0);
+        assert_eq!(*best, alone_best, "seed {s}");
+        assert_eq!(levels.len(), alone.len());
+        for (a, b) in levels.iter().zip(&alone) {
+            assert_eq!((a.level, &a.ranked, a.cut), (b.level, &b.ranked, b.cut), "seed {s}");
+        }
+    }
+}
