@@ -343,10 +343,12 @@ impl Level {
         if !(4..=128).contains(&resolution) {
             return Err(DescriptorError::BadResolution(resolution));
         }
-        // The level of detail's own BVH (about a second at 5M vertices) stops at a cancel
-        // too; the share done stays at 0 until the heightmaps start.
+        // The simplification (1.6-2.7 s a scale at 5M vertices) and the level of detail's
+        // own BVH (about a second) stop at a cancel too; the share done stays at 0 until the
+        // heightmaps start.
         let lod_bvh = match casting {
-            Casting::Lod => match crate::lod::for_scale(mesh, self.eps, resolution) {
+            Casting::Lod => match crate::lod::for_scale_cancellable(mesh, self.eps, resolution, &mut || progress(0.0))?
+            {
                 Some(m) => {
                     Some(TriangleBvh::build_cancellable(&m, &mut |_| progress(0.0)).ok_or(DescriptorError::Cancelled)?)
                 }
