@@ -14,7 +14,8 @@
 //! Two exact indices give the same lists, float for float (each squared distance is summed in
 //! moment order by both; ties go to the lower vertex index):
 //! - [`Index::Tree`]: a k-d tree over the descriptors, split at the median of the widest of
-//!   the 25 dimensions. The descriptors are a smooth function of a 2-dimensional surface, so
+//!   the 25 dimensions, a cell passed over by its whole distance from the query (the offsets
+//!   of every dimension split on, summed). The descriptors are a smooth function of a 2-dimensional surface, so
 //!   their intrinsic dimension is low and the tree prunes most of the set.
 //! - [`Index::BruteForce`]: every centre against every other, eight centres at a time
 //!   against each candidate (the block's descriptors stay in registers; the sums of the block
@@ -434,6 +435,20 @@ impl Node {
     }
 }
 
+/// What a search looks for: the query's (ranked) descriptor, its index, its place and the
+/// squared separation.
+struct Query<'q> {
+    q: &'q Moments,
+    query: usize,
+    here: Vec3,
+    sep2: f32,
+}
+
+/// How far below the exact squared distance a point's f32 sum of 25 squares may fall
+/// (relative; about 25 roundings of 2^-24 each, with room to spare), and so how much of a
+/// cell's gap [`Tree::visit`] does not count on.
+const GAP_SLACK: f64 = 1e-5;
+
 impl Tree {
     fn build(points: &[Moments], places: &[Vec3]) -> Self {
         let mut tree = Self {
@@ -511,43 +526,61 @@ impl Tree {
         if self.nodes.is_empty() {
             return;
         }
-        let q = &points[query];
-        let here = places[query];
-        // Depth first, the near side first (on the split itself, the lower side: lower
-        // indices among ties); a far side is visited while its slab can still hold a point
-        // nearer than the current k-th, or as near with a lower index.
-        let mut stack: Vec<(u32, f32)> = Vec::with_capacity(64);
-        stack.push((0, 0.0));
-        while let Some((node, gap2)) = stack.pop() {
-            let bound = best.bound();
-            let node = &self.nodes[node as usize];
-            if gap2 > bound || (gap2 == bound && node.first() > best.worst()) {
-                continue;
-            }
-            match *node {
-                Node::Leaf { start, end, .. } => {
-                    let (start, end) = (start as usize, end as usize);
-                    for (&j, (point, place)) in self.order[start..end].iter().zip(&self.ordered[start..end]) {
-                        let Some(d2) = distance2_within(q, point, best.bound()) else {
-                            continue;
-                        };
-                        if j as usize != query && place.distance_squared(here) >= sep2 {
-                            best.offer(d2, j);
-                        }
+        let mut offsets = [0f64; MOMENTS];
+        let at = Query {
+            q: &points[query],
+            query,
+            here: places[query],
+            sep2,
+        };
+        self.visit(&at, 0, 0.0, &mut offsets, best);
+    }
+
+    /// [`Tree::search`] below `node`, whose cell lies at least `gap2` (squared) from the
+    /// query: the sum over dimensions of the squared offset from the query to the cell's slab
+    /// in that dimension (`offsets`, for the dimensions split on above; Arya and Mount's
+    /// incremental distance), in f64. Depth first, the near side first (on the split itself,
+    /// the lower side: lower indices among ties); a far side is visited while its cell can
+    /// still hold a point nearer than the current k-th, or as near with a lower index. A
+    /// point's squared distance is summed in f32 over 25 terms, within [`GAP_SLACK`] of its
+    /// exact value, so a cell is passed over only when its gap less that share is beyond the
+    /// bound: the lists are the brute force's, float for float. Against the largest single
+    /// offset (the bound before), the 100k fixture's every scale took 0.83-0.95 s against
+    /// 1.01-1.12 s, in two alternating pairs (docs/repeats.md).
+    fn visit(&self, at: &Query<'_>, node: u32, gap2: f64, offsets: &mut [f64; MOMENTS], best: &mut Best) {
+        let bound = best.bound() as f64;
+        let node = &self.nodes[node as usize];
+        let gap = gap2 * (1.0 - GAP_SLACK);
+        if gap > bound || (gap == bound && node.first() > best.worst()) {
+            return;
+        }
+        match *node {
+            Node::Leaf { start, end, .. } => {
+                let (start, end) = (start as usize, end as usize);
+                for (&j, (point, place)) in self.order[start..end].iter().zip(&self.ordered[start..end]) {
+                    let Some(d2) = distance2_within(at.q, point, best.bound()) else {
+                        continue;
+                    };
+                    if j as usize != at.query && place.distance_squared(at.here) >= at.sep2 {
+                        best.offer(d2, j);
                     }
                 }
-                Node::Split {
-                    dim,
-                    value,
-                    left,
-                    right,
-                    ..
-                } => {
-                    let diff = q[dim as usize] - value;
-                    let (near, far) = if diff <= 0.0 { (left, right) } else { (right, left) };
-                    stack.push((far, gap2.max(diff * diff)));
-                    stack.push((near, gap2));
-                }
+            }
+            Node::Split {
+                dim,
+                value,
+                left,
+                right,
+                ..
+            } => {
+                let dim = dim as usize;
+                let diff = at.q[dim] as f64 - value as f64;
+                let (near, far) = if diff <= 0.0 { (left, right) } else { (right, left) };
+                self.visit(at, near, gap2, offsets, best);
+                let old = offsets[dim];
+                offsets[dim] = diff;
+                self.visit(at, far, gap2 - old * old + diff * diff, offsets, best);
+                offsets[dim] = old;
             }
         }
     }
