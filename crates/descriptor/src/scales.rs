@@ -574,9 +574,11 @@ impl Candidates {
 
     /// [`Candidates::distances_from`] of each of `qs`, one row of the candidates' count per
     /// query, in `qs`'s order: the same floats, to the bit. Each candidate's descriptor is read
-    /// once for up to [`query::LANES`] queries (their descriptors stay in registers), not once
-    /// per query: a seed's ranking at a fine level reads the whole level's descriptors (10 MB
-    /// at 100k vertices), and that reading, not the arithmetic, was its cost.
+    /// once for up to [`query::LANES`] queries, whose descriptors are laid out moment by moment
+    /// so that each step of the eight sums is one row (no gather of eight descriptors per
+    /// moment, as one query against eight candidates needs). On the 100k fixture the seeds'
+    /// distances took 1,208 `perf` samples one seed at a time, 939 eight at a time with the
+    /// gather, 453-630 laid out so (docs/repeats.md).
     pub fn distances_from_each(&self, descriptors: &[Moments], qs: &[usize]) -> Vec<f32> {
         let n = self.vertices.len();
         let in_a_row = self.descriptors.len() == n;
