@@ -15,8 +15,9 @@
 //! moment order by both; ties go to the lower vertex index):
 //! - [`Index::Tree`]: a k-d tree over the descriptors, split at the median of the widest of
 //!   the 25 dimensions, a cell passed over by its whole distance from the query (the offsets
-//!   of every dimension split on, summed). The descriptors are a smooth function of a 2-dimensional surface, so
-//!   their intrinsic dimension is low and the tree prunes most of the set.
+//!   of every dimension split on, summed). The descriptors are a smooth function of a
+//!   2-dimensional surface, so their intrinsic dimension is low and the tree prunes most of
+//!   the set.
 //! - [`Index::BruteForce`]: every centre against every other, eight centres at a time
 //!   against each candidate (the block's descriptors stay in registers; the sums of the block
 //!   are independent): quadratic in the centres.
