@@ -122,25 +122,26 @@ fn a_crater_and_an_edited_copys_edit_are_replicated_onto_every_match_only() {
 #[test]
 fn an_exemplar_that_is_not_a_disc_is_refused_with_the_reason() {
     let (_dir, graphs) = graphs_copy();
-    // On the unwelded DIP-40 (every face its own patch) the region around a vertex is no disc.
+    // On the bundled pinion (a closed part) a radius of 100 eps around a tooth's vertex takes
+    // in the whole part, and every radius down to a fifth of it still has no boundary: no
+    // disc. (Until 2026-12-21 this test used the unwelded DIP-40, where each face is a part of
+    // its own and the query's one triangle reached beyond the radius; now the radius is raised
+    // to hold that triangle, which is a disc.)
     let out = run_graph(
         &graphs.join("texture_scales.ron"),
         &[
             "--set",
-            "mesh.path=\"meshes/dip40.obj\"",
+            "mesh.path=\"meshes/pinion.off\"",
             "--set",
-            "heightmap.absolute=false",
+            "similar.query=289",
             "--set",
-            "heightmap.radius=0.025",
-            "--set",
-            "similar.query=3864",
-            "--set",
-            "exemplar.radius=1.0",
+            "exemplar.radius=100",
         ],
     );
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("exemplar at vertex 3864"), "{stderr}");
+    assert!(stderr.contains("exemplar at vertex 289"), "{stderr}");
+    assert!(stderr.contains("closed"), "{stderr}");
 }
 
 #[test]

@@ -264,3 +264,35 @@ fn repeats_group_the_pin_headers_pins_without_a_pick() {
         "one member at each end of each of the 40 pins: {ends:?}"
     );
 }
+
+/// `graphs/repeats.ron` on the pin header runs to the end: the exemplar at the pins' member
+/// nearest `pick.at` sits where the CAD part's triangles are longer than its radius (2 eps),
+/// and its radius is raised to hold one (said in a warning) instead of failing the run, so
+/// the UVs made there reach every member of the group.
+#[test]
+fn the_repeats_example_runs_through_on_a_part_coarser_than_its_exemplar() {
+    let Some(data) = shared_data("the_repeats_example_runs_through_on_a_part_coarser_than_its_exemplar") else {
+        return;
+    };
+    let (_dir, graphs) = crate::run::graphs_copy();
+    let mesh = data.join("repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj");
+    let set = format!("mesh.path={:?}", mesh.to_string_lossy());
+    let out = run_sample(
+        &[
+            "run".as_ref(),
+            graphs.join("repeats.ron").as_os_str(),
+            "--set".as_ref(),
+            set.as_ref(),
+        ],
+        Duration::from_secs(300),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("the radius is raised to"), "{stderr}");
+    let uv = sample_mesh_io::load(&graphs.join("out/repeats_uv.ply")).unwrap().mesh;
+    let mut regions: Vec<u32> = uv.field("region").unwrap().iter().map(|&r| r as u32).collect();
+    regions.sort_unstable();
+    regions.dedup();
+    // Outside (0), the exemplar (1) and each of the group's 79 other members (2..=80).
+    assert_eq!(regions, (0..=80).collect::<Vec<u32>>());
+}

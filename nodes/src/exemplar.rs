@@ -2,9 +2,10 @@
 //! radius (Dijkstra over the mesh's edges), grown from the query through manifold edges
 //! (duplicate faces and fins stepped around), islands the ball left out filled, and where it
 //! is still not a topological disc the largest smaller radius that gives one
-//! ([`sample_propagate::patch::disc_patch`], noted for the user). When no radius does, the
-//! message names the problem (a hole, a non-manifold edge or vertex, a handle, a closed
-//! surface, a mesh coarser than the radius) and what to do.
+//! ([`sample_propagate::patch::disc_patch`], noted for the user); where the mesh's triangles at
+//! the query are larger than the radius (a CAD part's), the radius raised to hold them (noted
+//! too). When no radius gives a disc, the message names the problem (a hole, a non-manifold
+//! edge or vertex, a handle, a closed surface) and what to do.
 
 use std::sync::Arc;
 
@@ -37,7 +38,7 @@ impl NodeKind for Exemplar {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "exemplar",
-            version: 2,
+            version: 3,
             doc: "The exemplar region around the query vertex: a geodesic disc, checked to be a topological disc.",
             inputs: vec![
                 PortSpec::new("heightmaps", port_type::FRAMES, "the mesh with its frames and eps"),
@@ -67,9 +68,25 @@ impl NodeKind for Exemplar {
         let level = h.level(m.level as usize)?;
         let frame = vertex_frame(h, level, centre)?;
         let radius = params.float("radius")? as f32 * level.eps;
-        let disc = disc_patch(&h.mesh, &h.mesh.vertex_faces(), m.query, radius)
+        let adjacency = h.mesh.vertex_faces();
+        let disc = disc_patch(&h.mesh, &adjacency, m.query, radius)
             .map_err(|e| format!("exemplar at vertex {centre}, radius {radius} (mesh units): {e}"))?;
-        if disc.radius < radius {
+        if disc.radius > radius {
+            let local = disc.patch.vertices.binary_search(&m.query).ok();
+            let held = disc
+                .patch
+                .triangles
+                .iter()
+                .filter(|t| local.is_some_and(|c| t.contains(&(c as u32))))
+                .count();
+            ctx.note(format!(
+                "every triangle at vertex {centre} reaches beyond the radius {radius} ({} eps, the mesh is coarser than the scale there): the radius is raised to {} ({:.2} eps), where the patch holds {held} of its {} triangles (a `subdivide` node after `load` gives a patch all round it)",
+                params.float("radius")?,
+                disc.radius,
+                disc.radius / level.eps,
+                adjacency.faces(centre).len(),
+            ));
+        } else if disc.radius < radius {
             ctx.note(format!(
                 "the patch at radius {radius} is not a disc; the largest that is, radius {} ({:.0}%), is used",
                 disc.radius,

@@ -249,7 +249,8 @@ pub struct DiscPatch {
     pub patch: Patch,
     /// Its one boundary loop (local indices).
     pub boundary: Vec<u32>,
-    /// The geodesic radius used (mesh units).
+    /// The geodesic radius used (mesh units): at most the radius asked for, unless the mesh's
+    /// triangles at the centre all reach beyond it (see [`disc_patch`]).
     pub radius: f32,
     /// Faces beyond the radius added to fill islands the ball left out.
     pub filled: usize,
@@ -263,9 +264,23 @@ const SHRINK: f32 = 0.85;
 /// edge-geodesic ball leaves out filled (a vertex just beyond the radius ringed by vertices
 /// within it makes a hole that the surface does not have); where that is still not a disc (a
 /// hole in the mesh, a small closed part, a flaw the patch cannot step around) the largest
-/// radius below it, in steps of 15% down to a fifth, that gives one. The error, when no radius
-/// does, is the one at the radius asked for.
+/// radius below it, in steps of 15% down to a fifth, that gives one. Where every triangle at
+/// the centre reaches beyond `radius` (a CAD part's long triangles, a mesh coarser than the
+/// scale) there is no patch at that radius, so it is raised to the least that holds one of
+/// them whole (the reach of [`PatchError::Coarse`]; the caller sees it in
+/// [`DiscPatch::radius`]). The error, when no radius does, is the one at the radius asked for.
 pub fn disc_patch(mesh: &Mesh, adjacency: &VertexFaces, centre: u32, radius: f32) -> Result<DiscPatch, PatchError> {
+    let first = disc_patch_within(mesh, adjacency, centre, radius);
+    match first {
+        Err(PatchError::Coarse { reach, .. }) if reach > radius => {
+            disc_patch_within(mesh, adjacency, centre, reach).or(first)
+        }
+        _ => first,
+    }
+}
+
+/// [`disc_patch`] at `radius` and below, never above.
+fn disc_patch_within(mesh: &Mesh, adjacency: &VertexFaces, centre: u32, radius: f32) -> Result<DiscPatch, PatchError> {
     let mut first_error = None;
     // One Dijkstra: a smaller radius's ball is this one's vertices within it, at the same
     // distances (their shortest paths stay inside the smaller ball).

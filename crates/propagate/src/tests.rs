@@ -121,6 +121,11 @@ fn a_disc_patch_passes_and_holes_fins_and_closed_patches_are_named() {
                 "{e}: at that radius there is a patch"
             );
             assert!(e.to_string().contains("`subdivide`"), "{e}");
+            // A disc, as an exemplar needs, is cut at that reach instead: below it there is
+            // no patch at all.
+            let d = disc_patch(&mesh, &adj, 0, 0.01).unwrap();
+            assert_eq!(d.radius, reach);
+            assert!(d.patch.vertices.contains(&0) && !d.patch.triangles.is_empty(), "{d:?}");
         }
         other => panic!("{other:?}"),
     }
