@@ -224,6 +224,13 @@ fn repeats_group_the_bga_balls_without_a_pick() {
     assert_eq!(s.copies_found, 59, "the 60 balls: {s:?}");
 }
 
+/// The groups `repeats` finds on the mesh at `path`, with the default feature space.
+fn repeats_of(path: &Path) -> Vec<sample_descriptor::repeats::Group> {
+    let mesh = sample_mesh_io::load(path).unwrap().mesh;
+    let space = sample_descriptor::retrieval::FeatureSpace::build(&mesh, &Default::default()).unwrap();
+    sample_descriptor::repeats::find(&mesh, &space.bvh, &space.views(), 16, 1f32.to_radians(), &|_| true).unwrap()
+}
+
 /// `repeats` on KiCad's 2 x 20 pin header, nothing picked: one group holds one member at
 /// each end of every one of the 40 pins (80 members) and nothing else. At the finest scale
 /// each pin end shows several alike spots (the corners of its chamfer), which made groups of
@@ -234,12 +241,7 @@ fn repeats_group_the_pin_headers_pins_without_a_pick() {
     let Some(data) = shared_data("repeats_group_the_pin_headers_pins_without_a_pick") else {
         return;
     };
-    let mesh = sample_mesh_io::load(&data.join("repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj"))
-        .unwrap()
-        .mesh;
-    let space = sample_descriptor::retrieval::FeatureSpace::build(&mesh, &Default::default()).unwrap();
-    let groups =
-        sample_descriptor::repeats::find(&mesh, &space.bvh, &space.views(), 16, 1f32.to_radians(), &|_| true).unwrap();
+    let groups = repeats_of(&data.join("repeated/kicad_PinHeader_2x20_P2.54mm_Vertical.obj"));
     // The pins stand on a lattice of pitch 1 (0.1 inch): columns x = 0 and 1, rows y = 0 to
     // -19; a pin is 0.25 wide, its ends at z = -1.12 and 3.36.
     let pin_end = |p: glam::Vec3| -> Option<(i32, i32, bool)> {
@@ -295,4 +297,36 @@ fn the_repeats_example_runs_through_on_a_part_coarser_than_its_exemplar() {
     regions.dedup();
     // Outside (0), the exemplar (1) and each of the group's 79 other members (2..=80).
     assert_eq!(regions, (0..=80).collect::<Vec<u32>>());
+}
+
+/// `repeats` on a plate with four round holes (trimesh's `plate_holes.STL`, holes of radius
+/// 6.44 mm): one group holds one member on the rim of each hole. A hole's centre has no
+/// vertex, so its copies show as spots around the rim; the first pass of instances linked
+/// them in arcs and left four a hole, and a second pass links them across the hole
+/// (`repeats::INSTANCE_RELINK`).
+#[test]
+fn repeats_give_one_member_a_hole_on_a_plate_with_holes() {
+    let Some(data) = shared_data("repeats_give_one_member_a_hole_on_a_plate_with_holes") else {
+        return;
+    };
+    let groups = repeats_of(&data.join("repeated/trimesh_plate_holes.STL"));
+    // The holes' centres on the top face (z = 12.7), from the rims' vertices.
+    let holes = [(39.9, 47.77), (39.9, 257.03), (163.3, 47.77), (163.3, 257.03)];
+    let hole_of = |p: glam::Vec3| {
+        holes
+            .iter()
+            .position(|&(x, y)| glam::Vec2::new(p.x - x, p.y - y).length() < 6.44 + 2.0)
+    };
+    let sizes: Vec<usize> = groups.iter().map(|g| g.members.len()).collect();
+    let on_holes: Vec<Vec<Option<usize>>> = groups
+        .iter()
+        .map(|g| g.members.iter().map(|m| hole_of(m.position)).collect())
+        .collect();
+    let mut found = on_holes
+        .iter()
+        .find(|h| h.iter().all(Option::is_some))
+        .unwrap_or_else(|| panic!("no group on the holes alone among groups of {sizes:?}"))
+        .clone();
+    found.sort();
+    assert_eq!(found, vec![Some(0), Some(1), Some(2), Some(3)], "groups {sizes:?}");
 }

@@ -157,7 +157,7 @@ pub fn find(
     let reseeded: Vec<Group> = first.into_par_iter().map(|g| reseed(&scene, g)).collect();
     let instanced: Vec<Group> = select(positions, reseeded)
         .into_par_iter()
-        .map(|g| as_instances(&scene, g))
+        .map(|g| settled_instances(&scene, g))
         .collect();
     let completed: Vec<Group> = select(positions, instanced)
         .into_par_iter()
@@ -196,7 +196,7 @@ struct Scene<'s, 'v> {
 /// fewer members (or as many, and comes later in `groups`). On a copy means within the other
 /// group's separation when that group is of instances ([`as_instances`]; then `g` may have as
 /// many members: on the pinion, the tip corners of 18 of the teeth the group of all 20 tooth
-/// ends holds), and otherwise within [`SUPPORT`] times the smaller of the two groups' eps (on
+/// ends holds; or more, when it has a member on every one of those copies), and otherwise within [`SUPPORT`] times the smaller of the two groups' eps (on
 /// the planted r2.0 case at 100 vertices per feature, two keys' other spots at a finer scale,
 /// taken first for being tighter, took the sixth key from the group of the other five).
 fn other_spots(g: usize, groups: &[Group]) -> bool {
@@ -204,7 +204,17 @@ fn other_spots(g: usize, groups: &[Group]) -> bool {
     groups.iter().enumerate().any(|(o, other)| {
         let by_instances = other.of_instances() && !group.of_instances();
         let (r, larger) = if by_instances {
-            (other.separation, other.members.len() >= group.members.len())
+            // One member a copy: a group with a member on every one of those copies, at
+            // several spots of each, is the same copies whatever its size (on a coupling
+            // disc, 18 rim spots of the 3 holes a group of instances holds one a hole).
+            let r = other.separation;
+            let on_every_copy = other.members.iter().all(|n| {
+                group
+                    .members
+                    .iter()
+                    .any(|m| m.position.distance_squared(n.position) <= r * r)
+            });
+            (r, other.members.len() >= group.members.len() || on_every_copy)
         } else {
             let (a, b) = (other.members.len(), group.members.len());
             (SUPPORT * other.eps.min(group.eps), a > b || (a == b && o < g))
@@ -481,6 +491,36 @@ fn group_of(scene: &Scene<'_, '_>, seed: usize, ranking: &Ranking<'_>) -> Option
 /// quarter turn ([`as_instances`]).
 pub const INSTANCE_LINK: f32 = 3.0;
 
+/// In a group that is already of instances, members this many times its separation apart or
+/// less may be spots of one still larger instance: its members lie at least the separation
+/// apart, and where the first extent fell short of the feature (a hole in a face, whose rim
+/// spots first link in arcs: on a plate with four holes the first pass left four spots a
+/// hole, 6.4-11 mesh units apart at a separation of 5.05) they link across it
+/// ([`settled_instances`]).
+pub const INSTANCE_RELINK: f32 = 2.0;
+
+/// At most this many passes of [`as_instances`] ([`settled_instances`]).
+pub const INSTANCE_ROUNDS: usize = 3;
+
+/// [`as_instances`] again while the group is of instances and changes, at most
+/// [`INSTANCE_ROUNDS`] passes: each pass's separation is the instances' extent as its members
+/// show it, and a feature larger than that (a hole's rim) shows again as several members a
+/// copy ([`INSTANCE_RELINK`]).
+fn settled_instances(scene: &Scene<'_, '_>, group: Group) -> Group {
+    let mut group = as_instances(scene, group);
+    for _ in 1..INSTANCE_ROUNDS {
+        if !group.of_instances() {
+            break;
+        }
+        let again = as_instances(scene, group.clone());
+        if again == group {
+            break;
+        }
+        group = again;
+    }
+    group
+}
+
 /// Spots are taken as one instance's only when the instances stand apart: every member of
 /// another instance at least this many times the instances' extent away.
 pub const INSTANCE_APART: f32 = 1.5;
@@ -504,7 +544,12 @@ pub const INSTANCE_SHARE: usize = 2;
 fn instances(group: &Group) -> Option<(Vec<Vec<usize>>, f32)> {
     let p: Vec<Vec3> = group.members.iter().map(|m| m.position).collect();
     let n = p.len();
-    let link2 = (INSTANCE_LINK * group.eps).powi(2);
+    let link = if group.of_instances() {
+        (INSTANCE_LINK * group.eps).max(INSTANCE_RELINK * group.separation)
+    } else {
+        INSTANCE_LINK * group.eps
+    };
+    let link2 = link * link;
     let mut parent: Vec<usize> = (0..n).collect();
     fn root(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -982,6 +1027,23 @@ mod tests {
     }
 
     #[test]
+    fn spots_of_instances_larger_than_their_first_extent_link_again() {
+        // A group of instances (separation 4) with four members around each of four holes,
+        // at the hole's rim (radius 4, neighbours 5.66 apart): farther apart than 3 eps, within
+        // twice the separation. They are instances again, of the holes' diameter.
+        let rim = [(4.0, 0.0), (0.0, 4.0), (-4.0, 0.0), (0.0, -4.0)];
+        let spots: Vec<Vec3> = (0..4)
+            .flat_map(|c| rim.map(|(x, y)| Vec3::new(40.0 * c as f32 + x, y, 0.0)))
+            .collect();
+        let (parts, extent) = super::instances(&at_points(&spots, 4.0)).expect("the four holes");
+        assert_eq!(parts.len(), 4);
+        assert!(parts.iter().all(|p| p.len() == 4), "{parts:?}");
+        assert!((extent - 8.0).abs() < 1e-5, "the hole's diameter: {extent}");
+        // The same members in a group that is not of instances link within 3 eps only.
+        assert!(super::instances(&at_points(&spots, 1.0)).is_none());
+    }
+
+    #[test]
     fn other_spots_of_the_copies_a_larger_group_holds_are_left_out() {
         // Four instances (separation 3), a group of spots 2 from three of them, and a group
         // with one member 4 away: the first is the instances' other spots, the second is not.
@@ -1001,6 +1063,18 @@ mod tests {
         assert!(super::other_spots(1, &groups));
         assert!(!super::other_spots(2, &groups));
         assert!(!super::other_spots(0, &groups));
+        // More members than the instances, three on each of the four copies: other spots too;
+        // with one copy left without a member, not (it may be another feature beside them).
+        let around = |copies: usize| {
+            at_points(
+                &(0..copies)
+                    .flat_map(|c| (0..3).map(move |k| Vec3::new(10.0 * c as f32 + k as f32 - 1.0, 1.0, 0.0)))
+                    .collect::<Vec<_>>(),
+                1.0,
+            )
+        };
+        assert!(super::other_spots(1, &[instances.clone(), around(4)]));
+        assert!(!super::other_spots(1, &[instances.clone(), around(3)]));
         // Without instances: a pair at eps 0.5 whose members lie 0.9 from two of the larger
         // group's (within twice the smaller eps) is other spots of its copies; moved 1.1 away
         // it is not, and neither is the larger group; of two as large, the later one is.
