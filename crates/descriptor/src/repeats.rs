@@ -196,9 +196,10 @@ struct Scene<'s, 'v> {
 /// fewer members (or as many, and comes later in `groups`). On a copy means within the other
 /// group's separation when that group is of instances ([`as_instances`]; then `g` may have as
 /// many members: on the pinion, the tip corners of 18 of the teeth the group of all 20 tooth
-/// ends holds; or more, when it has a member on every one of those copies), and otherwise within [`SUPPORT`] times the smaller of the two groups' eps (on
-/// the planted r2.0 case at 100 vertices per feature, two keys' other spots at a finer scale,
-/// taken first for being tighter, took the sixth key from the group of the other five).
+/// ends holds; or more, when it has a member on every one of those copies), and otherwise
+/// within [`SUPPORT`] times the smaller of the two groups' eps (on the planted r2.0 case at
+/// 100 vertices per feature, two keys' other spots at a finer scale, taken first for being
+/// tighter, took the sixth key from the group of the other five).
 fn other_spots(g: usize, groups: &[Group]) -> bool {
     let group = &groups[g];
     groups.iter().enumerate().any(|(o, other)| {
