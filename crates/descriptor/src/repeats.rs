@@ -209,13 +209,15 @@ fn other_spots(g: usize, groups: &[Group]) -> bool {
             // several spots of each, is the same copies whatever its size (on a coupling
             // disc, 18 rim spots of the 3 holes a group of instances holds one a hole).
             let r = other.separation;
-            let on_every_copy = other.members.iter().all(|n| {
-                group
-                    .members
-                    .iter()
-                    .any(|m| m.position.distance_squared(n.position) <= r * r)
-            });
-            (r, other.members.len() >= group.members.len() || on_every_copy)
+            let on_every_copy = || {
+                other.members.iter().all(|n| {
+                    group
+                        .members
+                        .iter()
+                        .any(|m| m.position.distance_squared(n.position) <= r * r)
+                })
+            };
+            (r, other.members.len() >= group.members.len() || on_every_copy())
         } else {
             let (a, b) = (other.members.len(), group.members.len());
             (SUPPORT * other.eps.min(group.eps), a > b || (a == b && o < g))
