@@ -649,3 +649,55 @@ fn the_repeats_example_groups_the_dip40_pins_without_a_pick() {
     );
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
 }
+
+/// `graphs/repeats.ron` on another mesh (the bundled pinion): `pick.group = 1` carries the
+/// edit onto the largest group whatever the mesh, without the warning that its `at` (a point
+/// on the DIP-40) is far from every member; `group = 0` takes the group of the member nearest
+/// `at` and says how far it is; a group the mesh does not have fails the node with the count.
+#[test]
+fn the_repeats_example_edits_the_largest_group_of_any_mesh() {
+    let (_dir, graphs) = graphs_copy();
+    let graph = graphs.join("repeats.ron");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            graph.to_str().unwrap(),
+            "--set",
+            "mesh.path=\"meshes/pinion.off\"",
+        ];
+        for e in extra {
+            args.extend(["--set", e]);
+        }
+        let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+        run_sample(&args, Duration::from_secs(300))
+    };
+    let far = "the member nearest `at` is";
+    let out = run(&[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains(far), "{stderr}");
+    let groups: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(graphs.join("out/repeats.json")).unwrap()).unwrap();
+    let largest = groups["groups"][0]["members"].as_array().unwrap().len();
+    let uv = sample_mesh_io::load(&graphs.join("out/repeats_uv.ply")).unwrap().mesh;
+    let mut regions: Vec<u32> = uv.field("region").unwrap().iter().map(|&r| r as u32).collect();
+    regions.sort_unstable();
+    regions.dedup();
+    // Outside (0), the exemplar (1) and each of the largest group's other members.
+    assert_eq!(regions, (0..=largest as u32).collect::<Vec<u32>>());
+
+    let out = run(&["pick.group=0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains(far), "{stderr}");
+
+    let out = run(&["pick.group=99"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let count = groups["groups"].as_array().unwrap().len();
+    assert!(
+        stderr.contains(&format!(
+            "group 99 does not exist (`repeats` found {count} groups on this mesh)"
+        )),
+        "{stderr}"
+    );
+}

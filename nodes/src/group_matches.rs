@@ -1,7 +1,7 @@
 //! `group_matches`: one group of `repeats` as the matches of a query, so that an edit made on
 //! any member is carried onto the others by the nodes that take `similar`'s matches
 //! (`exemplar`, `propagate`, `render_matches`, `save_matches`). The member nearest a given
-//! vertex or point becomes the query; the other members are re-centred and aligned with it as
+//! vertex or point (of any group, or of the group named by its number) becomes the query; the other members are re-centred and aligned with it as
 //! a query's matches are (their rotation and mirror flag are then relative to that member,
 //! not to the group's first).
 
@@ -19,8 +19,8 @@ impl NodeKind for GroupMatches {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "group_matches",
-            version: 1,
-            doc: "One group of `repeats` as a query's matches: the member nearest `at` is the query (the exemplar's centre), the other members its matches, aligned with it.",
+            version: 2,
+            doc: "One group of `repeats` as a query's matches: the member nearest `at` (of any group, or of group `group`) is the query (the exemplar's centre), the other members its matches, aligned with it.",
             inputs: vec![
                 PortSpec::new("heightmaps", port_type::FRAMES, "frames and BVH, for alpha"),
                 PortSpec::new("descriptors", port_type::MOMENTS, "from `region_blur`"),
@@ -34,7 +34,13 @@ impl NodeKind for GroupMatches {
             params: vec![
                 ParamSpec::vertex(
                     "at",
-                    "a vertex index, or a point [x, y, z] (mesh units), on the member you edit: the member of any group nearest to it is the query",
+                    "a vertex index, or a point [x, y, z] (mesh units), on the member you edit: the member nearest to it is the query",
+                ),
+                ParamSpec::int(
+                    "group",
+                    0,
+                    0..=i64::from(u32::MAX),
+                    "0: the group of the member nearest `at`; n: group n of `repeats` (1 = the largest), at its member nearest `at`, so that a graph picks a group on any mesh",
                 ),
                 crate::similar::angle_step_param(),
             ],
@@ -61,8 +67,23 @@ impl NodeKind for GroupMatches {
                 (p, Some(p))
             }
         };
-        let (group, member) = nearest_member(&g.groups, positions, point)
-            .ok_or("the `repeats` node found no group on this mesh: there is nothing to take matches from")?;
+        let named = params.int("group")?;
+        let none = "the `repeats` node found no group on this mesh: there is nothing to take matches from";
+        let (group, member) = match usize::try_from(named).ok().and_then(|n| n.checked_sub(1)) {
+            None => nearest_member(&g.groups, positions, point).ok_or(none)?,
+            Some(n) => {
+                let Some(one) = g.groups.get(n) else {
+                    return Err(format!(
+                        "parameter `group`: group {named} does not exist (`repeats` found {} groups on this mesh)",
+                        g.groups.len()
+                    )
+                    .into());
+                };
+                let (_, member) = nearest_member(std::slice::from_ref(one), positions, point)
+                    .ok_or_else(|| format!("parameter `group`: group {named} has no member"))?;
+                (n, member)
+            }
+        };
         let chosen = &g.groups[group];
         let query = chosen.members[member].vertex as usize;
         let Some(view) = views.get(chosen.level as usize) else {
@@ -74,9 +95,10 @@ impl NodeKind for GroupMatches {
             )
             .into());
         };
-        // Farther than the group's scale: the member is on the feature, not at the spot given.
+        // Farther than the group's scale: the member is on the feature, not at the spot given
+        // (unless the group was named: then `at` only chooses among its members).
         let off = positions[query].distance(point);
-        if off > chosen.eps {
+        if named == 0 && off > chosen.eps {
             ctx.note(format!(
                 "the member nearest `at` is {off:.4} (mesh units) from it: group {} ({} members), member {}, vertex {query}",
                 group + 1,
