@@ -14,7 +14,9 @@
 //! one makes no group; so flat areas and long edges do not form a giant group. Candidate
 //! groups are then taken tightest first (see [`select`]): one that shares more than half of
 //! its members with groups already taken is the same group seen from another seed and is
-//! dropped, and members already in a taken group are removed from the others. Each group
+//! dropped (or, found at a finer scale and holding nearly all of that group and a few copies
+//! more, takes its place: [`widened`]), and members already in a taken group are removed
+//! from the others. Each group
 //! taken is then queried again from its medoid, the member most like the others
 //! ([`reseed`]), which can reach copies past the seed's own jump, and the groups are selected
 //! once more. A group whose members come several to a copy (alike spots of a larger
@@ -153,27 +155,30 @@ pub fn find(
     if cancelled.into_inner() {
         return Err(DescriptorError::Cancelled);
     }
-    let first = select(positions, candidates.into_iter().flatten().collect());
-    let reseeded: Vec<Group> = first.into_par_iter().map(|g| reseed(&scene, g)).collect();
-    let instanced: Vec<Group> = select(positions, reseeded)
-        .into_par_iter()
-        .map(|g| settled_instances(&scene, g))
-        .collect();
-    let completed: Vec<Group> = select(positions, instanced)
-        .into_par_iter()
-        .map(|g| complete(&scene, g))
-        .collect();
-    let kept = select(positions, without_other_spots(completed));
+    let candidates: Vec<Group> = candidates.into_iter().flatten().collect();
+    let first = select(positions, views, candidates.into_iter().map(|g| (g, None)).collect());
+    // Each stage keeps the rank a group inherited in a selection ([`widened`]).
+    let stage = |groups: Vec<Ranked>, f: &(dyn Fn(Group) -> Group + Sync)| -> Vec<Ranked> {
+        groups.into_par_iter().map(|(g, rank)| (f(g), rank)).collect()
+    };
+    let reseeded = stage(first, &|g| reseed(&scene, g));
+    let instanced = stage(select(positions, views, reseeded), &|g| settled_instances(&scene, g));
+    let completed = stage(select(positions, views, instanced), &|g| complete(&scene, g));
+    let kept = select(positions, views, without_other_spots(completed));
     without_other_spots(kept)
         .into_iter()
-        .map(|g| align(mesh, bvh, views, resolution, angle_step, g))
+        .map(|(g, _)| align(mesh, bvh, views, resolution, angle_step, g))
         .collect()
 }
 
+/// A group with the spread it inherited in a selection, if any ([`select`]).
+type Ranked = (Group, Option<f32>);
+
 /// The groups without those that are [`other_spots`] of another's copies.
-fn without_other_spots(groups: Vec<Group>) -> Vec<Group> {
+fn without_other_spots(ranked: Vec<Ranked>) -> Vec<Ranked> {
+    let groups: Vec<&Group> = ranked.iter().map(|(g, _)| g).collect();
     let other: Vec<bool> = (0..groups.len()).map(|g| other_spots(g, &groups)).collect();
-    groups
+    ranked
         .into_iter()
         .zip(other)
         .filter(|&(_, other)| !other)
@@ -200,9 +205,9 @@ struct Scene<'s, 'v> {
 /// within [`SUPPORT`] times the smaller of the two groups' eps (on the planted r2.0 case at
 /// 100 vertices per feature, two keys' other spots at a finer scale, taken first for being
 /// tighter, took the sixth key from the group of the other five).
-fn other_spots(g: usize, groups: &[Group]) -> bool {
-    let group = &groups[g];
-    groups.iter().enumerate().any(|(o, other)| {
+fn other_spots<G: std::borrow::Borrow<Group>>(g: usize, groups: &[G]) -> bool {
+    let group = groups[g].borrow();
+    groups.iter().map(G::borrow).enumerate().any(|(o, other)| {
         let by_instances = other.of_instances() && !group.of_instances();
         let (r, larger) = if by_instances {
             // One member a copy: a group with a member on every one of those copies, at
@@ -745,16 +750,24 @@ impl PlainBounds {
 /// rest, because such a group was checked to reach its copies one member each, while a
 /// tighter group at a finer scale may hold a few of the same spots: on the pinion a group
 /// of 4 flank spots at the finest scale took one tooth end from the group of all 20.
-pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
-    let mut candidates: Vec<Group> = candidates.into_iter().filter_map(discrete).collect();
+///
+/// Each group is ranked by the spread it inherited, if any, else its own: a candidate that
+/// is the same group as one taken but holds its copies and a few more takes its place and its
+/// rank ([`widened`]), so that later selections take it as early.
+fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Vec<Ranked> {
+    let rank = |(g, inherited): &Ranked| inherited.unwrap_or_else(|| g.spread());
+    let mut candidates: Vec<Ranked> = candidates
+        .into_iter()
+        .filter_map(|(g, r)| discrete(g).map(|g| (g, r)))
+        .collect();
     candidates.sort_by(|a, b| {
-        b.of_instances()
-            .cmp(&a.of_instances())
-            .then(a.spread().total_cmp(&b.spread()))
-            .then(b.members.len().cmp(&a.members.len()))
-            .then(a.members[0].vertex.cmp(&b.members[0].vertex))
+        b.0.of_instances()
+            .cmp(&a.0.of_instances())
+            .then(rank(a).total_cmp(&rank(b)))
+            .then(b.0.members.len().cmp(&a.0.members.len()))
+            .then(a.0.members[0].vertex.cmp(&b.0.members[0].vertex))
     });
-    let mut taken: Vec<Group> = Vec::new();
+    let mut taken: Vec<Ranked> = Vec::new();
     // A group is the same group seen from another seed, and is dropped, when most of its
     // members (or its seed) lie within the disc (eps) of a member taken. Otherwise only the
     // members within the smaller of the two groups' discs of one taken are removed: a coarse
@@ -762,22 +775,43 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
     // 6.5 times the keys' eps took two keys from the keys' group. Between two groups of
     // instances ([`as_instances`]) the radius is at least the smaller of their separations:
     // two such groups reach one instance at different spots of it.
-    let mut claimed: Vec<(Vec3, f32, Option<f32>)> = Vec::new();
-    for mut g in candidates {
+    // Each claim: a member's centre, its group's eps and separation (if of instances), and
+    // the index of its group in `taken`.
+    let mut claimed: Vec<(Vec3, f32, Option<f32>, usize)> = Vec::new();
+    for (mut g, inherited) in candidates {
         let own = g.of_instances().then_some(g.separation);
-        let is_claimed = |m: &Match, strict: bool| {
-            let p = positions[m.vertex as usize];
-            claimed.iter().any(|&(q, eps, separation)| {
-                let disc = if strict { eps.min(g.eps) } else { eps };
-                let r = match (separation, own) {
-                    (Some(a), Some(b)) => a.min(b).max(disc),
-                    _ => disc,
-                };
-                p.distance_squared(q) < r * r
-            })
+        let claims = |m: &Match, strict: bool, by: &(Vec3, f32, Option<f32>, usize)| {
+            let &(q, eps, separation, _) = by;
+            let disc = if strict { eps.min(g.eps) } else { eps };
+            let r = match (separation, own) {
+                (Some(a), Some(b)) => a.min(b).max(disc),
+                _ => disc,
+            };
+            positions[m.vertex as usize].distance_squared(q) < r * r
         };
+        let is_claimed = |m: &Match, strict: bool| claimed.iter().any(|c| claims(m, strict, c));
         let overlap = g.members.iter().filter(|m| is_claimed(m, false)).count();
         if 2 * overlap > g.members.len() {
+            if let Some(t) = widened(views, &taken, &g) {
+                let (a, a_rank) = (&taken[t].0, rank(&taken[t]));
+                // The same copies and a few more: `g` takes that group's place, less the
+                // members other groups hold.
+                let others: Vec<_> = claimed.iter().filter(|c| c.3 != t).copied().collect();
+                let seed_held = others.iter().any(|c| claims(&g.members[0], false, c));
+                g.members.retain(|m| !others.iter().any(|c| claims(m, true, c)));
+                if !seed_held && g.members.len() > a.members.len() {
+                    // The claims keep the wider disc of the two, so that candidates which
+                    // were the same group as the one replaced still are.
+                    let (eps, separation) = (g.eps.max(a.eps), own);
+                    claimed.retain(|c| c.3 != t);
+                    claimed.extend(
+                        g.members
+                            .iter()
+                            .map(|m| (positions[m.vertex as usize], eps, separation, t)),
+                    );
+                    taken[t] = (g, Some(a_rank));
+                }
+            }
             continue;
         }
         if overlap > 0 {
@@ -789,21 +823,78 @@ pub fn select(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
         if g.members.len() < 2 {
             continue;
         }
-        let (eps, separation) = (g.eps, g.of_instances().then_some(g.separation));
+        let (eps, separation, t) = (g.eps, own, taken.len());
         claimed.extend(
             g.members
                 .iter()
-                .map(|m| (positions[m.vertex as usize], eps, separation)),
+                .map(|m| (positions[m.vertex as usize], eps, separation, t)),
         );
-        taken.push(g);
+        taken.push((g, inherited));
     }
     taken.sort_by(|a, b| {
-        b.members
+        b.0.members
             .len()
-            .cmp(&a.members.len())
-            .then(a.spread().total_cmp(&b.spread()))
+            .cmp(&a.0.members.len())
+            .then(a.0.spread().total_cmp(&b.0.spread()))
     });
     taken
+}
+
+/// The group taken that candidate `g`, "the same group" as groups taken ([`select`]), widens:
+/// the one group of the same kind (of instances or not) that `g` holds nearly all of (each of
+/// at least [`RESEED_KEPT`] of its members within its eps of one of `g`'s), if `g` is larger by
+/// at most one member per [`COMPLETE_SHARE`] it has, as [`reseed`] and [`complete`] widen a
+/// group; none when `g` holds several (it would merge them). The tighter group is taken
+/// first, and at the coarsest scales every distance is small: there a copy near the part's
+/// rim, whose region reaches the rim, is missing, while a candidate at a finer scale holds it
+/// too (the planted keys at 100-400 vertices per feature, docs/repeats.md).
+fn widened(views: &[View<'_>], taken: &[Ranked], g: &Group) -> Option<usize> {
+    let holds = |a: &Group| {
+        let r2 = a.eps * a.eps;
+        let held = a
+            .members
+            .iter()
+            .filter(|m| g.members.iter().any(|o| o.position.distance_squared(m.position) < r2))
+            .count();
+        (held as f32) >= RESEED_KEPT * a.members.len() as f32
+    };
+    // How unlike `a`'s members `g`'s are, at `a`'s scale, in `a`'s own spread: a coarse
+    // group's disc may hold the copies of another kind.
+    let unlike = |a: &Group| {
+        let view = &views[a.level as usize];
+        let d = |u: u32, v: u32| {
+            crate::query::squared_distance(&view.descriptors[u as usize], &view.descriptors[v as usize]).sqrt()
+        };
+        let n = a.members.len() as f32;
+        let mean = |c: u32| a.members.iter().map(|m| d(c, m.vertex)).sum::<f32>() / n;
+        let spread = a
+            .members
+            .iter()
+            .map(|m| mean(m.vertex))
+            .fold(f32::MIN_POSITIVE, f32::max);
+        g.members.iter().map(|m| mean(m.vertex)).sum::<f32>() / (g.members.len() as f32 * spread)
+    };
+    let held: Vec<usize> = (0..taken.len())
+        .filter(|&t| {
+            let a = &taken[t].0;
+            a.level > g.level && a.of_instances() == g.of_instances() && holds(a)
+        })
+        .collect();
+    let t = match held[..] {
+        [] => return None,
+        [t] => t,
+        _ => {
+            held.iter()
+                .map(|&t| (unlike(&taken[t].0), t))
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))?
+                .1
+        }
+    };
+    let (n, more) = (taken[t].0.members.len(), g.members.len());
+    // A group on other spots of a larger group's copies is left out later
+    // ([`other_spots`]): widened, it would stay beside that group as a second one.
+    let groups: Vec<&Group> = taken.iter().map(|(a, _)| a).collect();
+    (more > n && more <= n + n.div_ceil(COMPLETE_SHARE) && !other_spots(t, &groups)).then_some(t)
 }
 
 /// Members within this many eps of another member lie on one extended feature (an edge, a
@@ -871,6 +962,12 @@ mod tests {
     use super::{Group, PlainBounds, plain, select};
     use crate::Match;
 
+    /// [`select`] of groups that no wider candidate replaces (so no feature space is read).
+    fn select_groups(positions: &[Vec3], candidates: Vec<Group>) -> Vec<Group> {
+        let ranked = candidates.into_iter().map(|g| (g, None)).collect();
+        select(positions, &[], ranked).into_iter().map(|(g, _)| g).collect()
+    }
+
     /// The bounds computed once per level give every seed the same answer as [`plain`].
     #[test]
     fn plain_bounds_answer_as_plain_does() {
@@ -916,7 +1013,7 @@ mod tests {
     #[test]
     fn the_same_group_seen_from_two_seeds_is_taken_once_and_groups_are_listed_largest_first() {
         let positions: Vec<Vec3> = (0..20).map(|i| Vec3::new(i as f32 * 10.0, 0.0, 0.0)).collect();
-        let groups = select(
+        let groups = select_groups(
             &positions,
             vec![
                 group(1.0, &[3, 0, 6, 9], 0.1), // the pins seen from pin 3
@@ -996,13 +1093,66 @@ mod tests {
             }
             g
         };
-        let groups = select(
+        let groups = select_groups(
             &positions,
             vec![with(&a, 0, 3.0, 0.1), with(&b, 4, 3.0, 0.2), with(&c, 8, 1.0, 0.3)],
         );
         let firsts: Vec<u32> = groups.iter().map(|g| g.members[0].vertex).collect();
         assert_eq!(firsts, vec![0, 8], "{groups:?}");
         assert!(groups.iter().all(|g| g.members.len() == 4));
+    }
+
+    /// Five copies 10 apart: a tight group at a coarse scale (level 3, eps 4) holds four of
+    /// them, a looser candidate at a finer scale (level 1, eps 1) all five at other spots of
+    /// them (1.5 off). The finer one takes the coarse one's place (one group, five members,
+    /// its scale), and keeps its rank: a third group, tighter than the finer candidate but
+    /// looser than the coarse group, whose seed lies in the finer group's disc, is dropped in
+    /// a selection after it. At the coarse group's own scale, or larger by more than half,
+    /// a candidate replaces nothing.
+    #[test]
+    fn a_finer_candidate_holding_a_coarse_groups_copies_and_more_takes_its_place_and_rank() {
+        let copies: Vec<Vec3> = (0..5).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
+        let off: Vec<Vec3> = copies.iter().map(|p| *p + Vec3::new(0.0, 1.5, 0.0)).collect();
+        let beside = Vec3::new(0.0, 2.0, 0.0);
+        let positions: Vec<Vec3> = copies.iter().chain(&off).chain([&beside]).copied().collect();
+        let make = |points: &[Vec3], first: u32, eps: f32, level: u32, distance: f32| {
+            let mut g = at_points(points, eps);
+            g.eps = eps;
+            g.level = level;
+            for (k, m) in g.members.iter_mut().enumerate() {
+                m.vertex = first + k as u32;
+                m.distance = if k == 0 { 0.0 } else { distance };
+            }
+            g
+        };
+        let coarse = make(&copies[..4], 0, 4.0, 3, 0.01);
+        let finer = make(&off, 5, 1.0, 1, 0.05);
+        let members = |groups: &[(Group, Option<f32>)]| -> Vec<(u32, Vec<u32>)> {
+            groups
+                .iter()
+                .map(|(g, _)| (g.level, g.members.iter().map(|m| m.vertex).collect()))
+                .collect()
+        };
+        let ranked = |gs: Vec<Group>| gs.into_iter().map(|g| (g, None)).collect::<Vec<_>>();
+        let first = select(&positions, &[], ranked(vec![finer.clone(), coarse.clone()]));
+        assert_eq!(members(&first), vec![(1, vec![5, 6, 7, 8, 9])]);
+        // The finer group's disc (1) holds the third group's seed (0.5 from its first member):
+        // taken after it, the third is the same group; taken before it, it would stay.
+        let mut third = make(&[beside, copies[4] + Vec3::new(0.0, -3.0, 0.0)], 10, 1.0, 1, 0.03);
+        third.members[1].vertex = 4;
+        let mut again = first.clone();
+        again.push((third, None));
+        assert_eq!(members(&select(&positions, &[], again)), vec![(1, vec![5, 6, 7, 8, 9])]);
+        // At the coarse group's scale the candidate is left to the completion.
+        let mut same_scale = finer.clone();
+        same_scale.level = 3;
+        same_scale.eps = 4.0;
+        let kept = select(&positions, &[], ranked(vec![same_scale, coarse.clone()]));
+        assert_eq!(members(&kept), vec![(3, vec![0, 1, 2, 3])]);
+        // Two members and a candidate of five: more than one new member per two.
+        let pair = make(&copies[..2], 0, 4.0, 3, 0.01);
+        let kept = select(&positions, &[], ranked(vec![finer, pair]));
+        assert_eq!(members(&kept)[0], (3, vec![0, 1]));
     }
 
     #[test]
@@ -1021,7 +1171,7 @@ mod tests {
             m.distance = 0.01;
         }
         assert!(pair.spread() < instances.spread() && instances.of_instances() && !pair.of_instances());
-        let groups = select(&positions, vec![pair, instances]);
+        let groups = select_groups(&positions, vec![pair, instances]);
         let members: Vec<Vec<u32>> = groups
             .iter()
             .map(|g| g.members.iter().map(|m| m.vertex).collect())
@@ -1120,11 +1270,11 @@ mod tests {
                 })
                 .collect(),
         };
-        let groups = select(&positions, vec![at(&[10, 1, 2, 3, 4, 11, 12])]);
+        let groups = select_groups(&positions, vec![at(&[10, 1, 2, 3, 4, 11, 12])]);
         let kept: Vec<u32> = groups[0].members.iter().map(|m| m.vertex).collect();
         assert_eq!(kept, vec![10, 11, 12]);
         assert!(
-            select(&positions, vec![at(&[5, 6, 7, 11, 12])]).is_empty(),
+            select_groups(&positions, vec![at(&[5, 6, 7, 11, 12])]).is_empty(),
             "a seed on the line"
         );
     }

@@ -830,16 +830,15 @@ fn the_generated_family_is_retrieved_without_tuning() {
 /// `repeats` on the retrieval benchmark's generated family (100 vertices per feature): the
 /// group holding the keys holds them with precision and recall >= 0.9, and no group mixes
 /// keys with dents (their negatives). The precision always meets the target; the recall of
-/// three cases is below it and held at what they measure (docs/repeats.md: keys past the jump
-/// of every seed that reached the others). r2.0's 1.0 is the re-query from a group's medoid
-/// (0.5 without it) and the other spots of a larger group's copies left out (0.83 without
-/// them: two keys' other spots took the sixth key); r1.0's 1.0 is the completion of a group
-/// (0.875 without it).
+/// the holed case is below it and held at what it measures (docs/repeats.md: keys past the
+/// jump of every seed that reached the others). r2.0's 1.0 is the re-query from a group's
+/// medoid (0.5 without it) and the other spots of a larger group's copies left out (0.83
+/// without them: two keys' other spots took the sixth key); r1.0's 1.0 is the completion of
+/// a group (0.875 without it); r0.5's and r1.0 coarse's 1.0 a tight coarse group widened by a
+/// finer candidate that holds its keys and the ones it lacked (0.625 and 0.875 without it).
 #[test]
 fn repeats_group_the_planted_keys_without_a_pick() {
     let least_recall = |name: &str| match name {
-        "r0.5" => 0.6,
-        "r1.0 coarse" => 0.85,
         "r1.0 holes15" => 0.6,
         _ => 0.9,
     };
