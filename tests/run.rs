@@ -685,6 +685,20 @@ fn the_repeats_example_edits_the_largest_group_of_any_mesh() {
     regions.dedup();
     // Outside (0), the exemplar (1) and each of the largest group's other members.
     assert_eq!(regions, (0..=largest as u32).collect::<Vec<u32>>());
+    // `render_groups` rings the members of its first `groups` groups only (the marks' dark
+    // grey): the pinion's twelve by default, its twenty tooth ends with `groups = 1`.
+    let rings = || {
+        let picture = image::open(graphs.join("out/repeats.png")).unwrap().to_rgb8();
+        picture.pixels().filter(|p| p.0 == [20, 20, 20]).count()
+    };
+    let every = rings();
+    let out = run(&["picture.groups=1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let first = rings();
+    assert!(
+        first > 0 && first < every,
+        "{first} pixels of group 1's rings, {every} of all"
+    );
 
     let out = run(&["pick.group=0"]);
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -240,8 +240,8 @@ impl NodeKind for RenderGroups {
     fn spec(&self) -> KindSpec {
         KindSpec {
             id: "render_groups",
-            version: 1,
-            doc: "`render` with every member of every group of `repeats` ringed and labelled with its group's number (1: the largest; rings of radius the group's eps, dashed where the surface hides the centre).",
+            version: 2,
+            doc: "`render` with every member of the first `groups` groups of `repeats` ringed and labelled with its group's number (1: the largest; rings of radius the group's eps, dashed where the surface hides the centre; a label that would overlap another is left out).",
             inputs: vec![
                 PortSpec::new(
                     "mesh",
@@ -251,16 +251,30 @@ impl NodeKind for RenderGroups {
                 PortSpec::new("groups", port_type::GROUPS, "from `repeats`"),
             ],
             outputs: vec![written_port()],
-            params: picture_params(),
+            params: {
+                let mut params = picture_params();
+                params.push(ParamSpec::int(
+                    "groups",
+                    12,
+                    0..=i64::from(u32::MAX),
+                    "ring the members of this many groups, the largest first (0: every group); the others are still coloured",
+                ));
+                params
+            },
         }
     }
     crate::files::writes_path_reads_texture!();
     fn eval(&self, inputs: &[Value], params: &Params, ctx: &Context<'_>) -> Result<Vec<Value>, NodeError> {
         let m = input::<MeshValue>(inputs, 0, "mesh")?;
         let groups = input::<Groups>(inputs, 1, "groups")?;
+        let ringed = match params.int("groups")? {
+            0 => usize::MAX,
+            n => usize::try_from(n).unwrap_or(usize::MAX),
+        };
         let all: Vec<Mark> = groups
             .groups
             .iter()
+            .take(ringed)
             .enumerate()
             .flat_map(|(g, group)| {
                 group.members.iter().map(move |x| Mark {

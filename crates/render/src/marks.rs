@@ -27,10 +27,13 @@ const OUTLINE: Rgb<u8> = Rgb([255, 255, 255]);
 
 /// Draws every mark: a ring of the region's projected radius (at least 8 pixels), solid where
 /// the centre is visible from the eye and dashed where the surface hides it; the query ring
-/// red and doubled, each match's rank beside its ring.
+/// red and doubled, each match's rank beside its ring unless it would overlap a label drawn
+/// before it (marks come best first: where hundreds crowd a picture the later ones keep their
+/// rings and lose their numbers, which would be unreadable on top of each other).
 pub fn draw_marks(image: &mut RgbImage, marks: &[Mark], camera: &Camera, bvh: &TriangleBvh) {
     let rays = Rays::new(camera, image.width(), image.height());
     let scale = text_scale(image);
+    let mut labels: Vec<(Vec2, Vec2)> = Vec::new();
     for mark in marks {
         let Some(at) = rays.project(mark.centre) else { continue };
         let edge = rays.project(mark.centre + rays.right * mark.radius);
@@ -50,7 +53,13 @@ pub fn draw_marks(image: &mut RgbImage, marks: &[Mark], camera: &Camera, bvh: &T
         if let Some(rank) = mark.rank {
             let label = rank.to_string();
             let corner = at + Vec2::new(radius * 0.75 + 2.0, -radius * 0.75 - 5.0 * scale as f32);
-            text(image, &label, corner, scale, colour);
+            // The label's box with its outline.
+            let size = Vec2::new((4 * label.len() as u32) as f32, 6.0) * scale as f32;
+            let (lo, hi) = (corner - 1.0, corner + size + 1.0);
+            if !labels.iter().any(|&(a, b)| lo.cmplt(b).all() && a.cmplt(hi).all()) {
+                labels.push((lo, hi));
+                text(image, &label, corner, scale, colour);
+            }
         }
     }
 }

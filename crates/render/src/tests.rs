@@ -207,6 +207,35 @@ fn marks_ring_the_query_in_red_and_are_dashed_where_hidden() {
     assert!((100..300).contains(&drawn), "dashed: {drawn} of 360");
 }
 
+/// Two marks at one centre: the second keeps its ring and loses its number, so ranks 1 and 8
+/// draw the same picture as ranks 1 and 1 (overlaid, the 8 would show). Far apart, both
+/// numbers are drawn: there 1 and 8 differ from 1 and 1.
+#[test]
+fn a_label_that_would_overlap_an_earlier_one_is_left_out() {
+    let mesh = square(false);
+    let bvh = TriangleBvh::build(&mesh);
+    let s = settings(200);
+    let base = render(&mesh, &untextured(&bvh), &s);
+    let mark = |x: f32, rank: u32| Mark {
+        centre: Vec3::new(x, 0.0, 0.0),
+        radius: 0.05,
+        rank: Some(rank),
+    };
+    let drawn = |marks: &[Mark]| {
+        let mut image = base.clone();
+        draw_marks(&mut image, marks, &s.camera, &bvh);
+        image
+    };
+    assert_eq!(
+        drawn(&[mark(0.0, 1), mark(0.0, 8)]),
+        drawn(&[mark(0.0, 1), mark(0.0, 1)])
+    );
+    assert_ne!(
+        drawn(&[mark(-0.6, 1), mark(0.6, 8)]),
+        drawn(&[mark(-0.6, 1), mark(0.6, 1)])
+    );
+}
+
 #[test]
 fn a_render_reports_its_rows_and_stops_when_asked() {
     let mesh = square(true);
