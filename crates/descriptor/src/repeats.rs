@@ -792,7 +792,10 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
         let is_claimed = |m: &Match, strict: bool| claimed.iter().any(|c| claims(m, strict, c));
         let overlap = g.members.iter().filter(|m| is_claimed(m, false)).count();
         if 2 * overlap > g.members.len() {
-            if let Some(t) = widened(views, &taken, &g) {
+            let discs: Vec<f32> = (0..taken.len())
+                .map(|t| claimed.iter().find(|c| c.3 == t).map_or(taken[t].0.eps, |c| c.1))
+                .collect();
+            if let Some(t) = widened(views, &taken, &discs, &g) {
                 let (a, a_rank) = (&taken[t].0, rank(&taken[t]));
                 // The same copies and a few more: `g` takes that group's place, less the
                 // members other groups hold.
@@ -841,16 +844,18 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
 }
 
 /// The group taken that candidate `g`, "the same group" as groups taken ([`select`]), widens:
-/// the one group of the same kind (of instances or not) that `g` holds nearly all of (each of
-/// at least [`RESEED_KEPT`] of its members within its eps of one of `g`'s), if `g` is larger by
+/// the one group of the same kind (of instances or not), at a coarser scale, that `g` holds
+/// nearly all of (each of at least [`RESEED_KEPT`] of its members within the disc of its
+/// claims, `discs`: its eps, or the wider one of a group it replaced), if `g` is larger by
 /// at most one member per [`COMPLETE_SHARE`] it has, as [`reseed`] and [`complete`] widen a
 /// group; none when `g` holds several (it would merge them). The tighter group is taken
 /// first, and at the coarsest scales every distance is small: there a copy near the part's
 /// rim, whose region reaches the rim, is missing, while a candidate at a finer scale holds it
 /// too (the planted keys at 100-400 vertices per feature, docs/repeats.md).
-fn widened(views: &[View<'_>], taken: &[Ranked], g: &Group) -> Option<usize> {
-    let holds = |a: &Group| {
-        let r2 = a.eps * a.eps;
+fn widened(views: &[View<'_>], taken: &[Ranked], discs: &[f32], g: &Group) -> Option<usize> {
+    let holds = |t: usize| {
+        let a = &taken[t].0;
+        let r2 = discs[t] * discs[t];
         let held = a
             .members
             .iter()
@@ -877,7 +882,7 @@ fn widened(views: &[View<'_>], taken: &[Ranked], g: &Group) -> Option<usize> {
     let held: Vec<usize> = (0..taken.len())
         .filter(|&t| {
             let a = &taken[t].0;
-            a.level > g.level && a.of_instances() == g.of_instances() && holds(a)
+            a.level > g.level && a.of_instances() == g.of_instances() && holds(t)
         })
         .collect();
     let t = match held[..] {
@@ -1114,7 +1119,15 @@ mod tests {
         let copies: Vec<Vec3> = (0..5).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
         let off: Vec<Vec3> = copies.iter().map(|p| *p + Vec3::new(0.0, 1.5, 0.0)).collect();
         let beside = Vec3::new(0.0, 2.0, 0.0);
-        let positions: Vec<Vec3> = copies.iter().chain(&off).chain([&beside]).copied().collect();
+        // Six copies' spots 3 off, for a still finer candidate.
+        let finest: Vec<Vec3> = (0..6).map(|c| Vec3::new(10.0 * c as f32, 3.0, 0.0)).collect();
+        let positions: Vec<Vec3> = copies
+            .iter()
+            .chain(&off)
+            .chain([&beside])
+            .chain(&finest)
+            .copied()
+            .collect();
         let make = |points: &[Vec3], first: u32, eps: f32, level: u32, distance: f32| {
             let mut g = at_points(points, eps);
             g.eps = eps;
@@ -1136,6 +1149,11 @@ mod tests {
         let ranked = |gs: Vec<Group>| gs.into_iter().map(|g| (g, None)).collect::<Vec<_>>();
         let first = select(&positions, &[], ranked(vec![finer.clone(), coarse.clone()]));
         assert_eq!(members(&first), vec![(1, vec![5, 6, 7, 8, 9])]);
+        // A candidate at a still finer scale whose spots lie 1.5 from the finer group's
+        // (beyond its eps, within the coarse group's disc its claims kept) widens it again.
+        let six = make(&finest, 11, 0.5, 0, 0.08);
+        let wider = select(&positions, &[], ranked(vec![finer.clone(), coarse.clone(), six]));
+        assert_eq!(members(&wider), vec![(0, (11..17).collect())]);
         // The finer group's disc (1) holds the third group's seed (0.5 from its first member):
         // taken after it, the third is the same group; taken before it, it would stay.
         let mut third = make(&[beside, copies[4] + Vec3::new(0.0, -3.0, 0.0)], 10, 1.0, 1, 0.03);
