@@ -155,8 +155,11 @@ pub fn find(
     if cancelled.into_inner() {
         return Err(DescriptorError::Cancelled);
     }
-    let candidates: Vec<Group> = candidates.into_iter().flatten().collect();
-    let first = select(positions, views, candidates.into_iter().map(|g| (g, None)).collect());
+    let first = select(
+        positions,
+        views,
+        candidates.into_iter().flatten().map(|g| (g, None)).collect(),
+    );
     // Each stage keeps the rank a group inherited in a selection ([`widened`]).
     let stage = |groups: Vec<Ranked>, f: &(dyn Fn(Group) -> Group + Sync)| -> Vec<Ranked> {
         groups.into_par_iter().map(|(g, rank)| (f(g), rank)).collect()
@@ -778,6 +781,8 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
     // Each claim: a member's centre, its group's eps and separation (if of instances), and
     // the index of its group in `taken`.
     let mut claimed: Vec<(Vec3, f32, Option<f32>, usize)> = Vec::new();
+    // The disc each group taken claims with: its eps, or the wider one of a group it replaced.
+    let mut discs: Vec<f32> = Vec::new();
     for (mut g, inherited) in candidates {
         let own = g.of_instances().then_some(g.separation);
         let claims = |m: &Match, strict: bool, by: &(Vec3, f32, Option<f32>, usize)| {
@@ -792,9 +797,6 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
         let is_claimed = |m: &Match, strict: bool| claimed.iter().any(|c| claims(m, strict, c));
         let overlap = g.members.iter().filter(|m| is_claimed(m, false)).count();
         if 2 * overlap > g.members.len() {
-            let discs: Vec<f32> = (0..taken.len())
-                .map(|t| claimed.iter().find(|c| c.3 == t).map_or(taken[t].0.eps, |c| c.1))
-                .collect();
             if let Some(t) = widened(views, &taken, &discs, &g) {
                 let (a, a_rank) = (&taken[t].0, rank(&taken[t]));
                 // The same copies and a few more: `g` takes that group's place, less the
@@ -805,7 +807,8 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
                 if !seed_held && g.members.len() > a.members.len() {
                     // The claims keep the wider disc of the two, so that candidates which
                     // were the same group as the one replaced still are.
-                    let (eps, separation) = (g.eps.max(a.eps), own);
+                    let (eps, separation) = (g.eps.max(discs[t]), own);
+                    discs[t] = eps;
                     claimed.retain(|c| c.3 != t);
                     claimed.extend(
                         g.members
@@ -827,6 +830,7 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
             continue;
         }
         let (eps, separation, t) = (g.eps, own, taken.len());
+        discs.push(eps);
         claimed.extend(
             g.members
                 .iter()
@@ -848,7 +852,9 @@ fn select(positions: &[Vec3], views: &[View<'_>], candidates: Vec<Ranked>) -> Ve
 /// nearly all of (each of at least [`RESEED_KEPT`] of its members within the disc of its
 /// claims, `discs`: its eps, or the wider one of a group it replaced), if `g` is larger by
 /// at most one member per [`COMPLETE_SHARE`] it has, as [`reseed`] and [`complete`] widen a
-/// group; none when `g` holds several (it would merge them). The tighter group is taken
+/// group, and that group is not [`other_spots`] of a larger one. When `g` holds several, the
+/// one whose members its own are most like (at that group's scale, in its spread) is the one:
+/// a coarse group's discs may hold the copies of another kind. The tighter group is taken
 /// first, and at the coarsest scales every distance is small: there a copy near the part's
 /// rim, whose region reaches the rim, is missing, while a candidate at a finer scale holds it
 /// too (the planted keys at 100-400 vertices per feature, docs/repeats.md).
@@ -863,8 +869,7 @@ fn widened(views: &[View<'_>], taken: &[Ranked], discs: &[f32], g: &Group) -> Op
             .count();
         (held as f32) >= RESEED_KEPT * a.members.len() as f32
     };
-    // How unlike `a`'s members `g`'s are, at `a`'s scale, in `a`'s own spread: a coarse
-    // group's disc may hold the copies of another kind.
+    // How unlike `a`'s members `g`'s are, at `a`'s scale, in `a`'s own spread.
     let unlike = |a: &Group| {
         let view = &views[a.level as usize];
         let d = |u: u32, v: u32| {
