@@ -1,9 +1,9 @@
 //! `group_matches`: one group of `repeats` as the matches of a query, so that an edit made on
 //! any member is carried onto the others by the nodes that take `similar`'s matches
 //! (`exemplar`, `propagate`, `render_matches`, `save_matches`). The member nearest a given
-//! vertex or point (of any group, or of the group named by its number) becomes the query; the other members are re-centred and aligned with it as
-//! a query's matches are (their rotation and mirror flag are then relative to that member,
-//! not to the group's first).
+//! vertex or point (of any group, or of the group named by its number) becomes the query;
+//! the other members are re-centred and aligned with it as a query's matches are (their
+//! rotation and mirror flag are then relative to that member, not to the group's first).
 
 use std::sync::Arc;
 
