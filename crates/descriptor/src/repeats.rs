@@ -1117,8 +1117,8 @@ mod tests {
     /// them (1.5 off). The finer one takes the coarse one's place (one group, five members,
     /// its scale), and keeps its rank: a third group, tighter than the finer candidate but
     /// looser than the coarse group, whose seed lies in the finer group's disc, is dropped in
-    /// a selection after it. At the coarse group's own scale, or larger by more than half,
-    /// a candidate replaces nothing.
+    /// a selection after it. At the coarse group's own scale, or larger by more than one
+    /// member per two, a candidate replaces nothing.
     #[test]
     fn a_finer_candidate_holding_a_coarse_groups_copies_and_more_takes_its_place_and_rank() {
         let copies: Vec<Vec3> = (0..5).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
@@ -1172,10 +1172,16 @@ mod tests {
         same_scale.eps = 4.0;
         let kept = select(&positions, &[], ranked(vec![same_scale, coarse.clone()]));
         assert_eq!(members(&kept), vec![(3, vec![0, 1, 2, 3])]);
-        // Two members and a candidate of five: more than one new member per two.
-        let pair = make(&copies[..2], 0, 4.0, 3, 0.01);
-        let kept = select(&positions, &[], ranked(vec![finer, pair]));
-        assert_eq!(members(&kept)[0], (3, vec![0, 1]));
+        // Seven copies, a coarse group of four and a finer candidate of all seven (the same
+        // group: four of its seven members are the coarse group's): three new members for
+        // four, more than one per two, and the coarse group stays.
+        let copies: Vec<Vec3> = (0..7).map(|c| Vec3::new(10.0 * c as f32, 0.0, 0.0)).collect();
+        let off: Vec<Vec3> = copies.iter().map(|p| *p + Vec3::new(0.0, 1.5, 0.0)).collect();
+        let positions: Vec<Vec3> = copies.iter().chain(&off).copied().collect();
+        let four = make(&copies[..4], 0, 4.0, 3, 0.01);
+        let seven = make(&off, 7, 1.0, 1, 0.05);
+        let kept = select(&positions, &[], ranked(vec![seven, four]));
+        assert_eq!(members(&kept), vec![(3, vec![0, 1, 2, 3])]);
     }
 
     #[test]
