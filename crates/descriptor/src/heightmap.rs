@@ -211,32 +211,35 @@ fn rasterize(grid: &Grid, local: [Vec3A; 3], disc_only: bool, out: &mut [f32]) {
     if i1 < i0 || j1 < j0 {
         return;
     }
-    let (i0, j0, i1, j1, r) = (i0 as usize, j0 as usize, i1 as usize, j1 as usize, r as usize);
-    for j in j0..=j1 {
-        for i in i0..=i1 {
-            let k = j * r + i;
-            if disc_only && !grid.in_disc[k] {
-                continue;
-            }
-            let x = grid.centres[k];
-            let wa = (b2 - x).perp_dot(c2 - x);
-            let wb = (c2 - x).perp_dot(a2 - x);
-            let wc = (a2 - x).perp_dot(b2 - x);
-            let inside = if area2 > 0.0 {
-                wa >= 0.0 && wb >= 0.0 && wc >= 0.0
-            } else {
-                wa <= 0.0 && wb <= 0.0 && wc <= 0.0
+    // Four cells of a row at a time, without a branch per cell: each cell's edge functions
+    // and height are `cell_hits`', the same arithmetic in the same order as one cell alone,
+    // and a cell is kept where it is closer, so the heights are the same bit for bit.
+    let corners = [a, b, c].map(|p| (Vec4::splat(p.x), Vec4::splat(p.y), Vec4::splat(p.z)));
+    let area2 = Vec4::splat(area2);
+    let (one, half, w) = (Vec4::ONE, Vec4::splat(0.5), Vec4::splat(grid.cell_width()));
+    let (first, last) = (Vec4::splat(i0 as f32), Vec4::splat(i1 as f32));
+    let (i0, i1, r) = (i0 as usize, i1 as usize, r as usize);
+    for j in j0 as usize..=j1 as usize {
+        let cy = Vec4::splat(-1.0 + (j as f32 + 0.5) * grid.cell_width());
+        let row = &mut out[j * r..(j + 1) * r];
+        for start in (i0..=i1).step_by(4) {
+            // The row's last four cells where fewer are left: a cell seen twice by one
+            // triangle keeps its height (the same height is not closer).
+            let base = start.min(r.saturating_sub(4));
+            let n = (r - base).min(4);
+            let ci = Vec4::splat(base as f32) + Vec4::new(0.0, 1.0, 2.0, 3.0);
+            let (hit, h) = cell_hits(corners, area2, -one + (ci + half) * w, cy, disc_only);
+            let cells = &mut row[base..base + n];
+            let current = match <&[f32; 4]>::try_from(&*cells) {
+                Ok(four) => Vec4::from_array(*four),
+                Err(_) => Vec4::from_array(std::array::from_fn(|l| cells.get(l).copied().unwrap_or(MISS_HEIGHT))),
             };
-            if !inside {
-                continue;
-            }
-            let sum = wa + wb + wc;
-            if sum == 0.0 {
-                continue;
-            }
-            let h = (wa * a.z + wb * b.z + wc * c.z) / sum;
-            if h.abs() <= MISS && closer(h, out[k]) {
-                out[k] = h;
+            let closer = h.abs().cmplt(current.abs()) | (h.abs().cmpeq(current.abs()) & h.cmpgt(current));
+            let keep = hit & closer & ci.cmpge(first) & ci.cmple(last);
+            let kept = Vec4::select(keep, h, current).to_array();
+            match <&mut [f32; 4]>::try_from(&mut *cells) {
+                Ok(four) => *four = kept,
+                Err(_) => cells.copy_from_slice(&kept[..n]),
             }
         }
     }
@@ -502,7 +505,8 @@ impl BatchTriangles {
     /// most triangles are smaller than a cell and cover no cell centre or one; those are
     /// settled four triangles at a time without a branch per triangle. A triangle whose
     /// bounding rectangle holds up to 2 x 2 cell centres is settled on four lanes, one per
-    /// cell; only larger ones go through the scalar [`rasterize`] with their projected corners.
+    /// cell; only larger ones go through [`rasterize`] (four cells of a row at a time) with
+    /// their projected corners.
     fn rasterize(&self, grid: &Grid, frame: &LocalFrame, disc_only: bool, out: &mut [f32]) {
         let inv = 1.0 / frame.eps;
         let (t, b, n) = (frame.tangent * inv, frame.bitangent * inv, frame.normal * inv);
