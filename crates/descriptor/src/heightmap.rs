@@ -418,7 +418,7 @@ pub fn heightmaps_of(
         .collect();
     let points: Vec<Vec3> = vertices.iter().map(|&v| positions[v]).collect();
     let order = morton_order(&points);
-    let batches: Vec<Vec<(usize, Vec<f32>)>> = order
+    let batches: Vec<(&[u32], Vec<f32>)> = order
         .par_chunks(BATCH)
         .map_init(BatchTriangles::default, |local, batch| {
             let union = batch
@@ -432,22 +432,21 @@ pub fn heightmaps_of(
                 bvh.for_each_overlapping(lo, hi, |t| local.push(bvh.corners_simd(t)));
             }
             local.finish();
-            batch
-                .iter()
-                .map(|&i| {
-                    let mut hm = vec![MISS_HEIGHT; cells];
-                    if let Some(frame) = frames_of[i as usize] {
-                        local.rasterize(grid, &frame, disc_only, &mut hm);
-                        fill_small_holes(grid, &mut hm);
-                    }
-                    (i as usize, hm)
-                })
-                .collect()
+            let mut maps = vec![MISS_HEIGHT; batch.len() * cells];
+            for (&i, hm) in batch.iter().zip(maps.chunks_exact_mut(cells)) {
+                if let Some(frame) = frames_of[i as usize] {
+                    local.rasterize(grid, &frame, disc_only, hm);
+                    fill_small_holes(grid, hm);
+                }
+            }
+            (batch, maps)
         })
         .collect();
     let mut out = vec![MISS_HEIGHT; vertices.len() * cells];
-    for (i, hm) in batches.into_iter().flatten() {
-        out[i * cells..(i + 1) * cells].copy_from_slice(&hm);
+    for (batch, maps) in batches {
+        for (&i, hm) in batch.iter().zip(maps.chunks_exact(cells)) {
+            out[i as usize * cells..(i as usize + 1) * cells].copy_from_slice(hm);
+        }
     }
     out
 }
@@ -645,7 +644,7 @@ fn write_hits(out: &mut [f32], r: usize, mut mask: u32, h: Vec4, i: Vec4, j: Vec
 /// relative to the frame's origin.
 #[inline(always)]
 fn offsets_four(xyz: &[Vec<f32>], group: usize, origin: &[Vec4; 3]) -> [Vec4; 3] {
-    let load = |a: &[f32]| Vec4::new(a[group], a[group + 1], a[group + 2], a[group + 3]);
+    let load = |a: &[f32]| Vec4::from_slice(&a[group..group + 4]);
     [
         load(&xyz[0]) - origin[0],
         load(&xyz[1]) - origin[1],
