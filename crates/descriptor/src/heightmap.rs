@@ -589,7 +589,7 @@ impl BatchTriangles {
                         let tri = lanes.map(|[u, v, h]| (Vec4::splat(u[l]), Vec4::splat(v[l]), Vec4::splat(h[l])));
                         let (cx, cy) = (-one + (ci + half) * w, -one + (cj + half) * w);
                         let (hit, h) = cell_hits(tri, Vec4::splat(area2[l]), cx, cy, disc_only);
-                        write_hits(out, r, (hit & within).bitmask(), h, ci, cj);
+                        write_square(out, r, hit & within, h, i0[l] as usize, j0[l] as usize);
                     } else {
                         let local = lanes.map(|[u, v, h]| Vec3A::new(u[l], v[l], h[l]));
                         rasterize(grid, local, disc_only, out);
@@ -637,6 +637,28 @@ fn write_hits(out: &mut [f32], r: usize, mut mask: u32, h: Vec4, i: Vec4, j: Vec
             out[k] = h[l];
         }
         mask &= mask - 1;
+    }
+}
+
+/// Keeps the heights of the lanes in `keep` where they are closer than what their cells
+/// hold: lanes 0 to 3 are cells (i, j), (i + 1, j), (i, j + 1) and (i + 1, j + 1), and lane
+/// 0 is in the grid. Without a branch per cell: a lane outside the grid reads and writes back
+/// cell (i, j), before lane 0 writes it.
+#[inline(always)]
+fn write_square(out: &mut [f32], r: usize, keep: BVec4A, h: Vec4, i: usize, j: usize) {
+    let k = j * r + i;
+    let (right, down) = (i + 1 < r, j + 1 < r);
+    let cells = [
+        k,
+        if right { k + 1 } else { k },
+        if down { k + r } else { k },
+        if right && down { k + r + 1 } else { k },
+    ];
+    let current = Vec4::from_array(cells.map(|c| out[c]));
+    let closer = h.abs().cmplt(current.abs()) | (h.abs().cmpeq(current.abs()) & h.cmpgt(current));
+    let kept = Vec4::select(keep & closer, h, current).to_array();
+    for l in (0..4).rev() {
+        out[cells[l]] = kept[l];
     }
 }
 
