@@ -497,15 +497,20 @@ impl SourceScratch {
     /// ([`crate::sampling::NearPoints::distances_squared`]), then the points within the
     /// radius kept.
     pub fn weigh(&mut self, near: &crate::sampling::NearPoints, p: Vec3, r2: f32, minus_inv_two_sigma2: f32) {
-        self.sources.clear();
-        self.weights.clear();
         near.distances_squared(p, &mut self.all);
+        // Kept without a branch per candidate (about half of them lie outside the radius):
+        // each is written at the end and the end moves past it when it is inside.
+        let n = near.indices.len().min(self.all.len());
+        self.sources.resize(n, 0);
+        self.weights.resize(n, 0.0);
+        let mut kept = 0;
         for (&j, &d) in near.indices.iter().zip(&self.all) {
-            if d <= r2 {
-                self.sources.push(j);
-                self.weights.push(d);
-            }
+            self.sources[kept] = j;
+            self.weights[kept] = d;
+            kept += usize::from(d <= r2);
         }
+        self.sources.truncate(kept);
+        self.weights.truncate(kept);
         let scale = Vec4::splat(minus_inv_two_sigma2);
         let mut quads = self.weights.chunks_exact_mut(4);
         for q in &mut quads {
