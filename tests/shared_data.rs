@@ -330,3 +330,35 @@ fn repeats_give_one_member_a_hole_on_a_plate_with_holes() {
     found.sort();
     assert_eq!(found, vec![Some(0), Some(1), Some(2), Some(3)], "groups {sizes:?}");
 }
+
+/// `repeats` on KiCad's extruded heatsink (11 parallel fins, vertices only at the profile's
+/// corners on its two end faces): the largest group holds one member at each end of each
+/// side of every fin's tip, 44 in all. The part has vertices only where its features are, so
+/// at its four finest scales the plain rule's percentile is a fin corner's and every vertex
+/// was plain: no group at all before the rule was left out where it tells nothing.
+#[test]
+fn repeats_group_the_fins_of_an_extruded_heatsink() {
+    let Some(data) = shared_data("repeats_group_the_fins_of_an_extruded_heatsink") else {
+        return;
+    };
+    let groups = repeats_of(&data.join("repeated/kicad_Heatsink_125x35x50mm_3xFixationM3.obj"));
+    let sizes: Vec<usize> = groups.iter().map(|g| g.members.len()).collect();
+    assert!(!groups.is_empty(), "no group");
+    // Fin k's tip: x = -23.62 + 4.724 k (0.78 thick), y = 12.39; the ends at z = 0 and 13.78.
+    let corner = |p: glam::Vec3| -> Option<(i32, bool, bool)> {
+        let k = ((p.x + 23.62) / 4.724).round();
+        let side = p.x - (-23.62 + 4.724 * k);
+        let at_end = p.z.abs() < 0.3 || (p.z - 13.78).abs() < 0.3;
+        ((0.0..=10.0).contains(&k) && (side.abs() - 0.39).abs() < 0.2 && (p.y - 12.39).abs() < 0.3 && at_end)
+            .then_some((k as i32, side > 0.0, p.z > 6.0))
+    };
+    let mut corners: Vec<(i32, bool, bool)> = groups[0].members.iter().filter_map(|m| corner(m.position)).collect();
+    corners.sort();
+    corners.dedup();
+    assert_eq!(groups[0].members.len(), 44, "groups {sizes:?}");
+    assert_eq!(
+        corners.len(),
+        44,
+        "one member at each tip corner of the 11 fins: {corners:?}"
+    );
+}

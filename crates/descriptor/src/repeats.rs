@@ -8,7 +8,9 @@
 //! zero-parameter retrieval. A seed makes a candidate group when its chosen
 //! level has a clear jump ([`crate::scales::CLEAR_JUMP`]) with at least one match before it
 //! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
-//! its noise). Members on one extended feature (within [`CHAIN`] eps of another member, or
+//! its noise; when that finds no group at all, the search runs again without the "like most
+//! of the mesh" part where it calls every vertex plain, as on a CAD part whose vertices all
+//! lie on its features). Members on one extended feature (within [`CHAIN`] eps of another member, or
 //! whose regions one eps along the feature both ways would be members too,
 //! [`EXTENDED_STEP`]: an edge matching itself along its length) are removed, and a seed on
 //! one makes no group; so flat areas and long edges do not form a giant group. Candidate
@@ -116,20 +118,45 @@ pub fn find(
     progress: &(dyn Fn(f32) -> bool + Sync),
 ) -> Result<Vec<Group>, DescriptorError> {
     let positions = mesh.positions();
-    let seeds = seeds(positions, views);
     let centres: Vec<Candidates> = views
         .iter()
         .map(|v| Candidates::new(positions, v, crate::knn::centres(positions, v, CANDIDATE_SPACING)))
         .collect();
     let bounds: Vec<PlainBounds> = views.iter().map(|v| PlainBounds::of(v.descriptors)).collect();
+    let found = find_with(mesh, bvh, views, &centres, &bounds, resolution, angle_step, progress)?;
+    // A level where the percentile rule calls every vertex plain tells nothing about what is
+    // background there: a CAD part has vertices only where its features are (an extruded
+    // heatsink's fin corners), so its percentile is a feature's. When no group is found with
+    // the rule, it is left out at those levels (the featureless rule stays).
+    let telling: Vec<PlainBounds> = bounds.iter().map(PlainBounds::telling).collect();
+    if !found.is_empty() || telling == bounds {
+        return Ok(found);
+    }
+    find_with(mesh, bvh, views, &centres, &telling, resolution, angle_step, progress)
+}
+
+/// [`find`] with the plain rule's bounds given per level.
+#[allow(clippy::too_many_arguments)]
+fn find_with(
+    mesh: &Mesh,
+    bvh: &TriangleBvh,
+    views: &[View<'_>],
+    centres: &[Candidates],
+    bounds: &[PlainBounds],
+    resolution: usize,
+    angle_step: f32,
+    progress: &(dyn Fn(f32) -> bool + Sync),
+) -> Result<Vec<Group>, DescriptorError> {
+    let positions = mesh.positions();
+    let seeds = seeds(positions, views);
     // A seed that is plain at every level makes no group whatever level its query chooses:
     // it is passed over before the query (most seeds of a mostly flat mesh).
-    let plain_everywhere = |seed: usize| views.iter().zip(&bounds).all(|(v, b)| b.plain(v.descriptors, seed));
+    let plain_everywhere = |seed: usize| views.iter().zip(bounds).all(|(v, b)| b.plain(v.descriptors, seed));
     let scene = Scene {
         positions,
         views,
-        centres: &centres,
-        bounds: &bounds,
+        centres,
+        bounds,
     };
     let queried: Vec<usize> = seeds
         .iter()
@@ -720,11 +747,14 @@ pub fn plain(descriptors: &[crate::zernike::Moments], seed: usize) -> bool {
 pub const PLAIN_FACTOR: f32 = 2.0;
 
 /// A level's lengths [`plain`] compares with, computed once for every seed.
+#[derive(Clone, Debug, PartialEq)]
 struct PlainBounds {
     /// The median length ([`featureless`]).
     median: Option<f32>,
     /// The 20th percentile.
     low: Option<f32>,
+    /// The longest (of the same sample of lengths).
+    top: Option<f32>,
 }
 
 impl PlainBounds {
@@ -732,6 +762,19 @@ impl PlainBounds {
         Self {
             median: length_percentile(descriptors, 0.5),
             low: length_percentile(descriptors, 0.2),
+            top: length_percentile(descriptors, 1.0),
+        }
+    }
+
+    /// The bounds without the percentile rule where it calls every sampled length plain
+    /// (the longest no more than [`PLAIN_FACTOR`] times the 20th percentile).
+    fn telling(&self) -> Self {
+        match (self.low, self.top) {
+            (Some(low), Some(top)) if top <= PLAIN_FACTOR * low => Self {
+                low: None,
+                ..self.clone()
+            },
+            _ => self.clone(),
         }
     }
 
@@ -999,6 +1042,37 @@ mod tests {
             if p { yes += 1 } else { no += 1 }
         }
         assert!(yes > 100 && no > 100, "both answers occur: {yes} plain, {no} not");
+    }
+
+    /// Where every length is within twice the 20th percentile (a part whose vertices all sit
+    /// on its features) the percentile rule calls every vertex plain and is left out of the
+    /// second pass's bounds; where lengths spread, the bounds stay as they are.
+    #[test]
+    fn the_percentile_rule_is_left_out_only_where_it_calls_every_vertex_plain() {
+        let mut rng = crate::fixture::Rng::new(9);
+        let alike: Vec<crate::zernike::Moments> = (0..3000)
+            .map(|_| std::array::from_fn(|_| rng.range(0.9, 1.1)))
+            .collect();
+        let bounds = PlainBounds::of(&alike);
+        assert!(
+            (0..alike.len()).all(|v| bounds.plain(&alike, v)),
+            "every vertex plain with the rule"
+        );
+        let telling = bounds.telling();
+        assert_eq!(telling.low, None);
+        assert_eq!(telling.median, bounds.median, "the featureless rule stays");
+        assert!(
+            (0..alike.len()).all(|v| !telling.plain(&alike, v)),
+            "none plain without it"
+        );
+        let spread: Vec<crate::zernike::Moments> = (0..3000)
+            .map(|_| {
+                let scale = 10f32.powf(rng.range(-2.0, 0.0));
+                std::array::from_fn(|_| scale * rng.range(0.5, 1.0))
+            })
+            .collect();
+        let bounds = PlainBounds::of(&spread);
+        assert_eq!(bounds.telling(), bounds);
     }
 
     fn group(eps: f32, vertices: &[u32], spread: f32) -> Group {
