@@ -10,8 +10,8 @@
 //! and the seed is not [`plain`] there (featureless, or like most of the mesh: a flat face or
 //! its noise; when that finds no group at all, the search runs again without the "like most
 //! of the mesh" part where it calls every vertex plain, as on a CAD part whose vertices all
-//! lie on its features). Members on one extended feature (within [`CHAIN`] eps of another member, or
-//! whose regions one eps along the feature both ways would be members too,
+//! lie on its features). Members on one extended feature (within [`CHAIN`] eps of another
+//! member, or whose regions one eps along the feature both ways would be members too,
 //! [`EXTENDED_STEP`]: an edge matching itself along its length) are removed, and a seed on
 //! one makes no group; so flat areas and long edges do not form a giant group. Candidate
 //! groups are then taken tightest first (see [`select`]): one that shares more than half of
