@@ -184,6 +184,12 @@ fn closer(h: f32, current: f32) -> bool {
     h.abs() < current.abs() || (h.abs() == current.abs() && h > current)
 }
 
+/// [`closer`] on four lanes.
+#[inline(always)]
+fn closer_four(h: Vec4, current: Vec4) -> BVec4A {
+    h.abs().cmplt(current.abs()) | (h.abs().cmpeq(current.abs()) & h.cmpgt(current))
+}
+
 /// Writes the heights a triangle (corners in local eps units) gives the cells it covers.
 #[inline]
 fn rasterize(grid: &Grid, local: [Vec3A; 3], disc_only: bool, out: &mut [f32]) {
@@ -234,7 +240,7 @@ fn rasterize(grid: &Grid, local: [Vec3A; 3], disc_only: bool, out: &mut [f32]) {
                 Ok(four) => Vec4::from_array(*four),
                 Err(_) => Vec4::from_array(std::array::from_fn(|l| cells.get(l).copied().unwrap_or(MISS_HEIGHT))),
             };
-            let closer = h.abs().cmplt(current.abs()) | (h.abs().cmpeq(current.abs()) & h.cmpgt(current));
+            let closer = closer_four(h, current);
             let keep = hit & closer & ci.cmpge(first) & ci.cmple(last);
             let kept = Vec4::select(keep, h, current).to_array();
             match <&mut [f32; 4]>::try_from(&mut *cells) {
@@ -655,7 +661,7 @@ fn write_square(out: &mut [f32], r: usize, keep: BVec4A, h: Vec4, i: usize, j: u
         if right && down { k + r + 1 } else { k },
     ];
     let current = Vec4::from_array(cells.map(|c| out[c]));
-    let closer = h.abs().cmplt(current.abs()) | (h.abs().cmpeq(current.abs()) & h.cmpgt(current));
+    let closer = closer_four(h, current);
     let kept = Vec4::select(keep & closer, h, current).to_array();
     for l in (0..4).rev() {
         out[cells[l]] = kept[l];
